@@ -1,0 +1,5 @@
+import sys
+
+from deepao.cli import main
+
+sys.exit(main())

@@ -1,0 +1,95 @@
+"""The ``deepao`` command line. Each subcommand lives in the module of its stage; this file
+only parses arguments and dispatches, so ``deepao --help`` stays cheap (no torch import)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from deepao.engine.errors import DeepAOError
+
+
+def _add_gbuffer(sub):
+    p = sub.add_parser("gbuffer", help="render depth.exr and normal.exr of a scene",
+                       description="Render the G-buffer (linear view depth, view-space normals) "
+                                   "of SCENE from a camera into DIR/depth.exr and DIR/normal.exr.")
+    p.add_argument("scene", help="scene file (OBJ/PLY/STL/OFF/glTF/GLB)")
+    p.add_argument("--camera", required=True, help="camera JSON file")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--face-normals", action="store_true",
+                   help="use face normals even where the asset has authored normals")
+    p.set_defaults(func=_cmd_gbuffer)
+
+
+def _add_gt(sub):
+    p = sub.add_parser("gt", help="ray-traced ground-truth AO plus the G-buffer",
+                       description="Render the G-buffer and ray-traced ambient occlusion of SCENE "
+                                   "into DIR/depth.exr, normal.exr, ao.exr and ao.png.")
+    p.add_argument("scene", help="scene file (OBJ/PLY/STL/OFF/glTF/GLB)")
+    p.add_argument("--camera", required=True, help="camera JSON file")
+    p.add_argument("--radius", required=True, type=float, help="world-space AO radius R (> 0)")
+    p.add_argument("--rays", type=int, default=256, help="rays per pixel (default 256)")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--threads", type=int, default=None, help="tracing threads (default: all)")
+    p.add_argument("--face-normals", action="store_true",
+                   help="G-buffer uses face normals even where the asset has authored normals")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=_cmd_gt)
+
+
+def _add_demo(sub):
+    p = sub.add_parser("demo", help="the main job on a built-in default",
+                       description="Render the built-in procedural room (or --scene) and write its "
+                                   "G-buffer and ray-traced ground-truth AO as EXR and PNG.")
+    p.add_argument("--scene", default=None, help="scene file; default: built-in procedural room")
+    p.add_argument("--out", default="deepao_demo", help="output folder (default deepao_demo)")
+    p.add_argument("--size", type=int, default=512, help="image width and height (default 512)")
+    p.add_argument("--rays", type=int, default=256, help="rays per pixel (default 256)")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_gbuffer(args):
+    from deepao.engine import tools
+    tools.gbuffer_command(args.scene, args.camera, args.out, args.face_normals)
+
+
+def _cmd_gt(args):
+    from deepao.engine import tools
+    tools.gt_command(args.scene, args.camera, args.radius, args.rays, args.seed, args.out,
+                     args.face_normals, args.threads)
+
+
+def _cmd_demo(args):
+    from deepao.engine import tools
+    tools.demo_command(args.scene, args.out, args.size, args.rays)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="deepao", description="DeepAO-GL: neural screen-space ambient occlusion for OpenGL.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for add in (_add_demo, _add_gbuffer, _add_gt):
+        add(sub)
+    try:
+        from deepao.training import cli as training_cli
+    except ImportError:  # pragma: no cover - training extras not installed
+        training_cli = None
+    if training_cli is not None:
+        training_cli.register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except DeepAOError as exc:
+        print(f"deepao {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,175 @@
+"""Pinhole camera: JSON description, view/projection matrices and pixel-centre rays.
+
+OpenGL view space: the camera looks down −Z, +Y is up, +X right. Pixel row 0 is the top of the
+image; pixel (row i, column j) has its centre at NDC x = (2j + 1)/W − 1, y = 1 − (2i + 1)/H.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+_FIELDS = ("eye", "target", "up", "fov_y", "width", "height", "near", "far")
+
+
+@dataclass
+class Camera:
+    eye: tuple = (0.0, 0.0, 3.0)
+    target: tuple = (0.0, 0.0, 0.0)
+    up: tuple = (0.0, 1.0, 0.0)
+    fov_y: float = 50.0
+    width: int = 512
+    height: int = 512
+    near: float = 0.05
+    far: float = 1000.0
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        self.validate("camera")
+
+    # ------------------------------------------------------------------ validation and JSON
+    def validate(self, where: str) -> None:
+        def vec3(name):
+            v = getattr(self, name)
+            try:
+                arr = np.asarray(v, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise InputError(f"{where}: '{name}' must be 3 numbers, got {v!r}") from None
+            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                raise InputError(f"{where}: '{name}' must be 3 finite numbers, got {v!r}")
+            setattr(self, name, tuple(float(x) for x in arr))
+
+        for n in ("eye", "target", "up"):
+            vec3(n)
+        for n in ("width", "height"):
+            v = getattr(self, n)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
+                    isinstance(v, float) and v.is_integer()):
+                raise InputError(f"{where}: '{n}' must be a whole number of pixels, got {v!r}")
+            if not 1 <= int(v) <= 16384:
+                raise InputError(f"{where}: '{n}' must be in 1..16384, got {v!r}")
+            setattr(self, n, int(v))
+        for n in ("fov_y", "near", "far"):
+            v = getattr(self, n)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                    or not math.isfinite(v):
+                raise InputError(f"{where}: '{n}' must be a finite number, got {v!r}")
+            setattr(self, n, float(v))
+        if not 0.0 < self.fov_y < 180.0:
+            raise InputError(f"{where}: 'fov_y' must be in (0, 180) degrees, got {self.fov_y}")
+        if not 0.0 < self.near < self.far:
+            raise InputError(f"{where}: need 0 < near < far, got near={self.near}, far={self.far}")
+        fwd = np.subtract(self.target, self.eye)
+        if np.linalg.norm(fwd) == 0.0:
+            raise InputError(f"{where}: 'eye' and 'target' are the same point")
+        if np.linalg.norm(np.cross(fwd, self.up)) <= 1e-9 * np.linalg.norm(fwd) * np.linalg.norm(
+                self.up):
+            raise InputError(f"{where}: 'up' is parallel to the view direction (or zero)")
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "camera") -> "Camera":
+        if not isinstance(d, dict):
+            raise InputError(f"{where}: expected a JSON object with {', '.join(_FIELDS)}")
+        unknown = sorted(set(d) - set(_FIELDS) - {"extra"})
+        if unknown:
+            raise InputError(f"{where}: unknown camera field(s) {', '.join(unknown)}; "
+                             f"expected {', '.join(_FIELDS)}")
+        missing = [k for k in ("eye", "target") if k not in d]
+        if missing:
+            raise InputError(f"{where}: missing required field(s) {', '.join(missing)}")
+        kw = {k: d[k] for k in _FIELDS if k in d}
+        cam = cls.__new__(cls)
+        defaults = cls.__dataclass_fields__
+        for k in _FIELDS:
+            setattr(cam, k, kw.get(k, defaults[k].default))
+        cam.extra = dict(d.get("extra", {}))
+        cam.validate(where)
+        return cam
+
+    @classmethod
+    def load(cls, path) -> "Camera":
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read camera file ({exc.strerror})") from None
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        return cls.from_dict(d, where=str(path))
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in _FIELDS}
+        d["eye"], d["target"], d["up"] = list(self.eye), list(self.target), list(self.up)
+        return d
+
+    def save(self, path) -> None:
+        from .exr import atomic_path
+        import os
+        path = Path(path)
+        tmp = atomic_path(path)
+        tmp.write_text(json.dumps(self.to_dict(), indent=1))
+        os.replace(tmp, path)
+
+    def resized(self, width: int, height: int) -> "Camera":
+        d = self.to_dict()
+        d.update(width=width, height=height)
+        return Camera.from_dict(d)
+
+    # --------------------------------------------------------------------------- matrices
+    @property
+    def aspect(self) -> float:
+        return self.width / self.height
+
+    def basis(self) -> np.ndarray:
+        """3×3 matrix whose rows are the camera's right, up and back (+Z) axes in world space."""
+        f = np.subtract(self.target, self.eye)
+        f = f / np.linalg.norm(f)
+        r = np.cross(f, self.up)
+        r /= np.linalg.norm(r)
+        u = np.cross(r, f)
+        return np.stack([r, u, -f])
+
+    def view_matrix(self) -> np.ndarray:
+        """World → view, 4×4 float64 (column vectors: p_view = V @ p_world)."""
+        b = self.basis()
+        m = np.eye(4)
+        m[:3, :3] = b
+        m[:3, 3] = -b @ np.asarray(self.eye)
+        return m
+
+    def projection_matrix(self) -> np.ndarray:
+        """OpenGL perspective projection, 4×4 float64."""
+        t = 1.0 / math.tan(math.radians(self.fov_y) / 2.0)
+        n, f = self.near, self.far
+        m = np.zeros((4, 4))
+        m[0, 0] = t / self.aspect
+        m[1, 1] = t
+        m[2, 2] = (f + n) / (n - f)
+        m[2, 3] = 2.0 * f * n / (n - f)
+        m[3, 2] = -1.0
+        return m
+
+    def view_rays(self) -> np.ndarray:
+        """H×W×3 float64 view-space directions through pixel centres, with z = −1."""
+        t = math.tan(math.radians(self.fov_y) / 2.0)
+        x = ((2.0 * np.arange(self.width) + 1.0) / self.width - 1.0) * t * self.aspect
+        y = (1.0 - (2.0 * np.arange(self.height) + 1.0) / self.height) * t
+        d = np.empty((self.height, self.width, 3))
+        d[..., 0] = x[None, :]
+        d[..., 1] = y[:, None]
+        d[..., 2] = -1.0
+        return d
+
+    def world_rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(origin (3,), H×W×3 unit world-space directions) through pixel centres."""
+        d = self.view_rays() @ self.basis()  # rows are r,u,back: v_world = v_view @ basis
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        return np.asarray(self.eye, np.float64), d

@@ -1,0 +1,1 @@
+"""Frozen-model export: PyTorch weights to the versioned ``.deepao`` file the GLSL runtime reads."""

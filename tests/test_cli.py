@@ -1,0 +1,73 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from deepao.cli import build_parser, main
+from deepao.engine import exr
+
+
+def subcommands():
+    parser = build_parser()
+    action = next(a for a in parser._actions if a.dest == "command")
+    return sorted(action.choices)
+
+
+def test_help_on_every_subcommand(capsys):
+    names = subcommands()
+    assert {"demo", "gbuffer", "gt"} <= set(names)
+    for name in names:
+        with pytest.raises(SystemExit) as e:
+            main([name, "--help"])
+        assert e.value.code == 0
+        assert "usage: deepao " + name in capsys.readouterr().out
+
+
+def test_console_script_help():
+    out = subprocess.run([sys.executable, "-m", "deepao", "--help"], capture_output=True,
+                         text=True, check=True).stdout
+    assert "gbuffer" in out and "gt" in out
+
+
+@pytest.fixture
+def scene_and_camera(tmp_path):
+    floor = trimesh.creation.box((4, 0.1, 4))
+    sph = trimesh.creation.icosphere(radius=0.5)
+    sph.apply_translation((0, 0.55, 0))
+    p = tmp_path / "s.obj"
+    trimesh.util.concatenate([floor, sph]).export(p)
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps({"eye": [0, 2, 3], "target": [0, 0, 0], "width": 24,
+                               "height": 20, "near": 0.1, "far": 100}))
+    return p, cam
+
+
+def test_gbuffer_and_gt_commands(tmp_path, scene_and_camera):
+    scene, cam = scene_and_camera
+    assert main(["gbuffer", str(scene), "--camera", str(cam), "--out", str(tmp_path / "g")]) == 0
+    d, n = exr.read_gbuffer(tmp_path / "g")
+    assert d.shape == (20, 24) and (d > 0).any()
+    assert main(["gt", str(scene), "--camera", str(cam), "--radius", "1", "--rays", "16",
+                 "--out", str(tmp_path / "t")]) == 0
+    ao = exr.read_ao(tmp_path / "t" / "ao.exr", shape=(20, 24))
+    assert (tmp_path / "t" / "ao.png").is_file()
+    assert np.all(ao[d == 0] == 1) and ao.min() < 1
+
+
+def test_bad_input_exit_code_and_message(tmp_path, scene_and_camera, capsys):
+    scene, cam = scene_and_camera
+    assert main(["gt", str(scene), "--camera", str(cam), "--radius", "-1",
+                 "--out", str(tmp_path / "t")]) == 2
+    assert "--radius must be > 0" in capsys.readouterr().err
+    assert main(["gbuffer", str(tmp_path / "nope.obj"), "--camera", str(cam),
+                 "--out", str(tmp_path / "g")]) == 2
+    assert "nope.obj: scene file does not exist" in capsys.readouterr().err
+
+
+def test_demo_small(tmp_path):
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--size", "32", "--rays", "8"]) == 0
+    for f in ("depth.exr", "normal.exr", "ao.exr", "ao.png", "demo.png", "camera.json"):
+        assert (tmp_path / "demo" / f).is_file(), f

@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+import trimesh
+
+from deepao.engine.camera import Camera
+from deepao.engine.errors import InputError
+from deepao.engine.raytrace import AOTracer, sample_tables
+from deepao.engine.scene import from_trimesh
+
+
+def tracer_of(*meshes):
+    return AOTracer(from_trimesh(trimesh.util.concatenate(meshes)))
+
+
+def points_on(tracer, p, n):
+    return np.asarray(p, float) - tracer.centre, np.asarray(n, float)
+
+
+def test_cosine_weighted_tables(rng):
+    t = sample_tables(4096, rng, 2).astype(np.float64)
+    np.testing.assert_allclose(np.linalg.norm(t, axis=-1), 1, atol=1e-6)
+    assert np.all(t[..., 2] >= 0)
+    # E[cos θ] under cosine weighting is 2/3
+    assert abs(t[..., 2].mean() - 2 / 3) < 2e-3
+
+
+def test_open_plane_is_one():
+    plane = trimesh.creation.box((100, 0.01, 100))
+    tr = tracer_of(plane)
+    p, n = points_on(tr, [[0, 0.005, 0], [3, 0.005, -7]], [[0, 1, 0], [0, 1, 0]])
+    assert np.all(tr.ambient_occlusion(p, n, radius=1e6, rays=1024) == 1.0)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_floor_beside_infinite_wall_is_half(scale):
+    floor = trimesh.creation.box((1e4, 1, 1e4))
+    floor.apply_translation((0, -0.5, 0))
+    wall = trimesh.creation.box((1, 1e4, 1e4))
+    wall.apply_translation((-0.5, 0, 0))      # wall face at x = 0
+    tr = tracer_of(floor, wall)
+    tr = AOTracer(tr.scene.transformed(scale))
+    p, n = points_on(tr, [[1e-3 * scale, 0, 0]], [[0, 1, 0]])
+    ao = tr.ambient_occlusion(p, n, radius=np.inf, rays=16384)
+    assert abs(ao[0] - 0.5) < 0.01, ao
+
+
+def test_closed_box_is_zero():
+    box = trimesh.creation.box((2, 2, 2))
+    tr = tracer_of(box)
+    p, n = points_on(tr, [[0, -1, 0], [0.3, 0.99, 0.1]], [[0, 1, 0], [0, -1, 0]])
+    assert np.all(tr.ambient_occlusion(p, n, radius=10, rays=512) == 0.0)
+
+
+def test_radius_limits_occlusion():
+    box = trimesh.creation.box((2, 2, 2))
+    tr = tracer_of(box)
+    p, n = points_on(tr, [[0, -1, 0]], [[0, 1, 0]])
+    assert tr.ambient_occlusion(p, n, radius=0.5, rays=512)[0] > 0.9  # walls 1 away, ceiling 2
+
+
+def test_deterministic_for_seed_and_differs_across_seeds():
+    scene = from_trimesh(trimesh.creation.box((4, 0.1, 4)))
+    sph = trimesh.creation.icosphere(radius=0.5)
+    sph.apply_translation((0, 0.55, 0))
+    tr = tracer_of(scene.meshes and trimesh.creation.box((4, 0.1, 4)), sph)
+    cam = Camera(eye=(0, 2, 3), target=(0, 0, 0), width=48, height=40, near=0.1, far=100)
+    _, a = tr.render(cam, 1.0, 64, seed=7)
+    _, b = AOTracer(tr.scene).render(cam, 1.0, 64, seed=7)
+    _, c = tr.render(cam, 1.0, 64, seed=8)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert a.min() < 0.8 and np.all((a >= 0) & (a <= 1))
+
+
+def test_scaling_scene_and_radius_leaves_ao_unchanged():
+    floor = trimesh.creation.box((4, 0.1, 4))
+    sph = trimesh.creation.icosphere(radius=0.5)
+    sph.apply_translation((0, 0.5, 0))
+    base = tracer_of(floor, sph).scene
+    cam = Camera(eye=(0, 2, 3), target=(0, 0, 0), width=32, height=32, near=0.1, far=100)
+    _, a = AOTracer(base).render(cam, 1.0, 128, seed=1)
+    s = 1000.0
+    cam2 = Camera(eye=(0, 2 * s, 3 * s), target=(0, 0, 0), width=32, height=32, near=0.1 * s,
+                  far=100 * s)
+    _, b = AOTracer(base.transformed(s)).render(cam2, s, 128, seed=1)
+    assert np.mean(np.abs(a - b)) < 2e-3
+
+
+def test_bad_arguments():
+    tr = tracer_of(trimesh.creation.box((1, 1, 1)))
+    with pytest.raises(InputError, match="radius"):
+        tr.ambient_occlusion(np.zeros((1, 3)), np.array([[0, 1, 0.0]]), radius=0, rays=4)
+    with pytest.raises(InputError, match="rays"):
+        tr.ambient_occlusion(np.zeros((1, 3)), np.array([[0, 1, 0.0]]), radius=1, rays=0)

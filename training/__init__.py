@@ -1,0 +1,1 @@
+"""Training side of DeepAO-GL: dataset builder, network, training and evaluation (needs torch)."""
