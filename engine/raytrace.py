@@ -113,6 +113,27 @@ class AOTracer:
         self.threads = threads or os.cpu_count() or 1
         self.stats = TraceStats()
 
+    def cast(self, origins: np.ndarray, directions: np.ndarray, far: float = 3.0e38):
+        """Nearest hits of arbitrary rays (world space): (t, triangle index; -1 = miss).
+
+        ``t`` is inf for a miss. Triangle indices refer to ``scene.triangles()``.
+        """
+        o = np.ascontiguousarray(np.asarray(origins, np.float64) - self.centre, np.float32)
+        d = np.ascontiguousarray(directions, np.float32)
+        res = self._embree.run(o, d, dists=np.full(len(d), np.float32(far)), output=1)
+        prim = np.where(res["geomID"] >= 0, res["primID"], -1)
+        return np.where(prim >= 0, res["tfar"].astype(np.float64), np.inf), prim
+
+    @property
+    def face_normals(self) -> np.ndarray:
+        """Unit normals of ``scene.triangles()`` from their winding (F×3 float64)."""
+        if getattr(self, "_face_normals", None) is None:
+            tri = self.scene.triangles()
+            n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            ln = np.linalg.norm(n, axis=1, keepdims=True)
+            self._face_normals = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+        return self._face_normals
+
     # ----------------------------------------------------------------------- primary rays
     def primary(self, camera: Camera) -> PrimaryHits:
         """Cast one ray through each pixel centre."""
