@@ -33,6 +33,68 @@ def register(sub) -> None:
     p.set_defaults(func=_cmd_preview, command="dataset preview")
 
 
+    t = sub.add_parser("train", help="train the DeepAO network on a dataset",
+                       description="Train on DIR's training scenes, validate on its validation "
+                                   "scenes; checkpoints, metrics.csv and curve.png go to RUN.")
+    t.add_argument("--data", required=True, help="dataset folder (with manifest.json)")
+    t.add_argument("--out", required=True, help="run folder")
+    t.add_argument("--config", default=None, help="TrainConfig JSON (network widths, lr, ...)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out")
+    t.add_argument("--epochs", type=int, default=None, help="override the config's epochs")
+    t.set_defaults(func=_cmd_train, command="train")
+    e = sub.add_parser("eval", help="evaluate a model on a dataset split",
+                       description="SSIM/RMSE/MAE/PSNR per scene and overall, beside the "
+                                   "GT-vs-GT ceiling; writes OUT/eval.json and OUT/eval.png.")
+    e.add_argument("--model", default=None, help="model file (default: the shipped model)")
+    e.add_argument("--data", required=True, help="dataset folder")
+    e.add_argument("--split", default="val", choices=("val", "train"))
+    e.add_argument("--out", default=None, help="report folder (default: DATA/eval)")
+    e.add_argument("--ceiling-pairs", type=int, default=8,
+                   help="views re-rendered for the GT-vs-GT ceiling (0 = skip)")
+    e.add_argument("--assets", default=None, help="assets folder for re-rendering")
+    e.set_defaults(func=_cmd_eval, command="eval")
+    i = sub.add_parser("infer", help="AO for a G-buffer folder",
+                       description="Run the network on DIR/depth.exr + DIR/normal.exr.")
+    i.add_argument("--model", default=None, help="model file (default: the shipped model)")
+    i.add_argument("--gbuffer", required=True, help="folder with depth.exr and normal.exr")
+    i.add_argument("--radius", required=True, type=float, help="world-space AO radius R")
+    i.add_argument("--camera", default=None, help="camera JSON (checked against the size)")
+    i.add_argument("--backend", default="torch", choices=("torch",), help="inference backend")
+    i.add_argument("--out", required=True, help="output ao.exr (a PNG is written beside it)")
+    i.set_defaults(func=_cmd_infer, command="infer")
+
+
+def _cmd_train(args):
+    from .train import TrainConfig, train
+
+    cfg = TrainConfig.load(args.config) if args.config else None
+    if args.epochs is not None:
+        cfg = cfg or TrainConfig()
+        cfg.epochs = args.epochs
+    r = train(args.data, args.out, cfg, resume=args.resume)
+    print(json.dumps(r, indent=1))
+
+
+def _cmd_eval(args):
+    from pathlib import Path
+
+    from .evaluate import evaluate, format_table
+    from .infer import shipped_model_path
+    from .model import load_model
+
+    model = load_model(args.model or shipped_model_path())
+    out = args.out or str(Path(args.data) / "eval")
+    r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets)
+    print(format_table(r))
+    print(f"wrote {out}/eval.json and {out}/eval.png")
+
+
+def _cmd_infer(args):
+    from .infer import infer_command
+
+    infer_command(args.model, args.gbuffer, args.radius, args.camera, args.backend, args.out)
+
+
 def _cmd_build(args):
     from .dataset import build
     from .recipes import load_recipe

@@ -1,0 +1,113 @@
+import json
+
+import numpy as np
+import pytest
+
+from deepao.engine.camera import Camera
+from deepao.engine.errors import InputError
+from deepao.engine.gbuffer import render_gbuffer
+from deepao.engine.procedural import SceneSpec, generate
+from deepao.training import dataset as ds
+from deepao.training.recipes import Recipe, SceneEntry, load_recipe, tiny
+
+
+def checksums(folder):
+    m = ds.load_manifest(folder)
+    return [(p["path"], p["sha256"]) for p in m["pairs"]]
+
+
+@pytest.fixture(scope="module")
+def tiny_built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny_a")
+    ds.build(tiny(), out, quiet=True)
+    return out
+
+
+def test_tiny_twice_identical(tiny_built, tmp_path):
+    ds.build(tiny(), tmp_path / "b", quiet=True)
+    assert checksums(tiny_built) == checksums(tmp_path / "b")
+
+
+def test_manifest_split_is_by_scene(tiny_built):
+    m = ds.load_manifest(tiny_built)
+    assert not set(m["split"]["train"]) & set(m["split"]["val"])
+    assert m["split"]["val"] == ["stairs_13"]
+    for p in m["pairs"]:
+        assert {"scene", "camera", "seed", "radius", "rays", "sha256"} <= set(p)
+        assert p["split"] == ("val" if p["scene"] in m["split"]["val"] else "train")
+    val = [p for p in m["pairs"] if p["split"] == "val"]
+    assert all(p["rays"] == tiny().rays_val for p in val)
+    assert len(m["pairs"]) == tiny().n_pairs
+
+
+def test_resume_after_partial_run(tmp_path):
+    out = tmp_path / "r"
+    s = ds.build(tiny(), out, quiet=True, shard_limit=2)
+    assert s["shards_done"] == 2 and not (out / "manifest.json").exists()
+    # a half-written pair folder from a killed run must not be taken as done
+    junk = out / "train" / "room_11" / "c01_f00_r000.tmp999"
+    junk.mkdir(parents=True)
+    s = ds.build(tiny(), out, quiet=True)
+    assert s["shards_done"] == s["shards_total"] and (out / "manifest.json").is_file()
+    assert s["pairs_built"] == tiny().n_pairs - 2 * 2 * 4  # only the missing shards ran
+    ref = tmp_path / "ref"
+    ds.build(tiny(), ref, quiet=True)
+    assert checksums(out) == checksums(ref)
+
+
+def test_other_recipe_in_same_folder_is_refused(tiny_built):
+    r = tiny()
+    r.rays_train = 17
+    with pytest.raises(InputError, match="another recipe"):
+        ds.build(r, tiny_built, quiet=True)
+
+
+def test_dask_runner_matches_local(tiny_built, tmp_path):
+    pytest.importorskip("dask.distributed")
+    ds.build(tiny(), tmp_path / "d", workers=2, engine="dask", quiet=True)
+    assert checksums(tmp_path / "d") == checksums(tiny_built)
+
+
+def test_rotation_equals_rolled_camera(egl_ctx):
+    scene = generate(SceneSpec("room", 4))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.3, 0.5, 0.7]), target=tuple((lo + hi) / 2),
+                 width=48, height=48, near=0.01, far=100)
+    g = render_gbuffer(egl_ctx, scene, cam)
+    rolled = Camera(eye=cam.eye, target=cam.target, up=tuple(cam.basis()[0]), width=48,
+                    height=48, near=0.01, far=100)
+    g2 = render_gbuffer(egl_ctx, scene, rolled)
+    d, n, _ = ds.rotate_pair(g.depth, g.normal, np.ones_like(g.depth), 90)
+    same = np.isclose(d, g2.depth, rtol=1e-5) & (np.abs(n - g2.normal).max(-1) < 1e-4)
+    assert same.mean() > 0.98
+
+
+def test_recipes():
+    for name in ("tiny", "default", "paper"):
+        r = load_recipe(name)
+        assert r.scenes_of("train") and r.scenes_of("val")
+    d = load_recipe("default")
+    assert len(d.scenes_of("train")) >= 15 and d.n_pairs >= 5000
+    assert sum(d.cameras_per_scene * d.frames_per_camera * 4 for _ in d.scenes_of("train")) >= 5000
+    assert load_recipe("paper").resolution == 512 and abs(load_recipe("paper").n_pairs - 42000) < 1000
+    assert d.rays_train >= 278  # per-pixel standard error 0.5/sqrt(N) <= 0.03
+    with pytest.raises(InputError, match="never trained"):
+        SceneEntry("s", "train", "asset", assets=["sponza/sponza.obj"])
+    with pytest.raises(InputError, match="neither a built-in recipe"):
+        load_recipe("nonexistent")
+
+
+def test_recipe_file(tmp_path, tiny_built):
+    p = tmp_path / "r.json"
+    p.write_text(json.dumps(tiny().to_dict()))
+    assert load_recipe(p).to_dict() == tiny().to_dict()
+    p.write_text(json.dumps({"name": "x", "scenes": [], "bogus": 1}))
+    with pytest.raises(InputError, match="r.json"):
+        load_recipe(p)
+
+
+def test_preview(tiny_built):
+    from deepao.training.preview import preview
+    png, stats = preview(tiny_built)
+    assert png.is_file() and stats["train"]["pairs"] == 32 and stats["val"]["pairs"] == 16
+    assert abs(sum(stats["train"]["ao_histogram_10_bins"]) - 1) < 1e-3

@@ -1,0 +1,109 @@
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from deepao.training import dataset as ds
+from deepao.training.data import PairSet, flip, rot90
+from deepao.training.metrics import image_metrics, ssim
+from deepao.training.model import DeepAO, UNetConfig, load_model
+from deepao.training.recipes import tiny
+from deepao.training.train import TrainConfig, train
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    ds.build(tiny(), out, quiet=True)
+    return out
+
+
+@pytest.mark.parametrize("size", [(1, 1), (17, 9), (33, 31), (64, 48)])
+def test_any_size(size):
+    torch.manual_seed(0)
+    m = DeepAO().eval()
+    h, w = size
+    d = torch.rand(2, 1, h, w) + 0.5
+    y = m(d, torch.randn(2, 3, h, w), torch.ones(2))
+    assert y.shape == (2, 1, h, w) and torch.all((y >= 0) & (y <= 1))
+
+
+def test_background_is_one_and_nan_sanitised():
+    m = DeepAO().eval()
+    d = torch.rand(1, 1, 20, 20) + 0.5
+    d[..., :5, :] = 0
+    d[..., 10, 10] = float("nan")
+    n = torch.randn(1, 3, 20, 20)
+    n[..., 3, 3] = float("inf")
+    y = m(d, n, torch.ones(1))
+    assert torch.all(y[..., :5, :] == 1) and y[..., 10, 10] == 1 and torch.isfinite(y).all()
+
+
+def test_scale_invariance():
+    torch.manual_seed(1)
+    m = DeepAO().eval()
+    d = torch.rand(1, 1, 32, 32) + 0.5
+    n = torch.randn(1, 3, 32, 32)
+    a = m(d, n, torch.tensor([0.3]))
+    b = m(d * 1000, n, torch.tensor([300.0]))
+    torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+
+
+def test_config_variants_need_no_code_change():
+    m = DeepAO(UNetConfig(widths=(8, 16, 32), slope=0.2))
+    y = m(torch.rand(1, 1, 24, 40) + 1, torch.randn(1, 3, 24, 40), torch.ones(1))
+    assert y.shape == (1, 1, 24, 40) and m.cfg.multiple == 8
+
+
+def test_flip_negates_matching_normal_component(rng):
+    d = rng.random((1, 1, 4, 5))
+    n = rng.normal(size=(1, 3, 4, 5))
+    a = rng.random((1, 1, 4, 5))
+    d2, n2, a2 = flip(d, n, a, horizontal=True)
+    assert np.allclose(n2[0, 0], -n[0, 0, :, ::-1]) and np.allclose(n2[0, 1], n[0, 1, :, ::-1])
+    d3, n3, _ = flip(d, n, a, horizontal=False)
+    assert np.allclose(n3[0, 1], -n[0, 1, ::-1]) and np.allclose(n3[0, 0], n[0, 0, ::-1])
+    assert np.allclose(d2, d[..., ::-1]) and np.allclose(n3[0, 2], n[0, 2, ::-1])
+    # four quarter turns are the identity
+    r = (d, n, a)
+    for _ in range(4):
+        r = rot90(*r, 1)
+    assert all(np.allclose(x, y) for x, y in zip(r, (d, n, a)))
+
+
+def test_ssim_matches_definition():
+    x = torch.rand(1, 1, 32, 32, dtype=torch.float64)
+    assert abs(float(ssim(x, x)) - 1) < 1e-12
+    m = image_metrics(np.zeros((16, 16)), np.full((16, 16), 0.5))
+    assert abs(m["rmse"] - 0.5) < 1e-12 and abs(m["mae"] - 0.5) < 1e-12
+    m = image_metrics(np.r_[np.zeros(128), np.ones(128)].reshape(16, 16), np.zeros((16, 16)))
+    assert abs(m["rmse"] - np.sqrt(0.5)) < 1e-9 and abs(m["mae"] - 0.5) < 1e-9  # RMSE ≠ MAE
+
+
+def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
+    run = tmp_path / "run"
+    cfg = TrainConfig(epochs=2, batch=4, crop=None, seed=3)
+    train(tiny_data, run, cfg, progress=False)
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [r["epoch"] for r in rows] == ["1", "2"]
+    assert (run / "curve.png").is_file() and (run / "best.pt").is_file()
+    with pytest.raises(Exception, match="--resume"):
+        train(tiny_data, run, cfg, progress=False)
+    cfg3 = TrainConfig(epochs=3, batch=4, crop=None, seed=3)
+    train(tiny_data, run, cfg3, resume=True, progress=False)
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [r["epoch"] for r in rows] == ["1", "2", "3"]
+    # resuming gives the same result as an uninterrupted run
+    ref = tmp_path / "ref"
+    train(tiny_data, ref, cfg3, progress=False)
+    a = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(ref / "checkpoint.pt", weights_only=False)["model"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=1e-6, rtol=1e-5)
+    from deepao.training.evaluate import evaluate
+    r = evaluate(load_model(run / "best.pt"), tiny_data, "val", tmp_path / "ev", ceiling_pairs=1,
+                 progress=False)
+    assert set(r["overall"]) >= {"ssim", "rmse", "mae", "psnr", "gt_vs_gt_ssim"}
+    assert all(np.isfinite(v) for v in r["overall"].values())
+    assert (tmp_path / "ev" / "eval.png").is_file()

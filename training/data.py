@@ -1,0 +1,91 @@
+"""Training data: pairs from a built dataset, held in memory, with augmentation.
+
+Augmentation keeps normals consistent: a horizontal flip negates the normal's x component,
+a vertical flip its y component; a 90° rotation turns (x, y) into (−y, x). Random crops keep
+the full-resolution pixel footprint (no resampling).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from deepao.engine import exr
+
+from .dataset import load_manifest
+
+
+def flip(depth, normal, ao, horizontal: bool):
+    """Flip (…,H,W) arrays; normal is (…,3,H,W). Returns new arrays."""
+    axis = -1 if horizontal else -2
+    comp = 0 if horizontal else 1
+    n = np.flip(normal, axis).copy()
+    n[..., comp, :, :] *= -1
+    return np.flip(depth, axis).copy(), n, np.flip(ao, axis).copy()
+
+
+class PairSet:
+    """All pairs of one split in memory: depth (N,1,H,W), normal (N,3,H,W), ao (N,1,H,W), R."""
+
+    def __init__(self, folder, split: str, rotations=(0,), limit: int | None = None,
+                 progress: bool = True):
+        from tqdm import tqdm
+
+        self.folder = Path(folder)
+        m = load_manifest(folder)
+        pairs = [p for p in m["pairs"] if p["split"] == split and p["rotation"] in rotations]
+        if limit:
+            pairs = pairs[:limit]
+        if not pairs:
+            raise ValueError(f"{folder}: no {split} pairs")
+        self.pairs = pairs
+        d0 = exr.read_depth(self.folder / pairs[0]["path"] / "depth.exr")
+        h, w = d0.shape
+        n = len(pairs)
+        self.depth = np.zeros((n, 1, h, w), np.float32)
+        self.normal = np.zeros((n, 3, h, w), np.float32)
+        self.ao = np.zeros((n, 1, h, w), np.float32)
+        self.radius = np.array([p["radius"] for p in pairs], np.float32)
+        for i, p in enumerate(tqdm(pairs, desc=f"loading {split}", unit="pair",
+                                   disable=not progress, leave=False)):
+            base = self.folder / p["path"]
+            self.depth[i, 0] = exr.read_depth(base / "depth.exr", shape=(h, w))
+            self.normal[i] = exr.read_normal(base / "normal.exr", shape=(h, w)).transpose(2, 0, 1)
+            self.ao[i, 0] = exr.read_ao(base / "ao.exr", shape=(h, w))
+        self.scene = [p["scene"] for p in pairs]
+
+    def __len__(self):
+        return len(self.pairs)
+
+    def batch(self, idx, rng: np.random.Generator | None = None, crop: int | None = None):
+        """Tensors for indices ``idx``; with ``rng``: random crop, flips and 90° rotations."""
+        d, n, a = self.depth[idx], self.normal[idx], self.ao[idx]
+        if rng is not None:
+            if crop and crop < d.shape[-1]:
+                h, w = d.shape[-2:]
+                y = rng.integers(0, h - crop + 1)
+                x = rng.integers(0, w - crop + 1)
+                d, n, a = (t[..., y:y + crop, x:x + crop] for t in (d, n, a))
+            if rng.random() < 0.5:
+                d, n, a = flip(d, n, a, horizontal=True)
+            if rng.random() < 0.5:
+                d, n, a = flip(d, n, a, horizontal=False)
+            k = int(rng.integers(0, 4))
+            if k:
+                d, n, a = rot90(d, n, a, k)
+        return (torch.from_numpy(np.ascontiguousarray(d)), torch.from_numpy(np.ascontiguousarray(n)),
+                torch.from_numpy(np.ascontiguousarray(a)), torch.from_numpy(self.radius[idx]))
+
+
+def rot90(depth, normal, ao, k: int):
+    """Rotate (…,H,W) content counter-clockwise by 90°·k, turning normals with it."""
+    d = np.rot90(depth, k, axes=(-2, -1))
+    a = np.rot90(ao, k, axes=(-2, -1))
+    n = np.rot90(normal, k, axes=(-2, -1)).copy()
+    x, y = n[..., 0, :, :].copy(), n[..., 1, :, :].copy()
+    for _ in range(k % 4):
+        x, y = -y, x
+    n[..., 0, :, :], n[..., 1, :, :] = x, y
+    return d.copy(), n, a.copy()

@@ -1,0 +1,123 @@
+"""``deepao eval``: SSIM, RMSE, MAE and PSNR of a model on a dataset split, per scene and
+overall, beside the GT-vs-GT ceiling (SSIM of two independent ray-traced GTs of the same view,
+re-rendered here at the dataset's ray count with another seed), to JSON and a side-by-side PNG
+(depth | normal | prediction | GT | |error|)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from deepao.engine import images
+from deepao.engine.camera import Camera
+from deepao.engine.errors import InputError
+
+from .data import PairSet
+from .dataset import build_scene, load_manifest, rotate_pair
+from .metrics import image_metrics
+from .recipes import Recipe
+
+
+def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None) -> dict:
+    """Per-scene mean SSIM/RMSE between the stored GT and an independent re-render (seed + 1)."""
+    from deepao.engine import exr
+    from deepao.engine.context import create_context
+    from deepao.engine.groundtruth import GroundTruthRenderer
+
+    recipe = Recipe.from_dict(manifest["recipe"])
+    entries = {s.name: s for s in recipe.scenes}
+    chosen = [p for p in pairs if p["rotation"] == 0]
+    by_scene: dict = {}
+    for p in chosen:
+        by_scene.setdefault(p["scene"], []).append(p)
+    per_scene = max(1, n // max(1, len(by_scene)))
+    ctx = create_context()
+    out = {}
+    for scene_name, ps in by_scene.items():
+        scene = build_scene(entries[scene_name], assets)
+        gtr = GroundTruthRenderer(ctx, scene)
+        vals = []
+        for p in ps[::max(1, len(ps) // per_scene)][:per_scene]:
+            view = {k: v for k, v in p["view"].items() if k != "roll_degrees"}
+            cam = Camera.from_dict(view)
+            b = gtr.render(cam, p["radius"], p["rays"], seed=p["seed"] + 1).ao
+            a = exr.read_ao(folder / p["path"] / "ao.exr")
+            vals.append(image_metrics(b, a))
+        gtr.release()
+        out[scene_name] = {"ssim": float(np.mean([v["ssim"] for v in vals])),
+                           "rmse": float(np.mean([v["rmse"] for v in vals])),
+                           "views": len(vals), "rays": ps[0]["rays"]}
+    return out
+
+
+def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int = 8,
+             assets=None, progress=True) -> dict:
+    data = Path(data)
+    manifest = load_manifest(data)
+    if split not in ("train", "val"):
+        raise InputError(f"--split {split!r}: expected train or val")
+    ps = PairSet(data, split, rotations=(0, 90, 180, 270), progress=progress)
+    rows = []
+    preds = []
+    model.eval()
+    with torch.no_grad():
+        for s in range(0, len(ps), 8):
+            idx = np.arange(s, min(s + 8, len(ps)))
+            d, n, a, r = ps.batch(idx)
+            p = model(d, n, r).numpy()
+            for j, i in enumerate(idx):
+                m = image_metrics(p[j, 0], ps.ao[i, 0])
+                m["scene"] = ps.scene[i]
+                rows.append(m)
+                if len(preds) < 6 and ps.pairs[i]["rotation"] == 0:
+                    preds.append((i, p[j, 0]))
+    keys = ("ssim", "rmse", "mae", "psnr")
+    scenes = sorted({r["scene"] for r in rows})
+    per_scene = {sc: {k: float(np.mean([r[k] for r in rows if r["scene"] == sc])) for k in keys}
+                 for sc in scenes}
+    for sc in scenes:
+        per_scene[sc]["pairs"] = sum(r["scene"] == sc for r in rows)
+    overall = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+    result = {"split": split, "pairs": len(rows), "overall": overall, "per_scene": per_scene,
+              "metric_definitions": "SSIM: Gaussian window 11, sigma 1.5, data range 1, "
+                                    "c1=1e-4, c2=9e-4, valid; RMSE = sqrt(mean squared error); "
+                                    "MAE = mean absolute error; PSNR = 10 log10(1/MSE)"}
+    if ceiling_pairs:
+        ceil = gt_ceiling(data, manifest, ps.pairs, ceiling_pairs, assets)
+        result["gt_vs_gt"] = ceil
+        for sc, c in ceil.items():
+            per_scene[sc]["gt_vs_gt_ssim"] = c["ssim"]
+        result["overall"]["gt_vs_gt_ssim"] = float(np.mean([c["ssim"] for c in ceil.values()]))
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = out_dir / ".eval.json.tmp"
+        tmp.write_text(json.dumps(result, indent=1))
+        os.replace(tmp, out_dir / "eval.json")
+        tiles = []
+        for i, p in preds:
+            err = np.abs(p - ps.ao[i, 0])
+            row = [np.repeat(images.depth_to_rgb(ps.depth[i, 0])[..., None], 3, -1),
+                   images.normal_to_rgb(ps.normal[i].transpose(1, 2, 0)),
+                   np.repeat(images.to_uint8(p)[..., None], 3, -1),
+                   np.repeat(images.to_uint8(ps.ao[i, 0])[..., None], 3, -1),
+                   np.repeat(images.to_uint8(err, 0, 0.5)[..., None], 3, -1)]
+            tiles.append(np.concatenate(row, axis=1))
+        if tiles:
+            images.write_png(out_dir / "eval.png", np.concatenate(tiles, axis=0))
+    return result
+
+
+def format_table(result: dict) -> str:
+    lines = ["| scene | pairs | SSIM | GT-vs-GT SSIM | RMSE | MAE | PSNR |",
+             "|---|---|---|---|---|---|---|"]
+    for sc, m in list(result["per_scene"].items()) + [("**overall**", result["overall"])]:
+        c = m.get("gt_vs_gt_ssim")
+        lines.append(f"| {sc} | {m.get('pairs', result['pairs'])} | {m['ssim']:.4f} | "
+                     f"{'' if c is None else f'{c:.4f}'} | {m['rmse']:.4f} | {m['mae']:.4f} | "
+                     f"{m['psnr']:.2f} |")
+    return "\n".join(lines)

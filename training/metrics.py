@@ -1,0 +1,61 @@
+"""Image metrics: SSIM (Gaussian window 11, σ 1.5, data range 1, c1 = 1e-4, c2 = 9e-4, "valid"
+filtering, as pytorch_msssim), true RMSE, MAE and PSNR. One definition for the loss, the
+training log and ``deepao eval``; a numpy SSIM for code without torch."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+WIN, SIGMA, C1, C2 = 11, 1.5, 1e-4, 9e-4
+
+
+def _gauss(dtype=torch.float32, device=None):
+    x = torch.arange(WIN, dtype=torch.float64) - WIN // 2
+    g = torch.exp(-(x ** 2) / (2 * SIGMA ** 2))
+    return (g / g.sum()).to(dtype=dtype, device=device)
+
+
+def _filter(x, g):
+    c = x.shape[1]
+    x = F.conv2d(x, g.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
+    return F.conv2d(x, g.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)
+
+
+def ssim_map(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Per-pixel SSIM of (N,1,H,W) images in [0,1] (valid region: (H-10)×(W-10))."""
+    if min(x.shape[-2:]) < WIN:
+        raise ValueError(f"SSIM needs images of at least {WIN}×{WIN}, got {tuple(x.shape[-2:])}")
+    g = _gauss(x.dtype, x.device)
+    mx, my = _filter(x, g), _filter(y, g)
+    sxx = _filter(x * x, g) - mx * mx
+    syy = _filter(y * y, g) - my * my
+    sxy = _filter(x * y, g) - mx * my
+    cs = (2 * sxy + C2) / (sxx + syy + C2)
+    return ((2 * mx * my + C1) / (mx * mx + my * my + C1)) * cs
+
+
+def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """SSIM per image, (N,)."""
+    return ssim_map(x, y).flatten(1).mean(1)
+
+
+def ssim_loss(pred, target, l1_weight: float = 0.0):
+    loss = 1.0 - ssim(pred, target).mean()
+    if l1_weight:
+        loss = loss + l1_weight * (pred - target).abs().mean()
+    return loss
+
+
+def image_metrics(pred: np.ndarray, gt: np.ndarray) -> dict:
+    """SSIM, RMSE, MAE, PSNR of one H×W prediction against its ground truth."""
+    p = torch.from_numpy(np.ascontiguousarray(pred, np.float32))[None, None].double()
+    g = torch.from_numpy(np.ascontiguousarray(gt, np.float32))[None, None].double()
+    s = float(ssim(p, g)[0])
+    err = (p - g).numpy()
+    mse = float(np.mean(err ** 2))
+    return {"ssim": s, "rmse": math.sqrt(mse), "mae": float(np.mean(np.abs(err))),
+            "psnr": 10 * math.log10(1.0 / mse) if mse > 0 else float("inf")}

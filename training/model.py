@@ -1,0 +1,162 @@
+"""The DeepAO U-Net (Zhang et al. 2020) as a configurable PyTorch module.
+
+Default config (the paper's): four down levels of 3×3 conv (stride 1, zero padding) +
+LeakyReLU(0.01) with 4, 8, 16, 32 channels, each followed by 2×2 average pooling; per up level
+a bilinear ×2 upsample, concatenation with the skip of that resolution, a 3×3 conv halving the
+incoming channels, BatchNorm and LeakyReLU; a final 1×1 conv to one channel and a sigmoid.
+
+Input normalisation is part of the model (:class:`InputNorm`): depth is divided by the AO
+radius R, clamped to ``depth_clamp`` and scaled by ``depth_scale``, so one model serves scenes
+of any scale (scaling a scene and R together leaves the input unchanged). Background pixels
+(depth 0 or non-finite) are handled explicitly: they get the "far" depth value and a zero
+normal, and the output there is forced to 1. Non-finite or zero normals are sanitised to 0.
+
+Any input size works: the input is padded at the bottom/right with background to a multiple of
+2^depth and the output cropped back.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+@dataclass
+class UNetConfig:
+    widths: tuple = (4, 8, 16, 32)
+    slope: float = 0.01
+    depth_clamp: float = 32.0       # d/R is clamped here (also the background value)
+    depth_scale: float = 0.25       # then multiplied by this
+    batchnorm: bool = True
+    bn_eps: float = 1e-5
+
+    def __post_init__(self):
+        self.widths = tuple(int(w) for w in self.widths)
+        if not self.widths or any(w < 1 for w in self.widths):
+            raise ValueError(f"widths must be positive, got {self.widths}")
+
+    @property
+    def levels(self) -> int:
+        return len(self.widths)
+
+    @property
+    def multiple(self) -> int:
+        return 2 ** self.levels
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["widths"] = list(self.widths)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "UNetConfig":
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown UNetConfig field(s): {', '.join(sorted(unknown))}")
+        return cls(**d)
+
+
+def normalise_inputs(depth: torch.Tensor, normal: torch.Tensor, radius: torch.Tensor,
+                     cfg: UNetConfig):
+    """(N,1,H,W) depth, (N,3,H,W) normal, (N,) radius → (N,4,H,W) features and (N,1,H,W) mask."""
+    r = radius.reshape(-1, 1, 1, 1).to(depth.dtype)
+    finite = torch.isfinite(depth) & (depth > 0)
+    nrm_ok = torch.isfinite(normal).all(dim=1, keepdim=True)
+    n = torch.where(nrm_ok, normal, torch.zeros_like(normal))
+    ln = torch.sqrt((n * n).sum(dim=1, keepdim=True))
+    good_n = ln > 1e-12
+    n = torch.where(good_n, n / torch.where(good_n, ln, torch.ones_like(ln)), torch.zeros_like(n))
+    mask = finite
+    d = torch.where(mask, depth / r, torch.full_like(depth, cfg.depth_clamp))
+    d = torch.clamp(d, 0.0, cfg.depth_clamp) * cfg.depth_scale
+    n = torch.where(mask, n, torch.zeros_like(n))
+    return torch.cat([d, n], dim=1), mask
+
+
+class DeepAO(nn.Module):
+    def __init__(self, cfg: UNetConfig | None = None):
+        super().__init__()
+        self.cfg = cfg or UNetConfig()
+        w = self.cfg.widths
+        self.down = nn.ModuleList()
+        c_in = 4
+        for c in w:
+            self.down.append(nn.Conv2d(c_in, c, 3, padding=1))
+            c_in = c
+        self.up = nn.ModuleList()
+        self.bn = nn.ModuleList()
+        x_ch = w[-1]
+        for k in reversed(range(len(w))):
+            out = max(1, x_ch // 2)
+            self.up.append(nn.Conv2d(x_ch + w[k], out, 3, padding=1))
+            self.bn.append(nn.BatchNorm2d(out, eps=self.cfg.bn_eps) if self.cfg.batchnorm
+                           else nn.Identity())
+            x_ch = out
+        self.head = nn.Conv2d(x_ch, 1, 1)
+        nn.init.constant_(self.head.bias, 2.0)  # start near typical AO (sigmoid(2) ≈ 0.88)
+
+    def forward_features(self, x: torch.Tensor) -> torch.Tensor:
+        """Network on normalised features whose size is a multiple of ``cfg.multiple``."""
+        s = self.cfg.slope
+        skips = []
+        for conv in self.down:
+            x = F.leaky_relu(conv(x), s)
+            skips.append(x)
+            x = F.avg_pool2d(x, 2)
+        for conv, bn, skip in zip(self.up, self.bn, reversed(skips)):
+            x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+            x = F.leaky_relu(bn(conv(torch.cat([x, skip], dim=1))), s)
+        return torch.sigmoid(self.head(x))
+
+    def forward(self, depth, normal, radius):
+        """AO for (N,1,H,W) depth, (N,3,H,W) normal and (N,) radius; (N,1,H,W) in [0, 1]."""
+        x, mask = normalise_inputs(depth, normal, radius, self.cfg)
+        h, w = x.shape[-2:]
+        m = self.cfg.multiple
+        ph, pw = (-h) % m, (-w) % m
+        if ph or pw:
+            bg = torch.zeros(x.shape[0], 4, h + ph, w + pw, dtype=x.dtype, device=x.device)
+            bg[:, 0] = self.cfg.depth_clamp * self.cfg.depth_scale
+            bg[:, :, :h, :w] = x
+            x = bg
+        y = self.forward_features(x)[..., :h, :w]
+        return torch.where(mask, y, torch.ones_like(y))
+
+    def n_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+def save_model(path, model: DeepAO, extra: dict | None = None) -> None:
+    """Write a checkpoint-style model file atomically (state dict + config + extra)."""
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save({"config": model.cfg.to_dict(), "state_dict": model.state_dict(),
+                "extra": extra or {}}, tmp)
+    os.replace(tmp, path)
+
+
+def load_model(path) -> DeepAO:
+    from pathlib import Path
+
+    from deepao.engine.errors import InputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: model file does not exist")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        model = DeepAO(UNetConfig.from_dict(blob["config"]))
+        model.load_state_dict(blob["model"] if "model" in blob else blob["state_dict"])
+    except Exception as exc:  # torch raises many types for damaged files
+        raise InputError(f"{path}: not a DeepAO model file ({type(exc).__name__}: {exc})") \
+            from None
+    model.eval()
+    return model

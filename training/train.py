@@ -1,0 +1,197 @@
+"""``deepao train``: train the U-Net on a built dataset, resumable and seeded.
+
+A run folder holds ``config.json`` (network + training settings), ``checkpoint.pt`` (model,
+optimiser, RNG states, epoch; written atomically each epoch), ``best.pt`` (the model with the
+best validation SSIM), ``metrics.csv`` (one row per epoch) and ``curve.png`` (loss and SSIM).
+Validation uses only the manifest's validation scenes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from deepao.engine.errors import InputError
+
+from .data import PairSet
+from .metrics import image_metrics, ssim, ssim_loss
+from .model import DeepAO, UNetConfig, save_model
+
+
+@dataclass
+class TrainConfig:
+    model: dict = field(default_factory=lambda: UNetConfig().to_dict())
+    lr: float = 1e-4
+    batch: int = 16
+    epochs: int = 30
+    crop: int = 128
+    l1_weight: float = 0.0
+    seed: int = 0
+    threads: int | None = None
+    max_minutes: float | None = None   # stop (resumably) after this much training time
+    val_limit: int | None = None       # validate on at most this many val pairs
+
+    @classmethod
+    def load(cls, path) -> "TrainConfig":
+        p = Path(path)
+        try:
+            d = json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(f"--config {p}: cannot read a JSON config ({exc})") from None
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise InputError(f"--config {p}: unknown field(s) {', '.join(sorted(unknown))}")
+        return cls(**d)
+
+
+FIELDS = ["epoch", "steps", "train_loss", "val_ssim", "val_rmse", "val_mae", "val_psnr",
+          "samples_per_s", "seconds"]
+
+
+def _atomic_torch_save(obj, path: Path):
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+@torch.no_grad()
+def validate(model: DeepAO, val: PairSet, batch: int = 8) -> dict:
+    model.eval()
+    rows = []
+    for s in range(0, len(val), batch):
+        idx = np.arange(s, min(s + batch, len(val)))
+        d, n, a, r = val.batch(idx)
+        p = model(d, n, r).numpy()
+        for j, i in enumerate(idx):
+            rows.append(image_metrics(p[j, 0], a.numpy()[j, 0]))
+    return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+
+
+def plot_curve(csv_path: Path, png_path: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(open(csv_path)))
+    if not rows:
+        return
+    ep = [int(r["epoch"]) for r in rows]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax[0].plot(ep, [float(r["train_loss"]) for r in rows], label="train 1−SSIM")
+    ax[0].set_xlabel("epoch"); ax[0].set_ylabel("loss"); ax[0].legend(); ax[0].grid(alpha=.3)
+    ax[1].plot(ep, [float(r["val_ssim"]) for r in rows], label="val SSIM", color="C1")
+    ax[1].set_xlabel("epoch"); ax[1].set_ylabel("SSIM"); ax[1].legend(); ax[1].grid(alpha=.3)
+    r2 = ax[1].twinx()
+    r2.plot(ep, [float(r["val_rmse"]) for r in rows], label="val RMSE", color="C2", ls="--")
+    r2.set_ylabel("RMSE")
+    fig.tight_layout()
+    tmp = png_path.with_name(f".{png_path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, png_path)
+
+
+def train(data, run, config: TrainConfig | None = None, resume: bool = False,
+          progress: bool = True) -> dict:
+    from tqdm import tqdm
+
+    run = Path(run)
+    data = Path(data)
+    ckpt_path = run / "checkpoint.pt"
+    if run.exists() and (run / "config.json").is_file():
+        saved = TrainConfig(**json.loads((run / "config.json").read_text()))
+        if not resume:
+            raise InputError(f"--out {run}: already holds a run; pass --resume to continue it "
+                             "or choose a new folder")
+        if config is not None:
+            a, b = asdict(config), asdict(saved)
+            for k in ("epochs", "max_minutes"):   # a resumed run may be lengthened
+                a.pop(k), b.pop(k)
+            if a != b:
+                raise InputError(f"--config differs from the run's config.json in {run}")
+            saved.epochs, saved.max_minutes = config.epochs, config.max_minutes
+            (run / "config.json").write_text(json.dumps(asdict(saved), indent=1))
+        config = saved
+    else:
+        if resume and not ckpt_path.is_file():
+            raise InputError(f"--resume: {run} holds no run to resume")
+        config = config or TrainConfig()
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "config.json").write_text(json.dumps(asdict(config), indent=1))
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    model = DeepAO(UNetConfig.from_dict(config.model))
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    rng = np.random.default_rng(config.seed)
+    epoch0, steps, best = 0, 0, -1.0
+    if resume and ckpt_path.is_file():
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        epoch0, steps, best = ck["epoch"], ck["steps"], ck["best_ssim"]
+    train_set = PairSet(data, "train", progress=progress)
+    val_set = PairSet(data, "val", limit=config.val_limit, progress=progress)
+    manifest = json.loads((data / "manifest.json").read_text())
+    metrics_csv = run / "metrics.csv"
+    if not metrics_csv.is_file():
+        with open(metrics_csv, "w", newline="") as f:
+            csv.writer(f).writerow(FIELDS)
+    t_start = time.perf_counter()
+    stopped_early = False
+    last = {}
+    for epoch in range(epoch0, config.epochs):
+        model.train()
+        order = rng.permutation(len(train_set))
+        batch = min(config.batch, len(order))
+        n_steps = len(order) // batch
+        t0 = time.perf_counter()
+        losses = []
+        bar = tqdm(range(n_steps), desc=f"epoch {epoch + 1}/{config.epochs}", unit="step",
+                   disable=not progress, leave=False)
+        for s in bar:
+            idx = np.sort(order[s * batch:(s + 1) * batch])
+            d, n, a, r = train_set.batch(idx, rng, config.crop)
+            pred = model(d, n, r)
+            loss = ssim_loss(pred, a, config.l1_weight)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+            steps += 1
+            bar.set_postfix(loss=f"{np.mean(losses[-50:]):.4f}")
+        dt = time.perf_counter() - t0
+        v = validate(model, val_set)
+        last = {"epoch": epoch + 1, "steps": steps, "train_loss": float(np.mean(losses)),
+                "val_ssim": v["ssim"], "val_rmse": v["rmse"], "val_mae": v["mae"],
+                "val_psnr": v["psnr"], "samples_per_s": n_steps * batch / dt,
+                "seconds": dt}
+        with open(metrics_csv, "a", newline="") as f:
+            csv.writer(f).writerow([last[k] for k in FIELDS])
+        extra = {"dataset_recipe": manifest["recipe"], "train_config": asdict(config),
+                 "epoch": epoch + 1, "val": v}
+        if v["ssim"] > best:
+            best = v["ssim"]
+            save_model(run / "best.pt", model, extra)
+        _atomic_torch_save({"model": model.state_dict(), "optimizer": opt.state_dict(),
+                            "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                            "epoch": epoch + 1, "steps": steps, "best_ssim": best,
+                            "config": asdict(config)}, ckpt_path)
+        plot_curve(metrics_csv, run / "curve.png")
+        if progress:
+            print(f"epoch {epoch + 1}: loss {last['train_loss']:.4f}  val SSIM {v['ssim']:.4f} "
+                  f"RMSE {v['rmse']:.4f}  {last['samples_per_s']:.1f} samples/s")
+        if config.max_minutes and (time.perf_counter() - t_start) / 60 > config.max_minutes:
+            stopped_early = epoch + 1 < config.epochs
+            break
+    return {"last": last, "best_val_ssim": best, "stopped_early": stopped_early,
+            "run": str(run)}
