@@ -206,3 +206,13 @@ def release_framebuffers(ctx: moderngl.Context, *objects) -> None:
     for o in objects:
         if o is not None:
             o.release()
+
+
+def make_current(ctx: moderngl.Context) -> None:
+    """Make ``ctx`` current on this thread and leave it current.
+
+    Library code calls this instead of ``with ctx:``: exiting a ``with`` block un-currents the
+    context (glcontext restores no previous context), which would pull the GL context out from
+    under a host renderer — or from an enclosing ``with`` in the caller.
+    """
+    ctx.__enter__()

@@ -18,6 +18,7 @@ import numpy as np
 from . import shader_source
 from .camera import Camera
 from .context import release_framebuffers
+from .context import make_current
 from .scene import Scene
 
 
@@ -62,12 +63,12 @@ class GBufferRenderer:
         self.ctx = ctx
         self.scene = scene
         pos, nrm, self.centre = corner_attributes(scene, face_normals)
-        with ctx:
-            self.prog = shader_source.program(ctx, "gbuffer.glsl")
-            self._vbo = ctx.buffer(np.ascontiguousarray(pos, np.float32))
-            self._nbo = ctx.buffer(np.ascontiguousarray(nrm, np.float32))
-            self._vao = ctx.vertex_array(self.prog, [(self._vbo, "3f", "in_position"),
-                                                     (self._nbo, "3f", "in_normal")])
+        make_current(ctx)
+        self.prog = shader_source.program(ctx, "gbuffer.glsl")
+        self._vbo = ctx.buffer(np.ascontiguousarray(pos, np.float32))
+        self._nbo = ctx.buffer(np.ascontiguousarray(nrm, np.float32))
+        self._vao = ctx.vertex_array(self.prog, [(self._vbo, "3f", "in_position"),
+                                                 (self._nbo, "3f", "in_normal")])
         self._fbo = None
         self._size = None
 
@@ -86,23 +87,23 @@ class GBufferRenderer:
         """Draw the scene from ``camera`` and read the buffers back."""
         ctx = self.ctx
         w, h = camera.width, camera.height
-        with ctx:
-            self._targets(w, h)
-            view = camera.view_matrix()
-            model = np.eye(4)
-            model[:3, 3] = self.centre
-            mv = view @ model  # float64, then cast: scene-local coordinates keep precision
-            self.prog["u_model_view"].write(mv.T.astype(np.float32).tobytes())
-            self.prog["u_projection"].write(camera.projection_matrix().T.astype(np.float32)
-                                            .tobytes())
-            self._fbo.use()
-            self._fbo.viewport = (0, 0, w, h)
-            self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-            ctx.enable(moderngl.DEPTH_TEST)
-            ctx.disable(moderngl.CULL_FACE)
-            self._vao.render(moderngl.TRIANGLES)
-            depth = np.frombuffer(self._depth_tex.read(), np.float32).reshape(h, w)
-            normal = np.frombuffer(self._normal_tex.read(), np.float32).reshape(h, w, 4)
+        make_current(ctx)
+        self._targets(w, h)
+        view = camera.view_matrix()
+        model = np.eye(4)
+        model[:3, 3] = self.centre
+        mv = view @ model  # float64, then cast: scene-local coordinates keep precision
+        self.prog["u_model_view"].write(mv.T.astype(np.float32).tobytes())
+        self.prog["u_projection"].write(camera.projection_matrix().T.astype(np.float32)
+                                        .tobytes())
+        self._fbo.use()
+        self._fbo.viewport = (0, 0, w, h)
+        self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE)
+        self._vao.render(moderngl.TRIANGLES)
+        depth = np.frombuffer(self._depth_tex.read(), np.float32).reshape(h, w)
+        normal = np.frombuffer(self._normal_tex.read(), np.float32).reshape(h, w, 4)
         depth = np.ascontiguousarray(depth[::-1])
         normal = np.ascontiguousarray(normal[::-1, :, :3])
         # Clip-plane culling only; a depth beyond far can't be drawn, one below near neither.
@@ -116,10 +117,10 @@ class GBufferRenderer:
             self._size = None
 
     def release(self):
-        with self.ctx:
-            self._release_targets()
-            for o in (self._vao, self._vbo, self._nbo):
-                o.release()
+        make_current(self.ctx)
+        self._release_targets()
+        for o in (self._vao, self._vbo, self._nbo):
+            o.release()
 
 
 def render_gbuffer(ctx, scene: Scene, camera: Camera, face_normals: bool = False) -> GBuffer:

@@ -1,0 +1,91 @@
+// Fetch helpers shared by the generated network passes (compute and fragment paths).
+// Tensors are lists of RGBA textures, one per group of 4 channels; texel (x, y) = pixel
+// (column x, row y) of the padded tensor at its level. A fetch outside the consumer's input
+// size returns 0 (the conv's zero padding).
+// Requires: DEPTH_CLAMP, DEPTH_SCALE (input normalisation) when HAS_INPUT is defined.
+
+bool outside(ivec2 q, ivec2 size) {
+    return any(lessThan(q, ivec2(0))) || any(greaterThanEqual(q, size));
+}
+
+vec4 fetch_direct(sampler2D t, ivec2 q, ivec2 size) {
+    if (outside(q, size)) return vec4(0.0);
+    return texelFetch(t, q, 0);
+}
+
+// 2x2 average pooling of the finer tensor `t`, read at coarse position q.
+vec4 pool_at(sampler2D t, ivec2 c);
+
+vec4 fetch_pool(sampler2D t, ivec2 q, ivec2 size) {
+    if (outside(q, size)) return vec4(0.0);
+    return pool_at(t, q);
+}
+
+// Bilinear x2 upsampling of the coarser tensor `t` (size src), read at fine position q;
+// PyTorch's align_corners=False: src = max((q + 0.5) / 2 - 0.5, 0), edge-clamped.
+vec4 fetch_up(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
+    if (outside(q, size)) return vec4(0.0);
+    vec2 s = max((vec2(q) + 0.5) * 0.5 - 0.5, vec2(0.0));
+    ivec2 i0 = ivec2(floor(s));
+    ivec2 i1 = min(i0 + ivec2(1), src - ivec2(1));
+    vec2 l1 = s - vec2(i0);
+    vec2 l0 = vec2(1.0) - l1;
+    vec4 a = l0.x * texelFetch(t, i0, 0) + l1.x * texelFetch(t, ivec2(i1.x, i0.y), 0);
+    vec4 b = l0.x * texelFetch(t, ivec2(i0.x, i1.y), 0) + l1.x * texelFetch(t, i1, 0);
+    return l0.y * a + l1.y * b;
+}
+
+vec4 pool_at(sampler2D t, ivec2 c) {
+    ivec2 b = 2 * c;
+    vec4 s = texelFetch(t, b, 0) + texelFetch(t, b + ivec2(1, 0), 0);
+    s += texelFetch(t, b + ivec2(0, 1), 0) + texelFetch(t, b + ivec2(1, 1), 0);
+    return s * 0.25;
+}
+
+// Upsampling of a pooled tensor (the U-Net bottleneck), both read here: `t` is the tensor
+// before pooling, `src` the pooled size.
+vec4 fetch_up_pool(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
+    if (outside(q, size)) return vec4(0.0);
+    vec2 s = max((vec2(q) + 0.5) * 0.5 - 0.5, vec2(0.0));
+    ivec2 i0 = ivec2(floor(s));
+    ivec2 i1 = min(i0 + ivec2(1), src - ivec2(1));
+    vec2 l1 = s - vec2(i0);
+    vec2 l0 = vec2(1.0) - l1;
+    vec4 a = l0.x * pool_at(t, i0) + l1.x * pool_at(t, ivec2(i1.x, i0.y));
+    vec4 b = l0.x * pool_at(t, ivec2(i0.x, i1.y)) + l1.x * pool_at(t, i1);
+    return l0.y * a + l1.y * b;
+}
+
+#ifdef HAS_INPUT
+uniform sampler2D u_depth;      // linear view depth, 0 = background
+uniform sampler2D u_normal;     // view-space normal in .xyz
+uniform ivec2 u_image_size;     // the real (unpadded) image size
+uniform float u_radius;         // world-space AO radius R
+uniform int u_flip_y;           // 1: host textures have row 0 at the bottom (GL convention)
+
+ivec2 host_texel(ivec2 q) {
+    return u_flip_y != 0 ? ivec2(q.x, u_image_size.y - 1 - q.y) : q;
+}
+
+bool finite1(float v) { return !(isnan(v) || isinf(v)); }
+
+bool valid_depth(ivec2 q) {
+    float d = texelFetch(u_depth, host_texel(q), 0).r;
+    return d > 0.0 && finite1(d);
+}
+
+// Network input features at level-0 position q (padded coordinates).
+vec4 fetch_input(ivec2 q, ivec2 size) {
+    if (outside(q, size)) return vec4(0.0);
+    vec4 background = vec4(DEPTH_CLAMP * DEPTH_SCALE, 0.0, 0.0, 0.0);
+    if (q.x >= u_image_size.x || q.y >= u_image_size.y) return background;
+    ivec2 h = host_texel(q);
+    float d = texelFetch(u_depth, h, 0).r;
+    if (!(d > 0.0 && finite1(d))) return background;
+    vec3 n = texelFetch(u_normal, h, 0).xyz;
+    if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
+    float len = sqrt(dot(n, n));
+    n = len > 1e-12 ? n / len : vec3(0.0);
+    return vec4(clamp(d / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
+}
+#endif
