@@ -1,0 +1,227 @@
+"""Export and generated-GLSL parity: every op against its PyTorch op, the whole model on every
+backend against PyTorch, the loader's error paths. Tolerances are explicit; a test passes when
+the absolute OR the relative error is within them and reports the max error and where."""
+
+import struct
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from deepao.engine.errors import InputError
+from deepao.engine.inference import plan, reference as ref
+from deepao.engine.inference.runtime import NeuralAO
+from deepao.model_export import format as fmt
+from deepao.model_export.freeze import freeze, pack_conv
+from deepao.training.model import DeepAO, UNetConfig
+
+ATOL_OP, RTOL_OP = 1e-5, 1e-4
+ATOL_MODEL = 1e-4
+
+
+def assert_close(got, want, atol, rtol=0.0, what="value"):
+    got, want = np.asarray(got, np.float64), np.asarray(want, np.float64)
+    assert got.shape == want.shape, (got.shape, want.shape)
+    nan_ok = np.isnan(got) == np.isnan(want)
+    assert nan_ok.all(), f"{what}: NaN mismatch at {np.argwhere(~nan_ok)[0]}"
+    err = np.abs(np.nan_to_num(got) - np.nan_to_num(want))
+    bad = (err > atol) & (err > rtol * np.abs(np.nan_to_num(want)))
+    if bad.any():
+        i = np.unravel_index(np.argmax(err), err.shape)
+        raise AssertionError(f"{what}: max abs error {err.max():.3e} at {i} "
+                             f"(got {got[i]}, want {want[i]}); atol {atol}, rtol {rtol}")
+
+
+def random_model(cfg=None, seed=0):
+    torch.manual_seed(seed)
+    m = DeepAO(cfg or UNetConfig())
+    for bn in m.bn:
+        bn.running_mean.uniform_(-0.5, 0.5)
+        bn.running_var.uniform_(0.5, 2.0)
+        bn.weight.data.uniform_(0.5, 1.5)
+        bn.bias.data.uniform_(-0.2, 0.2)
+    return m.eval()
+
+
+def torch_ao(m, d, n, r):
+    with torch.no_grad():
+        return m(torch.from_numpy(d)[None, None],
+                 torch.from_numpy(np.ascontiguousarray(n.transpose(2, 0, 1)))[None],
+                 torch.tensor([r]))[0, 0].numpy()
+
+
+def gbuffer_like(rng, h, w):
+    d = rng.uniform(0.5, 3.0, (h, w)).astype(np.float32)
+    d[rng.random((h, w)) < 0.1] = 0
+    n = rng.normal(size=(h, w, 3)).astype(np.float32)
+    return d, n
+
+
+# ------------------------------------------------------------------- per-op references
+def test_pack_conv_column_major(rng):
+    w = rng.normal(size=(6, 5, 3, 3)).astype(np.float32).astype(np.float64)
+    b = rng.normal(size=6).astype(np.float32).astype(np.float64)
+    packed = pack_conv(w, b, [3, 2]).astype(np.float64)
+    og, ig = 2, 2
+    m = packed[:9 * og * ig * 4].reshape(9, og, ig, 4, 4)
+    # tap (ky=2, kx=0) = t 6; out channel 5 = group 1 lane 1; input channel 4 = part 2 lane 1
+    assert m[6, 1, 1, 1, 1] == w[5, 4, 2, 0]
+    assert m[6, 0, 0, 2, 3] == w[3, 2, 2, 0]          # column = input lane, row = output lane
+    assert np.all(m[:, :, 0, 3, :] == 0)             # part 1 has 3 channels: lane 3 is zero
+    assert np.allclose(packed[9 * og * ig * 4:].reshape(-1)[:6], b)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (6, 5), (9, 14)])
+def test_numpy_ops_match_torch(rng, shape):
+    h, w = shape
+    x = rng.normal(size=(2, h, w, 4))
+    xt = torch.from_numpy(x.transpose(0, 3, 1, 2).reshape(1, 8, h, w))
+    up = ref.upsample2(x)
+    upt = F.interpolate(xt, scale_factor=2, mode="bilinear", align_corners=False)
+    assert_close(up, upt.numpy().reshape(2, 4, 2 * h, 2 * w).transpose(0, 2, 3, 1), 1e-12)
+    if h % 2 == 0 and w % 2 == 0:
+        pt = F.avg_pool2d(xt, 2).numpy().reshape(2, 4, h // 2, w // 2).transpose(0, 2, 3, 1)
+        assert_close(ref.avgpool2(x), pt, 1e-12)
+    wt = rng.normal(size=(5, 8, 3, 3))
+    bt = rng.normal(size=5)
+    block = pack_conv(wt, bt, [8]).astype(np.float64)
+    want = F.conv2d(xt, torch.from_numpy(wt.astype(np.float32).astype(np.float64)),
+                    torch.from_numpy(bt.astype(np.float32).astype(np.float64)), padding=1)
+    got = ref.conv(x, block, 2, 9)
+    want = want.numpy()[0]
+    want = np.concatenate([want, np.zeros((3, h, w))]).reshape(2, 4, h, w).transpose(0, 2, 3, 1)
+    assert_close(got, want, 1e-9)
+
+
+
+
+@pytest.fixture(scope="module")
+def default_model():
+    m = random_model()
+    return m, freeze(m)
+
+
+@pytest.mark.parametrize("backend,fused", [("compute", True), ("compute", False),
+                                           ("fragment", True), ("fragment", False)])
+def test_every_intermediate_matches_reference(egl_ctx, default_model, backend, fused, rng):
+    """Unfused: each op's GLSL output against its numpy (PyTorch-checked) reference."""
+    m, fm = default_model
+    d, n = gbuffer_like(rng, 21, 35)
+    want, env = ref.run(fm, d, n, 0.7, keep=True)
+    nao = NeuralAO(egl_ctx, fm, backend, fused)
+    try:
+        got = nao.run_arrays(d, n, 0.7)
+        for (name, grp), tex in nao._tensors.items():
+            arr = np.frombuffer(tex.read(), np.float32).reshape(tex.height, tex.width, 4)
+            assert_close(arr, env[name][grp], ATOL_OP, RTOL_OP, f"{backend} {name}[{grp}]")
+        assert_close(got, want, ATOL_OP, RTOL_OP, "ao")
+    finally:
+        nao.release()
+
+
+@pytest.mark.parametrize("backend,fused", [("compute", True), ("compute", False),
+                                           ("fragment", True), ("fragment", False)])
+@pytest.mark.parametrize("size", [(1, 1), (17, 9), (187, 333), (64, 64)])
+def test_whole_model_matches_torch(egl_ctx, default_model, backend, fused, size, rng):
+    m, fm = default_model
+    d, n = gbuffer_like(rng, *size)
+    nao = NeuralAO(egl_ctx, fm, backend, fused)
+    try:
+        assert_close(nao.run_arrays(d, n, 0.7), torch_ao(m, d, n, 0.7), ATOL_MODEL,
+                     what=f"{backend} fused={fused} {size}")
+    finally:
+        nao.release()
+
+
+def test_osmesa_compute_matches_torch(ctx, default_model, rng):
+    m, fm = default_model
+    if ctx.version_code < 430:
+        pytest.skip("compute shaders not supported")
+    d, n = gbuffer_like(rng, 19, 23)
+    nao = NeuralAO(ctx, fm, "compute")
+    try:
+        assert_close(nao.run_arrays(d, n, 2.0), torch_ao(m, d, n, 2.0), ATOL_MODEL)
+    finally:
+        nao.release()
+
+
+def test_changed_config_needs_no_code_change(egl_ctx, rng):
+    m = random_model(UNetConfig(widths=(8, 12, 20), slope=0.1), seed=3)
+    fm = freeze(m)
+    d, n = gbuffer_like(rng, 30, 41)
+    for backend in ("compute", "fragment"):
+        nao = NeuralAO(egl_ctx, fm, backend)
+        try:
+            assert_close(nao.run_arrays(d, n, 1.3), torch_ao(m, d, n, 1.3), ATOL_MODEL)
+        finally:
+            nao.release()
+
+
+def test_fragment_splits_under_small_limits(egl_ctx, default_model, rng):
+    m, fm = default_model
+    lim = plan.Limits(max_outputs=2, max_textures=6, max_ubo_bytes=16384)
+    nao = NeuralAO(egl_ctx, fm, "fragment", fused=True, limits=lim)
+    try:
+        assert nao.n_passes > 8
+        assert any(p.partial_in for p in nao.passes)
+        d, n = gbuffer_like(rng, 20, 20)
+        assert_close(nao.run_arrays(d, n, 0.7), torch_ao(m, d, n, 0.7), ATOL_MODEL)
+    finally:
+        nao.release()
+
+
+def test_fused_plan_dispatch_count(default_model):
+    _, fm = default_model
+    p = plan.fused_plan(fm)
+    assert len(p) == 2 * fm.graph.levels  # one conv pass per conv; head fused; ≤ 3 per level
+    assert p[-1].output == "ao" and p[-1].head is not None
+
+
+def test_fragment_sources_are_glsl_140(default_model):
+    from deepao.engine.inference import codegen
+    _, fm = default_model
+    for p in plan.fused_plan(fm):
+        vs, fs = codegen.generate(p, fm, "fragment").source
+        assert fs.text.startswith("#version 140") and "imageStore" not in fs.text
+
+
+# ------------------------------------------------------------------------- file format
+def test_round_trip_and_errors(tmp_path, default_model):
+    _, fm = default_model
+    p = tmp_path / "m.deepao"
+    fmt.save(p, fm)
+    back = fmt.load(p)
+    assert np.array_equal(back.weights, fm.weights)
+    data = p.read_bytes()
+
+    def bad(blob, match):
+        q = tmp_path / "bad.deepao"
+        q.write_bytes(blob)
+        with pytest.raises(InputError, match=match):
+            fmt.load(q)
+
+    bad(data[:100], "checksum|truncated")
+    bad(b"NOTAMODEL" + data[9:], "bad magic")
+    bad(data[:8] + struct.pack("<I", 99) + data[12:], "version 99")
+    flipped = bytearray(data)
+    flipped[len(data) // 2] ^= 0x40
+    bad(bytes(flipped), "checksum")
+    with pytest.raises(InputError, match="does not exist"):
+        fmt.load(tmp_path / "none.deepao")
+
+
+def test_unknown_op_rejected(tmp_path, default_model):
+    import copy
+    _, fm = default_model
+    g = copy.deepcopy(fm.graph)
+    g.ops[3].kind = "swish"
+    fmt.save(tmp_path / "u.deepao", fmt.FrozenModel(g, fm.weights, {}))
+    with pytest.raises(InputError, match="unknown kind 'swish'"):
+        fmt.load(tmp_path / "u.deepao")
+
+
+def test_batchnorm_folded_in_float64(default_model, rng):
+    m, fm = default_model
+    d, n = gbuffer_like(rng, 16, 16)
+    assert_close(ref.run(fm, d, n, 0.5), torch_ao(m, d, n, 0.5), 1e-6)
