@@ -48,6 +48,44 @@ def _add_demo(sub):
     p.set_defaults(func=_cmd_demo)
 
 
+def _add_infer(sub):
+    p = sub.add_parser("infer", help="neural AO for a G-buffer folder",
+                       description="Run the DeepAO network on DIR/depth.exr + DIR/normal.exr "
+                                   "and write the AO (EXR, with a PNG beside it).")
+    p.add_argument("--model", default=None,
+                   help="model: .deepao (any backend) or a PyTorch .pt/run folder (torch, or "
+                        "frozen on the fly); default: the shipped model")
+    p.add_argument("--gbuffer", required=True, help="folder with depth.exr and normal.exr")
+    p.add_argument("--radius", required=True, type=float, help="world-space AO radius R (> 0)")
+    p.add_argument("--camera", default=None, help="camera JSON (its size must match)")
+    p.add_argument("--backend", default="auto", choices=("torch", "compute", "fragment", "auto"),
+                   help="torch (CPU reference), compute (GL 4.3), fragment (GL 3.1) or auto: "
+                        "compute where GL >= 4.3, else fragment (default)")
+    p.add_argument("--fp16", action="store_true", help="store GLSL intermediates as RGBA16F")
+    p.add_argument("--out", required=True, help="output ao.exr")
+    p.set_defaults(func=_cmd_infer)
+
+
+def _add_export(sub):
+    p = sub.add_parser("export", help="freeze a trained model into a .deepao file",
+                       description="Fold BatchNorm (float64), pack the weights in vec4 order and "
+                                   "write the versioned .deepao file the GLSL runtime reads.")
+    p.add_argument("model", help="run folder (uses best.pt) or a model/checkpoint .pt file")
+    p.add_argument("--out", required=True, help="output .deepao file")
+    p.set_defaults(func=_cmd_export)
+
+
+def _cmd_infer(args):
+    from deepao.engine import tools
+    tools.infer_command(args.model, args.gbuffer, args.radius, args.camera, args.backend,
+                        args.fp16, args.out)
+
+
+def _cmd_export(args):
+    from deepao.model_export.export import export_command
+    export_command(args.model, args.out)
+
+
 def _cmd_gbuffer(args):
     from deepao.engine import tools
     tools.gbuffer_command(args.scene, args.camera, args.out, args.face_normals)
@@ -69,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="deepao", description="DeepAO-GL: neural screen-space ambient occlusion for OpenGL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for add in (_add_demo, _add_gbuffer, _add_gt):
+    for add in (_add_demo, _add_gbuffer, _add_gt, _add_infer, _add_export):
         add(sub)
     try:
         from deepao.training import cli as training_cli

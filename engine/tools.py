@@ -118,3 +118,81 @@ def demo_command(scene_path, out, size=512, rays=256) -> None:
         indent=1))
     print(f"wrote {out}/demo.png (depth | normal | ray-traced AO), ao.png and EXRs in {dt:.1f} s "
           f"({st.rays / max(dt, 1e-9) / 1e6:.1f} M rays/s)")
+
+
+SHIPPED_FROZEN = Path(__file__).resolve().parents[1] / "model_export" / "models" / "default.deepao"
+
+
+def shipped_frozen_path() -> Path:
+    try:
+        import deepao.model_export as me
+        p = Path(me.__file__).resolve().parent / "models" / "default.deepao"
+    except ImportError:  # pragma: no cover
+        p = SHIPPED_FROZEN
+    if not p.is_file():
+        raise InputError(f"the shipped model is missing ({p}); pass --model")
+    return p
+
+
+def load_frozen(model_path):
+    """A FrozenModel from a .deepao file, or frozen on the fly from a PyTorch model."""
+    from deepao.model_export import format as fmt
+
+    if model_path is None:
+        return fmt.load(shipped_frozen_path())
+    p = Path(model_path)
+    if p.suffix == ".deepao":
+        return fmt.load(p)
+    try:
+        from deepao.model_export.export import frozen_from_torch
+    except ImportError as exc:
+        raise InputError(f"--model {p}: a PyTorch model needs torch installed; export it with "
+                         "`deepao export` first") from exc
+    return frozen_from_torch(p)
+
+
+def pick_backend(ctx, backend: str) -> str:
+    if backend == "auto":
+        return "compute" if ctx.version_code >= 430 else "fragment"
+    return backend
+
+
+def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> None:
+    depth, normal = exr.read_gbuffer(gbuffer)
+    if not radius > 0:
+        raise InputError(f"--radius must be > 0, got {radius}")
+    if camera:
+        cam = Camera.load(camera)
+        if (cam.height, cam.width) != depth.shape:
+            raise InputError(f"--camera {camera}: {cam.width}x{cam.height} does not match the "
+                             f"G-buffer's {depth.shape[1]}x{depth.shape[0]}")
+    if backend == "torch":
+        if fp16:
+            raise InputError("--fp16 applies to the GLSL backends only")
+        try:
+            from deepao.training.infer import run_torch, shipped_model_path
+            from deepao.training.model import load_model
+        except ImportError as exc:
+            raise InputError("--backend torch needs torch installed (the train extra)") from exc
+        from deepao.model_export.export import resolve_model_file
+        model = load_model(resolve_model_file(model_path) if model_path else
+                           shipped_model_path())
+        ao = run_torch(model, depth, normal, radius)
+        used = "torch (CPU)"
+    else:
+        from .inference.runtime import NeuralAO
+
+        frozen = load_frozen(model_path)
+        ctx = create_context(require=430 if backend == "compute" else 330)
+        chosen = pick_backend(ctx, backend)
+        nao = NeuralAO(ctx, frozen, chosen, fused=True, fp16=fp16)
+        ao = nao.run_arrays(depth, normal, radius)
+        nao.release()
+        used = f"{chosen}{' fp16' if fp16 else ''} on {info(ctx)}"
+    out = Path(out)
+    if out.parent and not out.parent.exists():
+        out.parent.mkdir(parents=True)
+    exr.write_ao(out, ao)
+    images.write_png(out.with_suffix(".png"), ao)
+    print(f"wrote {out} and {out.with_suffix('.png')} ({depth.shape[1]}x{depth.shape[0]}, "
+          f"backend {used})")

@@ -53,15 +53,6 @@ def register(sub) -> None:
                    help="views re-rendered for the GT-vs-GT ceiling (0 = skip)")
     e.add_argument("--assets", default=None, help="assets folder for re-rendering")
     e.set_defaults(func=_cmd_eval, command="eval")
-    i = sub.add_parser("infer", help="AO for a G-buffer folder",
-                       description="Run the network on DIR/depth.exr + DIR/normal.exr.")
-    i.add_argument("--model", default=None, help="model file (default: the shipped model)")
-    i.add_argument("--gbuffer", required=True, help="folder with depth.exr and normal.exr")
-    i.add_argument("--radius", required=True, type=float, help="world-space AO radius R")
-    i.add_argument("--camera", default=None, help="camera JSON (checked against the size)")
-    i.add_argument("--backend", default="torch", choices=("torch",), help="inference backend")
-    i.add_argument("--out", required=True, help="output ao.exr (a PNG is written beside it)")
-    i.set_defaults(func=_cmd_infer, command="infer")
 
 
 def _cmd_train(args):
@@ -87,12 +78,6 @@ def _cmd_eval(args):
     r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets)
     print(format_table(r))
     print(f"wrote {out}/eval.json and {out}/eval.png")
-
-
-def _cmd_infer(args):
-    from .infer import infer_command
-
-    infer_command(args.model, args.gbuffer, args.radius, args.camera, args.backend, args.out)
 
 
 def _cmd_build(args):
