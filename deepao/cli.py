@@ -75,6 +75,56 @@ def _add_export(sub):
     p.set_defaults(func=_cmd_export)
 
 
+def _add_bench(sub):
+    p = sub.add_parser("bench", help="benchmarks (print what they measured, and where)",
+                       description="Benchmarks. They print their measurements and the GL "
+                                   "renderer; llvmpipe is a CPU rasteriser, not a GPU.")
+    bsub = p.add_subparsers(dest="bench_command", metavar="WHAT")
+    bsub.required = True
+    g = bsub.add_parser("gt", help="ground-truth tracer throughput (rays/s, peak memory)")
+    g.add_argument("--scene", default=None, help="scene file (default: built-in room)")
+    g.add_argument("--size", type=int, default=512)
+    g.add_argument("--rays", type=int, default=256)
+    g.add_argument("--repeats", type=int, default=3)
+    g.set_defaults(func=_cmd_bench_gt)
+    i = bsub.add_parser("inference", help="GLSL and torch inference speed and memory")
+    i.add_argument("--model", default=None, help="model (default: the shipped one)")
+    i.add_argument("--res", nargs="*", default=None, help="sizes as WxH (default: 512x512 "
+                   "1280x720 1920x1080)")
+    i.add_argument("--repeats", type=int, default=5)
+    i.add_argument("--out", default=None, help="also write the results as JSON")
+    i.set_defaults(func=_cmd_bench_inference)
+
+
+def _parse_res(values):
+    from deepao.engine.errors import InputError
+    out = []
+    for v in values:
+        try:
+            w, h = (int(x) for x in v.lower().split("x"))
+        except ValueError:
+            raise InputError(f"--res {v!r}: expected WIDTHxHEIGHT, e.g. 512x512") from None
+        out.append((w, h))
+    return out
+
+
+def _cmd_bench_gt(args):
+    import json
+    from deepao.engine.bench import bench_gt
+    r = bench_gt(args.scene, args.size, args.rays, args.repeats)
+    print(json.dumps(r, indent=1))
+    print(f"{r['rays_per_second'] / 1e6:.1f} M rays/s end to end ({r['size']}², {r['rays']} "
+          f"rays, {r['threads']} threads, {r['seconds']:.2f} s, peak RSS "
+          f"{r['peak_rss_mib']:.0f} MiB)")
+
+
+def _cmd_bench_inference(args):
+    from deepao.engine.bench import RESOLUTIONS, bench_inference, format_inference
+    res = _parse_res(args.res) if args.res else RESOLUTIONS
+    r = bench_inference(args.model, res, repeats=args.repeats, out=args.out)
+    print(format_inference(r))
+
+
 def _cmd_infer(args):
     from deepao.engine import tools
     tools.infer_command(args.model, args.gbuffer, args.radius, args.camera, args.backend,
@@ -107,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="deepao", description="DeepAO-GL: neural screen-space ambient occlusion for OpenGL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for add in (_add_demo, _add_gbuffer, _add_gt, _add_infer, _add_export):
+    for add in (_add_demo, _add_gbuffer, _add_gt, _add_infer, _add_export, _add_bench):
         add(sub)
     try:
         from deepao.training import cli as training_cli

@@ -225,3 +225,23 @@ def test_batchnorm_folded_in_float64(default_model, rng):
     m, fm = default_model
     d, n = gbuffer_like(rng, 16, 16)
     assert_close(ref.run(fm, d, n, 0.5), torch_ao(m, d, n, 0.5), 1e-6)
+
+
+def test_fp16_storage_matches_fp16_reference(egl_ctx, default_model, rng):
+    m, fm = default_model
+    d, n = gbuffer_like(rng, 40, 24)
+    for backend in ("compute", "fragment"):
+        nao = NeuralAO(egl_ctx, fm, backend, fused=True, fp16=True)
+        try:
+            stored = {p.output for p in nao.passes if p.output != "ao"}
+            want = ref.run(fm, d, n, 0.7, fp16_tensors=stored)
+            assert_close(nao.run_arrays(d, n, 0.7), want, 5e-3, what=f"{backend} fp16")
+        finally:
+            nao.release()
+
+
+def test_compute_on_old_context_is_a_clear_error(default_model):
+    class Old:
+        version_code = 330
+    with pytest.raises(InputError, match="compute backend needs OpenGL >= 4.3.*fragment"):
+        NeuralAO(Old(), default_model[1], "compute")

@@ -107,3 +107,27 @@ def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
     assert set(r["overall"]) >= {"ssim", "rmse", "mae", "psnr", "gt_vs_gt_ssim"}
     assert all(np.isfinite(v) for v in r["overall"].values())
     assert (tmp_path / "ev" / "eval.png").is_file()
+
+
+def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):
+    from deepao.cli import main
+    from deepao.engine import exr
+    run = tmp_path / "run"
+    train(tiny_data, run, TrainConfig(epochs=1, batch=4, crop=None), progress=False)
+    assert main(["export", str(run), "--out", str(tmp_path / "m.deepao")]) == 0
+    m = ds.load_manifest(tiny_data)
+    pair = m["pairs"][0]
+    outs = {}
+    for backend in ("torch", "compute", "fragment", "auto"):
+        model = str(run) if backend == "torch" else str(tmp_path / "m.deepao")
+        out = tmp_path / backend / "ao.exr"
+        assert main(["infer", "--model", model, "--gbuffer", str(tiny_data / pair["path"]),
+                     "--radius", str(pair["radius"]), "--backend", backend,
+                     "--out", str(out)]) == 0
+        outs[backend] = exr.read_ao(out)
+    for b in ("compute", "fragment", "auto"):
+        assert np.abs(outs[b] - outs["torch"]).max() <= 1e-4, b
+    assert main(["infer", "--model", str(tmp_path / "m.deepao"), "--gbuffer",
+                 str(tiny_data / pair["path"]), "--radius", "-1", "--out",
+                 str(tmp_path / "x.exr")]) == 2
+    assert "--radius must be > 0" in capsys.readouterr().err

@@ -84,8 +84,12 @@ def sigmoid(x):
     return 1.0 / (1.0 + np.exp(-x))
 
 
-def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False):
-    """AO (H×W float64) for one view; with ``keep`` also every intermediate tensor."""
+def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
+        fp16_tensors=()):
+    """AO (H×W float64) for one view; with ``keep`` also every intermediate tensor.
+
+    ``fp16_tensors``: names of tensors stored as float16 (emulates the fp16-storage runtime).
+    """
     g = model.graph
     env: dict = {}
     mask = None
@@ -114,5 +118,7 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False):
             env[op.output] = ao
         else:  # validated at load time; kept for safety
             raise ValueError(f"unknown op {op.kind}")
+        if op.output in fp16_tensors and op.output in env:
+            env[op.output] = env[op.output].astype(np.float16).astype(np.float64)
     out = env[g.ops[-1].output]
     return (out, env) if keep else out

@@ -1,0 +1,189 @@
+"""Benchmarks (``deepao bench gt`` and ``deepao bench inference``): they print what they
+measured and on which renderer; nothing here is asserted by tests.
+
+* ``gt`` — end-to-end ray-traced AO throughput (ray generation included) and peak memory.
+* ``inference`` — per backend and resolution: GL-timer ms after warm-up, wall ms with
+  ``finish()``, dispatch/draw count, intermediate bytes, torch CPU time in the same run, and the
+  achieved GFLOP/s.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera
+from .context import create_context, info, make_current
+
+
+def network_flops(frozen, width: int, height: int) -> float:
+    """Multiply-adds × 2 of the convolutions at this resolution (padded sizes)."""
+    g = frozen.graph
+    m = g.multiple
+    hp, wp = height + (-height) % m, width + (-width) % m
+    total = 0.0
+    for op in g.ops:
+        if op.kind in ("conv3x3", "conv1x1"):
+            t = g.tensor(op.output)
+            taps = 9 if op.kind == "conv3x3" else 1
+            px = (hp >> t.level) * (wp >> t.level)
+            total += 2.0 * px * taps * op.params["cin"] * op.params["cout"]
+    return total
+
+
+def cpu_peak_gflops() -> tuple[float, str]:
+    """A nominal single-precision peak: cores × GHz × FLOPs/cycle (AVX-512: 64, AVX2: 32)."""
+    cores = os.cpu_count() or 1
+    ghz, flags = 2.0, ""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+        mhz = [float(l.split(":")[1]) for l in text.splitlines() if l.startswith("cpu MHz")]
+        if mhz:
+            ghz = max(mhz) / 1000
+        flags = next((l for l in text.splitlines() if l.startswith("flags")), "")
+    except OSError:
+        pass
+    per = 64 if "avx512f" in flags else 32 if "fma" in flags else 8
+    return cores * ghz * per, f"{cores} cores × {ghz:.2f} GHz × {per} FLOP/cycle"
+
+
+def bench_gt(scene_path=None, size=512, rays=256, repeats=1) -> dict:
+    from .groundtruth import default_radius
+    from .procedural import default_scene
+    from .raytrace import AOTracer
+    from .scene import load_scene
+    from .tools import demo_camera
+
+    scene = load_scene(scene_path) if scene_path else default_scene()
+    cam = demo_camera(scene, size)
+    radius = default_radius(scene, 0.1 if scene_path is None else 0.05)
+    tracer = AOTracer(scene)
+    tracer.render(cam.resized(32, 32), radius, 8)  # warm-up
+    times = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        hits, _ = tracer.render(cam, radius, rays, seed=r)
+        times.append(time.perf_counter() - t0)
+    n = int(hits.mask.sum()) * rays
+    best = min(times)
+    return {"scene": scene.name, "triangles": scene.n_triangles, "size": size, "rays": rays,
+            "rays_traced": n, "seconds": best, "rays_per_second": n / best,
+            "threads": tracer.threads,
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+RESOLUTIONS = [(512, 512), (1280, 720), (1920, 1080)]
+
+
+def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=5,
+                    torch_too=True, variants=None, out=None) -> dict:
+    import moderngl
+
+    from .inference.runtime import NeuralAO
+    from .tools import load_frozen
+
+    frozen = load_frozen(model_path)
+    ctx = create_context(require=430)
+    make_current(ctx)
+    rows = []
+    variants = variants or [("compute", True, False), ("compute", False, False),
+                            ("compute", True, True), ("fragment", True, False),
+                            ("fragment", False, False)]
+    peak, peak_how = cpu_peak_gflops()
+    rng = np.random.default_rng(0)
+    for (w, h) in resolutions:
+        depth = rng.uniform(1, 5, (h, w)).astype(np.float32)
+        normal = rng.normal(size=(h, w, 3)).astype(np.float32)
+        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+        dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
+        nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
+        flops = network_flops(frozen, w, h)
+        for backend, fused, fp16 in variants:
+            nao = NeuralAO(ctx, frozen, backend, fused, fp16)
+            for _ in range(warmup):
+                nao.run(dt, nt, 1.0)
+            ctx.finish()
+            gl_ms, wall_ms = [], []
+            for _ in range(repeats):
+                q = ctx.query(time=True)
+                t0 = time.perf_counter()
+                with q:
+                    nao.run(dt, nt, 1.0)
+                ctx.finish()
+                wall_ms.append((time.perf_counter() - t0) * 1e3)
+                gl_ms.append(q.elapsed / 1e6)
+            # llvmpipe's GL_TIME_ELAPSED does not cover compute dispatches (reads 0): say so
+            gl = float(np.median(gl_ms)) if np.median(gl_ms) > 0 else None
+            rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
+                         "height": h, "gl_ms": gl,
+                         "wall_ms": float(np.median(wall_ms)), "passes": nao.n_passes,
+                         "intermediate_mib": nao.intermediate_bytes() / 2 ** 20,
+                         "gflops": flops / (np.median(wall_ms) / 1e3) / 1e9})
+            nao.release()
+        if torch_too:
+            try:
+                import torch
+
+                from deepao.model_export.export import resolve_model_file
+                from deepao.training.infer import shipped_model_path
+                from deepao.training.model import load_model
+                model = load_model(resolve_model_file(model_path) if model_path and
+                                   not str(model_path).endswith(".deepao")
+                                   else shipped_model_path())
+                d = torch.from_numpy(depth)[None, None]
+                n = torch.from_numpy(normal.transpose(2, 0, 1).copy())[None]
+                r = torch.tensor([1.0])
+                with torch.no_grad():
+                    for _ in range(warmup):
+                        model(d, n, r)
+                    ts = []
+                    for _ in range(repeats):
+                        t0 = time.perf_counter()
+                        model(d, n, r)
+                        ts.append((time.perf_counter() - t0) * 1e3)
+                rows.append({"backend": "torch-cpu", "fused": None, "fp16": False, "width": w,
+                             "height": h, "gl_ms": None, "wall_ms": float(np.median(ts)),
+                             "passes": None, "intermediate_mib": None,
+                             "gflops": flops / (np.median(ts) / 1e3) / 1e9,
+                             "torch_threads": torch.get_num_threads()})
+            except ImportError:
+                pass
+        dt.release()
+        nt.release()
+    result = {"renderer": str(info(ctx)), "cpu_peak_gflops": peak, "cpu_peak_estimate": peak_how,
+              "warmup": warmup, "repeats": repeats, "rows": rows}
+    for (w, h) in resolutions:
+        tr = [r for r in rows if r["backend"] == "torch-cpu" and r["width"] == w]
+        cf = [r for r in rows if r["backend"] == "compute" and r["fused"] and not r["fp16"]
+              and r["width"] == w]
+        if tr and cf:
+            result.setdefault("ratios_fused_compute_over_torch", {})[f"{w}x{h}"] = \
+                cf[0]["wall_ms"] / tr[0]["wall_ms"]
+    if out:
+        Path(out).write_text(json.dumps(result, indent=1))
+    return result
+
+
+def format_inference(result: dict) -> str:
+    lines = [f"renderer: {result['renderer']}",
+             f"CPU nominal peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
+             f"({result['cpu_peak_estimate']})", "",
+             "| backend | fused | fp16 | size | GL ms | wall ms | passes | intermediates MiB | "
+             "GFLOP/s |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        def f(v, fmt):
+            return "" if v is None else format(v, fmt)
+        lines.append(f"| {r['backend']} | {'' if r['fused'] is None else r['fused']} | "
+                     f"{r['fp16']} | {r['width']}x{r['height']} | {f(r['gl_ms'], '.1f')} | "
+                     f"{r['wall_ms']:.1f} | {f(r['passes'], 'd')} | "
+                     f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} |")
+    lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up (empty where the driver "
+                 "reports 0, as llvmpipe does for compute); wall ms: with finish().")
+    for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
+        lines.append(f"\nfused compute / torch CPU wall time at {k}: {v:.2f}")
+    return "\n".join(lines)
