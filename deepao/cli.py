@@ -48,6 +48,28 @@ def _add_demo(sub):
     p.set_defaults(func=_cmd_demo)
 
 
+def _add_ao(sub):
+    p = sub.add_parser("ao", help="AO of a scene by one method (neural, classical or traced)",
+                       description="Render SCENE's G-buffer and its AO with METHOD into DIR "
+                                   "(ao.exr, ao.png, depth.exr, normal.exr).")
+    p.add_argument("scene", help="scene file (OBJ/PLY/STL/OFF/glTF/GLB)")
+    p.add_argument("--camera", required=True, help="camera JSON file")
+    p.add_argument("--radius", required=True, type=float, help="world-space AO radius R")
+    p.add_argument("--method", default="deepao",
+                   choices=("deepao", "gtao", "hbao", "ssao", "crytek", "raytrace"))
+    p.add_argument("--preset", default="medium", choices=("low", "medium", "high"),
+                   help="classical methods' quality preset")
+    p.add_argument("--rays", type=int, default=256, help="rays per pixel for raytrace")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=_cmd_ao)
+
+
+def _cmd_ao(args):
+    from deepao.engine import tools
+    tools.ao_command(args.scene, args.camera, args.radius, args.method, args.out, args.preset,
+                     args.rays)
+
+
 def _add_infer(sub):
     p = sub.add_parser("infer", help="neural AO for a G-buffer folder",
                        description="Run the DeepAO network on DIR/depth.exr + DIR/normal.exr "
@@ -157,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="deepao", description="DeepAO-GL: neural screen-space ambient occlusion for OpenGL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for add in (_add_demo, _add_gbuffer, _add_gt, _add_infer, _add_export, _add_bench):
+    for add in (_add_demo, _add_gbuffer, _add_gt, _add_ao, _add_infer, _add_export, _add_bench):
         add(sub)
     try:
         from deepao.training import cli as training_cli

@@ -196,3 +196,36 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
     images.write_png(out.with_suffix(".png"), ao)
     print(f"wrote {out} and {out.with_suffix('.png')} ({depth.shape[1]}x{depth.shape[0]}, "
           f"backend {used})")
+
+
+def ao_command(scene_path, camera_path, radius, method, out, preset="medium", rays=256,
+               backend="auto") -> None:
+    """``deepao ao``: G-buffer of SCENE plus AO by one method (or ray traced) into OUT."""
+    from .ao_pass import METHODS, AmbientOcclusion
+
+    if method not in METHODS + ("raytrace",):
+        raise InputError(f"--method {method!r}: expected one of "
+                         f"{', '.join(METHODS + ('raytrace',))}")
+    if not radius > 0:
+        raise InputError(f"--radius must be > 0, got {radius}")
+    scene = load_scene(scene_path)
+    camera = Camera.load(camera_path)
+    out = _out_dir(out)
+    ctx = create_context()
+    if method == "raytrace":
+        gtr = GroundTruthRenderer(ctx, scene)
+        gt = _trace_with_progress(gtr, camera, radius, rays, 0)
+        gtr.release()
+        depth, normal, ao = gt.gbuffer.depth, gt.gbuffer.normal, gt.ao
+    else:
+        gb = render_gbuffer(ctx, scene, camera)
+        depth, normal = gb.depth, gb.normal
+        kw = {"backend": backend} if method == "deepao" else {"preset": preset}
+        pas = AmbientOcclusion(ctx, method, radius=radius, **kw)
+        ao = pas.render_arrays(depth, normal, camera)
+        pas.release()
+    write_gbuffer(out, depth, normal)
+    exr.write_ao(out / "ao.exr", ao)
+    images.write_png(out / "ao.png", ao)
+    print(f"wrote {out}/ao.exr, ao.png, depth.exr, normal.exr (method {method}, R={radius:g}; "
+          f"renderer: {info(ctx)})")

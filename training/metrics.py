@@ -52,8 +52,8 @@ def ssim_loss(pred, target, l1_weight: float = 0.0):
 
 def image_metrics(pred: np.ndarray, gt: np.ndarray) -> dict:
     """SSIM, RMSE, MAE, PSNR of one H×W prediction against its ground truth."""
-    p = torch.from_numpy(np.ascontiguousarray(pred, np.float32))[None, None].double()
-    g = torch.from_numpy(np.ascontiguousarray(gt, np.float32))[None, None].double()
+    p = torch.from_numpy(np.array(pred, np.float32))[None, None].double()
+    g = torch.from_numpy(np.array(gt, np.float32))[None, None].double()
     s = float(ssim(p, g)[0])
     err = (p - g).numpy()
     mse = float(np.mean(err ** 2))

@@ -164,9 +164,11 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     if p.output == "ao":
         outputs.append(("ao", 0))
         if target == "compute":
+            # the result goes to the host's layout (u_flip_y), like the inputs came from it
             decl.append("layout(r32f, binding = 0) writeonly uniform image2D o_0;")
-            body.append(f"    imageStore(o_0, p, vec4({result}, 0.0, 0.0, 1.0));")
+            body.append(f"    imageStore(o_0, host_texel(p), vec4({result}, 0.0, 0.0, 1.0));")
         else:
+            body.insert(0, "    p = host_texel(p);  // this fragment is a host-layout pixel")
             decl.append("out vec4 o_0;")
             body.append(f"    o_0 = vec4({result}, 0.0, 0.0, 1.0);")
     else:

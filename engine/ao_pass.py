@@ -1,0 +1,310 @@
+"""The drop-in AO pass: ``AmbientOcclusion(ctx, method=..., radius=R)`` then
+``ao.render(depth, normal, camera)`` → a single-channel (R32F) texture in the host's context.
+
+Methods: ``deepao`` (the network, generated GLSL; compute where GL ≥ 4.3, else fragment),
+``gtao`` (with a depth-aware spatial denoise), ``hbao``, ``ssao`` (hemisphere), ``crytek``;
+each classical one with ``low``/``medium``/``high`` presets and radius/power defaults
+calibrated against the ray-traced ground truth (``calibration.json``).
+
+Inputs: ``depth`` is linear view depth (R32F, 0 = background) or, with
+``depth_mode="hardware"``, the depth buffer (needs the camera's near/far; ``reversed_z``);
+``normal`` is the G-buffer's view-space normal texture, or None to reconstruct normals from
+depth. Either may be a moderngl texture or a raw GL texture id from a PyOpenGL host
+(``ctx.external_texture``). Textures are taken in GL layout (row 0 at the bottom) unless
+``flip_y=False`` (row 0 at the top, as images read from EXR files).
+
+Only the passes a configuration needs run: no pre-pass for linear depth with normals, a
+pre-pass for hardware depth or missing normals, one AO pass (+ a denoise pass for GTAO), and
+the network's own passes for deepao. ``passes_last_frame`` counts what ran.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import moderngl
+import numpy as np
+
+from . import shader_source
+from .camera import Camera
+from .context import make_current, release_framebuffers
+from .errors import InputError
+
+METHODS = ("deepao", "gtao", "hbao", "ssao", "crytek")
+PRESETS = {
+    "ssao": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
+    "crytek": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
+    "hbao": {"low": {"DIRECTIONS": 4, "STEPS": 4}, "medium": {"DIRECTIONS": 8, "STEPS": 6},
+             "high": {"DIRECTIONS": 16, "STEPS": 8}},
+    "gtao": {"low": {"SLICES": 2, "STEPS": 6}, "medium": {"SLICES": 4, "STEPS": 8},
+             "high": {"SLICES": 8, "STEPS": 12}},
+}
+CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
+
+
+def calibration() -> dict:
+    """Calibrated (radius_scale, power) per method and preset; 1.0 where not calibrated."""
+    if CALIBRATION_FILE.is_file():
+        return json.loads(CALIBRATION_FILE.read_text())
+    return {}
+
+
+def _kernel(n: int, hemisphere: bool, seed: int = 7) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform(-1, 1, 3)
+        if hemisphere:
+            p[2] = abs(p[2])
+        if 0.05 < np.linalg.norm(p) <= 1.0:
+            s = len(pts) / n
+            pts.append(p / np.linalg.norm(p) * (0.1 + 0.9 * s * s) * np.linalg.norm(p))
+    return np.asarray(pts, np.float32)
+
+
+@dataclass
+class AOSettings:
+    method: str = "deepao"
+    radius: float = 1.0
+    preset: str = "medium"
+    radius_scale: float | None = None   # None: calibrated default
+    power: float | None = None          # None: calibrated default
+    bias: float = 0.02                  # ssao depth bias, fraction of R
+    falloff: float = 0.3                # gtao fade range, fraction of R
+    denoise: bool = True                # gtao spatial denoise
+    denoise_sharpness: float = 0.05
+    backend: str = "auto"               # deepao: auto | compute | fragment
+    fp16: bool = False
+    depth_mode: str = "linear"          # linear | hardware
+    reversed_z: bool = False
+    flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
+
+
+class AmbientOcclusion:
+    """A drop-in screen-space AO pass in the host's moderngl context.
+
+    Args:
+        ctx: the host's moderngl context.
+        method: one of METHODS.
+        radius: world-space AO radius R (the same R the ray-traced ground truth uses).
+        model: deepao model (.deepao path or FrozenModel); default: the shipped one.
+        **settings: fields of :class:`AOSettings`.
+    """
+
+    def __init__(self, ctx, method: str = "deepao", radius: float = 1.0, model=None,
+                 **settings):
+        self.ctx = ctx
+        self._model_arg = model
+        self.settings = AOSettings(method=method, radius=radius)
+        self._programs: dict = {}
+        self._neural = None
+        self._targets = {}
+        self._size = None
+        self.passes_last_frame = 0
+        self.configure(**settings)
+
+    # ------------------------------------------------------------------ settings
+    def configure(self, **changes) -> None:
+        """Change settings; only what depends on a changed setting is rebuilt."""
+        s = self.settings
+        for k, v in changes.items():
+            if not hasattr(s, k):
+                raise InputError(f"unknown AO setting {k!r}; expected one of "
+                                 f"{', '.join(AOSettings.__dataclass_fields__)}")
+            setattr(s, k, v)
+        if s.method not in METHODS:
+            raise InputError(f"method={s.method!r}: expected one of {', '.join(METHODS)}")
+        if not (isinstance(s.radius, (int, float)) and math.isfinite(s.radius) and s.radius > 0):
+            raise InputError(f"radius must be a finite number > 0, got {s.radius!r}")
+        if s.method != "deepao" and s.preset not in PRESETS[s.method]:
+            raise InputError(f"preset={s.preset!r}: expected one of "
+                             f"{', '.join(PRESETS[s.method])}")
+        if s.depth_mode not in ("linear", "hardware"):
+            raise InputError(f"depth_mode={s.depth_mode!r}: expected 'linear' or 'hardware'")
+        if s.method == "deepao" and ("backend" in changes or "fp16" in changes
+                                     or "method" in changes or self._neural is None):
+            self._build_neural()
+
+    def _build_neural(self):
+        from .inference.runtime import NeuralAO
+        from .tools import load_frozen, pick_backend
+        from deepao.model_export.format import FrozenModel
+
+        if self._neural is not None:
+            self._neural.release()
+        frozen = self._model_arg if isinstance(self._model_arg, FrozenModel) else \
+            load_frozen(self._model_arg)
+        backend = pick_backend(self.ctx, self.settings.backend)
+        self._neural = NeuralAO(self.ctx, frozen, backend, fused=True, fp16=self.settings.fp16)
+
+    def _calibrated(self, key):
+        s = self.settings
+        v = getattr(s, key)
+        if v is not None:
+            return float(v)
+        return float(calibration().get(s.method, {}).get(s.preset, {}).get(key, 1.0))
+
+    # ------------------------------------------------------------------ programs
+    def _program(self, name, defines):
+        key = (name, tuple(sorted(defines.items())))
+        if key not in self._programs:
+            prog = shader_source.program(self.ctx, name, defines)
+            self._programs[key] = (prog, self.ctx.vertex_array(prog, []))
+        return self._programs[key]
+
+    def _target(self, key, size, components=1):
+        t = self._targets.get(key)
+        if t is None or t[0].size != size:
+            if t is not None:
+                release_framebuffers(self.ctx, t[1], t[0])
+            tex = self.ctx.texture(size, components, dtype="f4")
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            fbo = self.ctx.framebuffer([tex])
+            t = (tex, fbo)
+            self._targets[key] = t
+        return t
+
+    def _wrap(self, tex, what, components):
+        if tex is None:
+            return None
+        if isinstance(tex, (int, np.integer)):
+            raise InputError(f"{what}: a raw GL texture id needs its size: wrap it with "
+                             f"ctx.external_texture(id, (w, h), {components}, 0, 'f4')")
+        if not hasattr(tex, "size") or not hasattr(tex, "use"):
+            raise InputError(f"{what}: expected a moderngl texture, got {type(tex).__name__}")
+        return tex
+
+    # ------------------------------------------------------------------------ run
+    def render(self, depth, normal, camera: Camera):
+        """AO of the host's buffers, as an R32F texture owned by this pass (reused per frame)."""
+        s = self.settings
+        ctx = self.ctx
+        make_current(ctx)
+        depth = self._wrap(depth, "depth", 1)
+        normal = self._wrap(normal, "normal", 3)
+        if not isinstance(camera, Camera):
+            raise InputError(f"camera: expected a deepao Camera, got {type(camera).__name__}")
+        w, h = depth.size
+        if normal is not None and tuple(normal.size) != (w, h):
+            raise InputError(f"normal texture is {normal.size[0]}x{normal.size[1]}, depth "
+                             f"{w}x{h}: they must match")
+        if (camera.width, camera.height) != (w, h):
+            raise InputError(f"camera is {camera.width}x{camera.height}, textures {w}x{h}")
+        if depth.components != 1 and s.depth_mode == "linear":
+            raise InputError(f"depth texture has {depth.components} components; expected a "
+                             "single-channel linear depth (R32F) or depth_mode='hardware'")
+        passes = 0
+        tan_half = math.tan(math.radians(camera.fov_y) / 2)
+        common = {"u_size": (w, h), "u_tan_half_fov": tan_half, "u_aspect": w / h,
+                  "u_flip_y": int(s.flip_y)}
+        # ---- pre-pass only when needed
+        need_linear = s.depth_mode == "hardware"
+        need_normals = normal is None
+        if need_linear or need_normals:
+            defines = {}
+            if need_linear:
+                defines["LINEARIZE"] = True
+                if s.reversed_z:
+                    defines["REVERSED_Z"] = True
+            if need_normals:
+                defines["RECONSTRUCT_NORMALS"] = True
+            prog, vao = self._program("depth_prepass.glsl", defines)
+            dtex, _ = self._target("lin_depth", (w, h), 1)
+            ntex, _ = self._target("rec_normal", (w, h), 4)
+            key = ("prepass_fbo", dtex.glo, ntex.glo)
+            if key not in self._targets:
+                self._targets[key] = (None, ctx.framebuffer([dtex, ntex]))
+            fbo = self._targets[key][1]
+            depth.use(0)
+            self._set(prog, dict(common, u_depth=0, u_near=camera.near, u_far=camera.far))
+            fbo.use()
+            fbo.viewport = (0, 0, w, h)
+            vao.render(moderngl.TRIANGLES, vertices=3)
+            passes += 1
+            depth = dtex
+            if need_normals:
+                normal = ntex
+        # ---- AO
+        if s.method == "deepao":
+            out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y)
+            passes += self._neural.n_passes
+        else:
+            out, n = self._classical(depth, normal, camera, common)
+            passes += n
+        self.passes_last_frame = passes
+        return out
+
+    def _set(self, prog, values):
+        for k, v in values.items():
+            if k in prog:
+                prog[k].value = v
+
+    def _classical(self, depth, normal, camera, common):
+        s = self.settings
+        ctx = self.ctx
+        w, h = depth.size
+        defines = dict(PRESETS[s.method][s.preset])
+        prog, vao = self._program(f"ao_{s.method}.glsl", defines)
+        raw, fbo = self._target("ao_raw", (w, h))
+        depth.use(0)
+        normal.use(1)
+        values = dict(common, u_depth=0, u_normal=1,
+                      u_radius=float(s.radius) * self._calibrated("radius_scale"),
+                      u_power=self._calibrated("power"), u_bias=s.bias, u_falloff=s.falloff)
+        self._set(prog, values)
+        if "SAMPLES" in defines and "u_kernel" in prog:
+            prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao").tobytes())
+        fbo.use()
+        fbo.viewport = (0, 0, w, h)
+        vao.render(moderngl.TRIANGLES, vertices=3)
+        if s.method != "gtao" or not s.denoise:
+            return raw, 1
+        dprog, dvao = self._program("ao_denoise.glsl", {})
+        out, dfbo = self._target("ao_denoised", (w, h))
+        raw.use(0)
+        depth.use(1)
+        self._set(dprog, {"u_ao": 0, "u_depth": 1, "u_size": (w, h),
+                          "u_sharpness": s.denoise_sharpness})
+        dfbo.use()
+        dfbo.viewport = (0, 0, w, h)
+        dvao.render(moderngl.TRIANGLES, vertices=3)
+        return out, 2
+
+    def render_arrays(self, depth: np.ndarray, normal: np.ndarray | None, camera: Camera):
+        """Convenience: H×W depth and H×W×3 normals (row 0 at the top) → H×W AO array."""
+        ctx = self.ctx
+        make_current(ctx)
+        depth = np.ascontiguousarray(depth, np.float32)
+        h, w = depth.shape
+        flip = self.settings.flip_y
+        self.settings.flip_y = False
+        dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
+        nt = None if normal is None else ctx.texture(
+            (w, h), 3, np.ascontiguousarray(normal, np.float32).tobytes(), dtype="f4")
+        try:
+            out = self.render(dt, nt, camera)
+            ao = np.frombuffer(out.read(), np.float32).reshape(h, w).copy()
+        finally:
+            self.settings.flip_y = flip
+            dt.release()
+            if nt is not None:
+                nt.release()
+        return ao
+
+    def release(self) -> None:
+        make_current(self.ctx)
+        fbos = [t[1] for t in self._targets.values()]
+        texs = [t[0] for t in self._targets.values() if t[0] is not None]
+        release_framebuffers(self.ctx, *fbos)
+        for t in texs:
+            t.release()
+        self._targets = {}
+        for prog, vao in self._programs.values():
+            vao.release()
+        self._programs = {}
+        if self._neural is not None:
+            self._neural.release()
+            self._neural = None

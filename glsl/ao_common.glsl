@@ -1,0 +1,79 @@
+// Shared by the classical AO passes: G-buffer access and view-space reconstruction.
+// Textures are in the host's layout: u_flip_y = 1 when row 0 is the bottom (GL convention),
+// 0 when row 0 is the top (images loaded from EXR). Depth is linear view depth, 0 = none.
+
+uniform sampler2D u_depth;
+uniform sampler2D u_normal;
+uniform ivec2 u_size;
+uniform float u_tan_half_fov;   // tan(fov_y / 2)
+uniform float u_aspect;         // width / height
+uniform int u_flip_y;
+uniform float u_radius;         // world-space radius R
+
+const float PI = 3.14159265358979;
+
+float depth_at(ivec2 t) {
+    t = clamp(t, ivec2(0), u_size - ivec2(1));
+    float d = texelFetch(u_depth, t, 0).r;
+    return (d > 0.0 && !isinf(d)) ? d : 0.0;   // NaN fails d > 0
+}
+
+// NDC of texel centre t (y up).
+vec2 ndc_of(vec2 t) {
+    vec2 n = (t + 0.5) / vec2(u_size) * 2.0 - 1.0;
+    return u_flip_y != 0 ? n : vec2(n.x, -n.y);
+}
+
+vec2 texel_of_ndc(vec2 n) {
+    n = u_flip_y != 0 ? n : vec2(n.x, -n.y);
+    return (n + 1.0) * 0.5 * vec2(u_size) - 0.5;
+}
+
+vec3 view_pos(vec2 t, float d) {
+    vec2 n = ndc_of(t);
+    return vec3(n.x * u_tan_half_fov * u_aspect * d, n.y * u_tan_half_fov * d, -d);
+}
+
+// Texel position of a view-space point.
+vec2 project(vec3 p) {
+    float d = -p.z;
+    vec2 n = vec2(p.x / (u_tan_half_fov * u_aspect * d), p.y / (u_tan_half_fov * d));
+    return texel_of_ndc(n);
+}
+
+vec3 normal_at(ivec2 t, vec3 p) {
+    vec3 n = texelFetch(u_normal, t, 0).xyz;
+    float l = dot(n, n);
+    if (!(l > 1e-24) || isinf(l)) {
+        // No usable normal: reconstruct from depth derivatives of the neighbours.
+        vec3 px = view_pos(vec2(t + ivec2(1, 0)), depth_at(t + ivec2(1, 0))) - p;
+        vec3 py = view_pos(vec2(t + ivec2(0, 1)), depth_at(t + ivec2(0, 1))) - p;
+        n = cross(px, py);
+        l = dot(n, n);
+        if (!(l > 0.0)) return vec3(0.0, 0.0, 1.0);
+    }
+    n *= inversesqrt(l);
+    return dot(n, p) > 0.0 ? -n : n;
+}
+
+// Image coordinates (row 0 at the top) of texel t, and screen directions given in image
+// coordinates as texel directions: sampling patterns are defined in image space so the
+// result does not depend on the host's row order.
+vec2 image_coord(ivec2 t) {
+    return u_flip_y != 0 ? vec2(float(t.x), float(u_size.y - 1 - t.y)) : vec2(t);
+}
+
+vec2 texel_dir(vec2 d) {
+    return u_flip_y != 0 ? vec2(d.x, -d.y) : d;
+}
+
+// Interleaved gradient noise (Jimenez 2014) of texel t: a per-pixel rotation in [0, 1).
+float ign(ivec2 t) {
+    vec2 c = image_coord(t) + 0.5;
+    return fract(52.9829189 * fract(dot(c, vec2(0.06711056, 0.00583715))));
+}
+
+// Screen-space length (texels) of a world-space length at depth d.
+float texels_per_unit(float d) {
+    return float(u_size.y) / (2.0 * u_tan_half_fov * d);
+}

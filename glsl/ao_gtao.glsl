@@ -1,0 +1,66 @@
+#version 330
+// GTAO (Jimenez et al. 2016): per slice, the two horizons are found in screen space and the
+// cosine-weighted visibility is integrated analytically against the normal projected into the
+// slice. Radius R bounds the horizon search. Defines: SLICES, STEPS.
+#if defined VERTEX_SHADER
+#include "fullscreen.glsl"
+#elif defined FRAGMENT_SHADER
+#include "ao_common.glsl"
+uniform float u_power;
+uniform float u_falloff;   // fraction of R over which occluders fade out
+out vec4 o_ao;
+void main() {
+    ivec2 t = ivec2(gl_FragCoord.xy);
+    float d = depth_at(t);
+    if (d == 0.0) { o_ao = vec4(1.0); return; }
+    vec3 p = view_pos(vec2(t), d);
+    vec3 n = normal_at(t, p);
+    vec3 v = normalize(-p);
+    float rad_px = u_radius * texels_per_unit(d);
+    float step_px = max(rad_px / float(STEPS), 1.0);
+    float jitter = ign(t);
+    float jitter2 = fract(jitter * 7.31 + 0.5);
+    float vis = 0.0;
+    for (int i = 0; i < SLICES; ++i) {
+        float phi = (float(i) + jitter) * (PI / float(SLICES));
+        vec2 dir = texel_dir(vec2(cos(phi), sin(phi)));
+        // slice plane spanned by v and the view-space direction of `dir`
+        vec3 dv = normalize(view_pos(vec2(t) + dir, d) - p);
+        vec3 axis = normalize(cross(dv, v));
+        vec3 ortho = cross(v, axis);          // in-slice direction, ⟂ v, towards +dir
+        vec3 np = n - axis * dot(n, axis);
+        float np_len = length(np);
+        if (np_len < 1e-6) continue;
+        float cos_n = clamp(dot(np, v) / np_len, -1.0, 1.0);
+        float gamma = sign(dot(np, ortho)) * acos(cos_n);
+        float h[2];
+        for (int side = 0; side < 2; ++side) {
+            float sgn = side == 0 ? 1.0 : -1.0;
+            float best = -1.0;   // cos of the horizon angle from v
+            for (int s = 1; s <= STEPS; ++s) {
+                vec2 st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
+                ivec2 si = ivec2(floor(st + 0.5));
+                if (any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size))) break;
+                if (si == t) continue;
+                float ds = depth_at(si);
+                if (ds == 0.0) continue;
+                vec3 hv = view_pos(vec2(si), ds) - p;
+                float l = length(hv);
+                if (l < 1e-12) continue;
+                float c = dot(hv / l, v);
+                float fade = clamp((u_radius - l) / max(u_falloff * u_radius, 1e-12), 0.0, 1.0);
+                best = max(best, mix(-1.0, c, fade));
+            }
+            h[side] = sgn * acos(clamp(best, -1.0, 1.0));
+        }
+        // clamp horizons to the hemisphere of the projected normal
+        float h1 = gamma + max(h[1] - gamma, -0.5 * PI);
+        float h0 = gamma + min(h[0] - gamma, 0.5 * PI);
+        float sg = sin(gamma), cg = cos(gamma);
+        float a0 = 0.25 * (-cos(2.0 * h0 - gamma) + cg + 2.0 * h0 * sg);
+        float a1 = 0.25 * (-cos(2.0 * h1 - gamma) + cg + 2.0 * h1 * sg);
+        vis += np_len * (a0 + a1);
+    }
+    o_ao = vec4(pow(clamp(vis / float(SLICES), 0.0, 1.0), u_power));
+}
+#endif

@@ -1,0 +1,160 @@
+import numpy as np
+import pytest
+import torch
+
+from deepao.engine.ao_pass import METHODS, PRESETS, AmbientOcclusion
+from deepao.engine.camera import Camera
+from deepao.engine.errors import InputError
+from deepao.engine.gbuffer import render_gbuffer
+from deepao.engine.procedural import SceneSpec, generate
+from deepao.engine.raytrace import AOTracer
+from deepao.model_export.freeze import freeze
+from deepao.training.model import DeepAO
+
+
+@pytest.fixture(scope="module")
+def frozen():
+    torch.manual_seed(0)
+    return freeze(DeepAO().eval())
+
+
+@pytest.fixture
+def view(egl_ctx):
+    scene = generate(SceneSpec("room", 3))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=48, height=40, near=0.01, far=100)
+    gb = render_gbuffer(egl_ctx, scene, cam)
+    return scene, cam, gb
+
+
+def make(ctx, method, frozen, **kw):
+    if method == "deepao":
+        return AmbientOcclusion(ctx, "deepao", radius=0.5, model=frozen, **kw)
+    return AmbientOcclusion(ctx, method, radius=0.5, **kw)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_finite_in_range_background_open(egl_ctx, view, method, frozen):
+    _, cam, gb = view
+    ao = make(egl_ctx, method, frozen)
+    try:
+        a = ao.render_arrays(gb.depth, gb.normal, cam)
+    finally:
+        ao.release()
+    assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1
+    assert np.all(a[gb.depth == 0] == 1)
+    assert a[gb.depth > 0].min() < 0.95  # corners of the room are occluded
+
+
+@pytest.mark.parametrize("method", ["gtao", "hbao", "ssao", "crytek"])
+def test_presets_compile_and_differ(egl_ctx, view, method):
+    _, cam, gb = view
+    outs = []
+    for preset in PRESETS[method]:
+        ao = AmbientOcclusion(egl_ctx, method, radius=0.5, preset=preset)
+        outs.append(ao.render_arrays(gb.depth, gb.normal, cam))
+        ao.release()
+    assert not np.array_equal(outs[0], outs[-1])
+
+
+def test_gtao_tracks_ground_truth(egl_ctx, view):
+    from deepao.training.metrics import image_metrics
+    scene, cam, gb = view
+    _, gt = AOTracer(scene).render(cam, 0.5, 512)
+    gt = np.where(gb.depth > 0, gt, 1)
+    ao = AmbientOcclusion(egl_ctx, "gtao", radius=0.5, preset="high")
+    m = image_metrics(ao.render_arrays(gb.depth, gb.normal, cam), gt)
+    ao.release()
+    flat = image_metrics(np.where(gb.depth > 0, 0.9, 1.0), gt)
+    assert m["rmse"] < flat["rmse"] and m["rmse"] < 0.15
+
+
+@pytest.mark.parametrize("method", ["deepao", "gtao"])
+def test_gl_layout_input_gives_flipped_output(egl_ctx, view, method, frozen):
+    """Host textures in GL layout (row 0 at the bottom) give the same AO, in GL layout."""
+    _, cam, gb = view
+    ao = make(egl_ctx, method, frozen)
+    top_down = ao.render_arrays(gb.depth, gb.normal, cam)
+    h, w = gb.depth.shape
+    dt = egl_ctx.texture((w, h), 1, np.ascontiguousarray(gb.depth[::-1]).tobytes(), dtype="f4")
+    nt = egl_ctx.texture((w, h), 3, np.ascontiguousarray(gb.normal[::-1]).tobytes(), dtype="f4")
+    out = ao.render(dt, nt, cam)
+    bottom_up = np.frombuffer(out.read(), np.float32).reshape(h, w)
+    ao.release()
+    dt.release()
+    nt.release()
+    np.testing.assert_allclose(bottom_up[::-1], top_down, atol=2e-5)
+
+
+def test_pass_counts_follow_inputs(egl_ctx, view, frozen):
+    _, cam, gb = view
+    ao = AmbientOcclusion(egl_ctx, "gtao", radius=0.5)
+    ao.render_arrays(gb.depth, gb.normal, cam)
+    assert ao.passes_last_frame == 2          # AO + denoise, no pre-pass
+    ao.configure(denoise=False)
+    ao.render_arrays(gb.depth, gb.normal, cam)
+    assert ao.passes_last_frame == 1
+    ao.render_arrays(gb.depth, None, cam)      # no normals: reconstruction pre-pass
+    assert ao.passes_last_frame == 2
+    ao.release()
+    d = make(egl_ctx, "deepao", frozen)
+    d.render_arrays(gb.depth, gb.normal, cam)
+    assert d.passes_last_frame == 8           # the fused network: 2 passes per level
+    d.release()
+
+
+def test_hardware_depth_matches_linear(egl_ctx, view):
+    _, cam, gb = view
+    n, f = cam.near, cam.far
+    z = np.where(gb.depth > 0, (f + n) / (f - n) - 2 * f * n / ((f - n) * np.maximum(gb.depth,
+                                                                                   1e-9)), 1.0)
+    window = np.where(gb.depth > 0, (z + 1) / 2, 1.0).astype(np.float32)
+    lin = AmbientOcclusion(egl_ctx, "hbao", radius=0.5)
+    hw = AmbientOcclusion(egl_ctx, "hbao", radius=0.5, depth_mode="hardware")
+    a = lin.render_arrays(gb.depth, gb.normal, cam)
+    b = hw.render_arrays(window, gb.normal, cam)
+    assert np.mean(np.abs(a - b)) < 5e-3
+    rz = AmbientOcclusion(egl_ctx, "hbao", radius=0.5, depth_mode="hardware", reversed_z=True)
+    c = rz.render_arrays((1 - window).astype(np.float32), gb.normal, cam)
+    assert np.mean(np.abs(a - c)) < 5e-3
+    for x in (lin, hw, rz):
+        x.release()
+
+
+def test_bad_settings_and_inputs(egl_ctx, view):
+    _, cam, gb = view
+    with pytest.raises(InputError, match="method='vxao'"):
+        AmbientOcclusion(egl_ctx, "vxao")
+    with pytest.raises(InputError, match="radius must be"):
+        AmbientOcclusion(egl_ctx, "gtao", radius=-1)
+    with pytest.raises(InputError, match="preset='ultra'"):
+        AmbientOcclusion(egl_ctx, "gtao", preset="ultra")
+    ao = AmbientOcclusion(egl_ctx, "gtao", radius=0.5)
+    with pytest.raises(InputError, match="unknown AO setting 'quality'"):
+        ao.configure(quality=3)
+    with pytest.raises(InputError, match="camera is 10x10"):
+        ao.render_arrays(gb.depth, gb.normal, cam.resized(10, 10))
+    with pytest.raises(InputError, match="raw GL texture id"):
+        ao.render(5, None, cam)
+    ao.release()
+
+
+def test_ao_cli(tmp_path):
+    import json
+    import trimesh
+    from deepao.cli import main
+    from deepao.engine import exr
+    floor = trimesh.creation.box((4, 0.1, 4))
+    sph = trimesh.creation.icosphere(radius=0.5)
+    sph.apply_translation((0, 0.55, 0))
+    p = tmp_path / "s.obj"
+    trimesh.util.concatenate([floor, sph]).export(p)
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps({"eye": [0, 2, 3], "target": [0, 0, 0], "width": 32,
+                               "height": 24, "near": 0.1, "far": 100}))
+    for method in ("gtao", "raytrace"):
+        assert main(["ao", str(p), "--camera", str(cam), "--radius", "0.5", "--method", method,
+                     "--rays", "16", "--out", str(tmp_path / method)]) == 0
+        a = exr.read_ao(tmp_path / method / "ao.exr", shape=(24, 32))
+        assert a.min() < 1 and (tmp_path / method / "depth.exr").is_file()
