@@ -102,8 +102,9 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
     w, b = fold_batchnorm(model.head, None)
     h = tensor("head", 1, 0)
     add_conv("conv1x1", [cur], h, w, b, [tensors[cur].channels])
-    s = tensor("sigmoid", 1, 0)
-    ops.append(Op("sigmoid", [h], s))
+    squash = "sigmoid" if getattr(cfg, "output", "sigmoid") == "sigmoid" else "clamp01"
+    s = tensor(squash, 1, 0)
+    ops.append(Op(squash, [h], s))
     ao = tensor("ao", 1, 0)
     ops.append(Op("output", [s, x], ao))
     graph = Graph(tensors, ops, cfg.levels, {"depth_clamp": cfg.depth_clamp,

@@ -11,6 +11,7 @@ Ops (``KNOWN_OPS``):
 * ``upsample2``  — bilinear ×2 (align_corners=False, edge-clamped as PyTorch) (level − 1).
 * ``concat``     — channel concatenation; never materialised (consumers bind every part).
 * ``sigmoid``    — 1/(1+e^−x).
+* ``clamp01``    — min(max(x, 0), 1).
 * ``output``     — AO = 1 where the input pixel is background, else the value; crop to the
                    image size.
 
@@ -29,7 +30,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 KNOWN_OPS = ("input", "conv3x3", "conv1x1", "leaky_relu", "avgpool2", "upsample2", "concat",
-             "sigmoid", "output")
+             "sigmoid", "clamp01", "output")
+SQUASH_OPS = ("sigmoid", "clamp01")
 
 
 @dataclass

@@ -147,7 +147,7 @@ def test_osmesa_compute_matches_torch(ctx, default_model, rng):
 
 
 def test_changed_config_needs_no_code_change(egl_ctx, rng):
-    m = random_model(UNetConfig(widths=(8, 12, 20), slope=0.1), seed=3)
+    m = random_model(UNetConfig(widths=(8, 12, 20), slope=0.1, output="sigmoid"), seed=3)
     fm = freeze(m)
     d, n = gbuffer_like(rng, 30, 41)
     for backend in ("compute", "fragment"):

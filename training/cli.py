@@ -52,6 +52,8 @@ def register(sub) -> None:
     e.add_argument("--ceiling-pairs", type=int, default=8,
                    help="views re-rendered for the GT-vs-GT ceiling (0 = skip)")
     e.add_argument("--assets", default=None, help="assets folder for re-rendering")
+    e.add_argument("--baselines", action="store_true",
+                   help="also evaluate the calibrated GTAO/HBAO/SSAO/Crytek on the same pairs")
     e.set_defaults(func=_cmd_eval, command="eval")
 
 
@@ -76,6 +78,11 @@ def _cmd_eval(args):
     model = load_model(args.model or shipped_model_path())
     out = args.out or str(Path(args.data) / "eval")
     r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets)
+    if args.baselines:
+        from .evaluate import evaluate_baselines
+        r["baselines"] = evaluate_baselines(args.data, args.split)
+    from .evaluate import write_report
+    write_report(r, out)
     print(format_table(r))
     print(f"wrote {out}/eval.json and {out}/eval.png")
 

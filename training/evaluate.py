@@ -112,6 +112,46 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
     return result
 
 
+def evaluate_baselines(data, split: str = "val", methods=("gtao", "hbao", "ssao", "crytek"),
+                       preset: str = "medium", progress=True) -> dict:
+    """The calibrated classical methods on the same pairs and metrics as :func:`evaluate`."""
+    from tqdm import tqdm
+
+    from deepao.engine import exr
+    from deepao.engine.ao_pass import AmbientOcclusion
+    from deepao.engine.context import create_context
+
+    data = Path(data)
+    manifest = load_manifest(data)
+    pairs = [p for p in manifest["pairs"] if p["split"] == split]
+    ctx = create_context()
+    out = {}
+    for method in methods:
+        rows = []
+        ao = AmbientOcclusion(ctx, method, radius=1.0, preset=preset)
+        for p in tqdm(pairs, desc=method, disable=not progress, leave=False):
+            cam = Camera.from_dict({k: v for k, v in p["view"].items() if k != "roll_degrees"})
+            base = data / p["path"]
+            d, n = exr.read_depth(base / "depth.exr"), exr.read_normal(base / "normal.exr")
+            ao.configure(radius=p["radius"])
+            m = image_metrics(ao.render_arrays(d, n, cam), exr.read_ao(base / "ao.exr"))
+            m["scene"] = p["scene"]
+            rows.append(m)
+        ao.release()
+        keys = ("ssim", "rmse", "mae", "psnr")
+        out[f"{method}-{preset}"] = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+        out[f"{method}-{preset}"]["pairs"] = len(rows)
+    return out
+
+
+def write_report(result: dict, out_dir) -> None:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / ".eval.json.tmp"
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, out_dir / "eval.json")
+
+
 def format_table(result: dict) -> str:
     lines = ["| scene | pairs | SSIM | GT-vs-GT SSIM | RMSE | MAE | PSNR |",
              "|---|---|---|---|---|---|---|"]
@@ -120,4 +160,7 @@ def format_table(result: dict) -> str:
         lines.append(f"| {sc} | {m.get('pairs', result['pairs'])} | {m['ssim']:.4f} | "
                      f"{'' if c is None else f'{c:.4f}'} | {m['rmse']:.4f} | {m['mae']:.4f} | "
                      f"{m['psnr']:.2f} |")
+    for name, m in result.get("baselines", {}).items():
+        lines.append(f"| baseline {name} (calibrated) | {m['pairs']} | {m['ssim']:.4f} | | "
+                     f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} |")
     return "\n".join(lines)

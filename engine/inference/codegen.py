@@ -141,12 +141,18 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
             body.append(f"    h += W[{len(mat4s)}] * acc{o};")
             mat4s.append((p.head.output, 0, 0, o))
         result = "h.x"
-        if p.sigmoid:
+        if p.squash == "sigmoid":
             body.append("    float ao = 1.0 / (1.0 + exp(-h.x));")
             result = "ao"
-    elif p.sigmoid:
+        elif p.squash == "clamp01":
+            body.append("    float ao = clamp(h.x, 0.0, 1.0);")
+            result = "ao"
+    elif p.squash == "sigmoid":
         for o in outs:
             body.append(f"    acc{o} = vec4(1.0) / (vec4(1.0) + exp(-acc{o}));")
+    elif p.squash == "clamp01":
+        for o in outs:
+            body.append(f"    acc{o} = clamp(acc{o}, 0.0, 1.0);")
     if p.mask:
         v = result or f"acc{outs[0]}.x"
         body.append(f"    float ao_out = valid_depth(p) ? {v} : 1.0;")

@@ -6,7 +6,7 @@ Rules (fused plan):
   the depth/normal textures, an ``avgpool2`` part averages four texels of the finer tensor, an
   ``upsample2`` part interpolates the coarser tensor, a ``concat`` is just its parts;
 * a ``leaky_relu`` whose only producer is a conv is applied in that conv's pass;
-* ``conv1x1`` → ``sigmoid`` → ``output`` after a conv pass is fused into it (the head), which
+* ``conv1x1`` → ``sigmoid``/``clamp01`` → ``output`` after a conv pass is fused into it, which
   then writes the final AO at image size.
 
 So only conv outputs are materialised: one pass per conv, i.e. two per U-Net level.
@@ -52,7 +52,7 @@ class Pass:
     partial_in: str | None = None     # partial-sum tensor added to the accumulator
     bias: bool = True
     act: float | None = None          # leaky slope, applied at the end
-    sigmoid: bool = False
+    squash: str | None = None         # "sigmoid" | "clamp01", applied last
     head: object = None               # fused conv1x1 Op (implies 1 output channel)
     mask: bool = False                # write AO = 1 on background, crop to image size
     crop: bool = False                # dispatch over the image size (final pass)
@@ -121,16 +121,16 @@ def fused_plan(model: FrozenModel) -> list:
             if len(nxt) == 1 and nxt[0].kind == "conv1x1":
                 head = nxt[0]
                 sig = g.consumers(head.output)
-                outp = g.consumers(sig[0].output) if len(sig) == 1 and sig[0].kind == "sigmoid" \
-                    else []
+                outp = g.consumers(sig[0].output) if len(sig) == 1 and \
+                    sig[0].kind in ("sigmoid", "clamp01") else []
                 if outp and outp[0].kind == "output":
-                    p.head, p.sigmoid, p.mask, p.crop, p.output = head, True, True, True, "ao"
+                    p.head, p.squash, p.mask, p.crop, p.output = head, sig[0].kind, True, True, "ao"
                     fused_into.add(head.output)
             passes.append(p)
             materialised.add(out_name)
         i += 1
     if passes and passes[-1].output != "ao":
-        raise ValueError("graph's head (conv1x1 → sigmoid → output) could not be fused")
+        raise ValueError("graph's head (conv1x1 → sigmoid|clamp01 → output) could not be fused")
     return passes
 
 
@@ -159,10 +159,10 @@ def unfused_plan(model: FrozenModel) -> list:
             passes.append(Pass(f"up_{op.output}", t.level,
                                [Source("upsample", op.inputs[0], t.groups, t.level)], op.output,
                                list(range(t.groups))))
-        elif op.kind == "sigmoid":
-            passes.append(Pass(f"sig_{op.output}", t.level,
+        elif op.kind in ("sigmoid", "clamp01"):
+            passes.append(Pass(f"{op.kind}_{op.output}", t.level,
                                [Source("direct", op.inputs[0], t.groups, t.level)], op.output,
-                               list(range(t.groups)), sigmoid=True))
+                               list(range(t.groups)), squash=op.kind))
         elif op.kind == "output":
             passes.append(Pass("output", 0, [Source("direct", op.inputs[0], 1, 0)], "ao", [0],
                                mask=True, crop=True))
@@ -196,7 +196,7 @@ def split(passes: list, graph: Graph, limits: Limits) -> list:
                      for i in range(0, len(p.out_groups), limits.max_outputs)]
         for oc in og_chunks:
             q = Pass(p.name + (f"_o{oc[0]}" if len(og_chunks) > 1 else ""), p.level, p.sources,
-                     p.output, oc, p.conv, None, None, p.bias, p.act, p.sigmoid)
+                     p.output, oc, p.conv, None, None, p.bias, p.act, p.squash)
             if p.conv is None or (q.textures <= limits.max_textures
                                   and _mat4s(q, graph) <= max_mat4):
                 out.append(q)
@@ -213,6 +213,6 @@ def split(passes: list, graph: Graph, limits: Limits) -> list:
                 name = p.output if last else f"{p.output}__partial{k}_o{oc[0]}"
                 out.append(Pass(f"{q.name}_i{k}", p.level, p.sources, name, oc, p.conv, ic,
                                 partial, bias=(k == 0), act=p.act if last else None,
-                                sigmoid=p.sigmoid if last else False))
+                                squash=p.squash if last else None))
                 partial = name
     return out

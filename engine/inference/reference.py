@@ -113,6 +113,8 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
             pass  # consumers read the parts
         elif op.kind == "sigmoid":
             env[op.output] = sigmoid(env[op.inputs[0]])
+        elif op.kind == "clamp01":
+            env[op.output] = np.clip(env[op.inputs[0]], 0.0, 1.0)
         elif op.kind == "output":
             ao = np.where(mask, env[op.inputs[0]][0, :h, :w, 0], 1.0)
             env[op.output] = ao
