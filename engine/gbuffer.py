@@ -83,6 +83,28 @@ class GBufferRenderer:
         self._fbo = ctx.framebuffer([self._depth_tex, self._normal_tex], self._zbuf)
         self._size = (w, h)
 
+    def draw(self, camera: Camera):
+        """Draw into this renderer's own textures (GL layout, row 0 at the bottom) without
+        reading back; returns (depth R32F texture, normal RGBA32F texture) — what a host
+        renderer hands to :class:`deepao.engine.ao_pass.AmbientOcclusion`."""
+        ctx = self.ctx
+        w, h = camera.width, camera.height
+        make_current(ctx)
+        self._targets(w, h)
+        view = camera.view_matrix()
+        model = np.eye(4)
+        model[:3, 3] = self.centre
+        self.prog["u_model_view"].write((view @ model).T.astype(np.float32).tobytes())
+        self.prog["u_projection"].write(camera.projection_matrix().T.astype(np.float32)
+                                        .tobytes())
+        self._fbo.use()
+        self._fbo.viewport = (0, 0, w, h)
+        self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE)
+        self._vao.render(moderngl.TRIANGLES)
+        return self._depth_tex, self._normal_tex
+
     def render(self, camera: Camera) -> GBuffer:
         """Draw the scene from ``camera`` and read the buffers back."""
         ctx = self.ctx

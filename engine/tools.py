@@ -85,7 +85,10 @@ def demo_camera(scene, size: int) -> Camera:
 
 
 def demo_command(scene_path, out, size=512, rays=256) -> None:
-    """Render the built-in procedural room (or a scene file): G-buffer + GT AO to EXR/PNG."""
+    """The main job on a built-in default: the procedural room (or a scene file) rendered with
+    every AO method beside the ray-traced ground truth; PNG/EXR outputs and a timing table."""
+    from .ao_pass import METHODS, AmbientOcclusion
+    from .composite import Composite
     from .groundtruth import default_radius
     from .procedural import default_scene
 
@@ -95,30 +98,53 @@ def demo_command(scene_path, out, size=512, rays=256) -> None:
     out = _out_dir(out)
     ctx = create_context()
     print(f"renderer: {info(ctx)}")
-    print(f"scene: {scene.name} ({scene.n_triangles} triangles), {size}x{size}, R={radius:.3g}, "
-          f"{rays} rays/pixel")
+    print(f"scene: {scene.name} ({scene.n_triangles} triangles), {size}x{size}, R={radius:.3g}")
     gtr = GroundTruthRenderer(ctx, scene)
     t0 = time.perf_counter()
     gt = _trace_with_progress(gtr, camera, radius, rays, 0)
-    dt = time.perf_counter() - t0
-    gtr.release()
+    t_gt = time.perf_counter() - t0
     write_gbuffer(out, gt.gbuffer.depth, gt.gbuffer.normal)
-    exr.write_ao(out / "ao.exr", gt.ao)
+    exr.write_ao(out / "ao_raytrace.exr", gt.ao)
     camera.save(out / "camera.json")
-    sheet = np.concatenate([
-        np.repeat(images.depth_to_rgb(gt.gbuffer.depth)[..., None], 3, -1),
-        images.normal_to_rgb(gt.gbuffer.normal),
-        np.repeat(images.to_uint8(gt.ao)[..., None], 3, -1)], axis=1)
-    images.write_png(out / "ao.png", gt.ao)
+    results = {"raytrace": {"ms": t_gt * 1e3, "note": f"{rays} rays, CPU Embree"}}
+    tiles = [("raytrace", gt.ao)]
+    depth_tex, normal_tex = gtr.gbuffer.draw(camera)    # host-style GL-layout textures
+    shade = Composite(ctx)
+    from deepao.training.metrics import image_metrics
+    for method in METHODS:
+        try:
+            pas = AmbientOcclusion(ctx, method, radius=radius)
+        except InputError as exc:  # e.g. the shipped model missing in a source checkout
+            print(f"  {method}: skipped ({exc})")
+            continue
+        pas.render(depth_tex, normal_tex, camera)           # warm-up (compiles shaders)
+        ctx.finish()
+        t0 = time.perf_counter()
+        tex = pas.render(depth_tex, normal_tex, camera)
+        ctx.finish()
+        ms = (time.perf_counter() - t0) * 1e3
+        ao = np.frombuffer(tex.read(), np.float32).reshape(size, size)[::-1].copy()
+        shade.render(tex, depth_tex, normal_tex)
+        images.write_png(out / f"shaded_{method}.png", shade.read())
+        exr.write_ao(out / f"ao_{method}.exr", ao)
+        m = image_metrics(ao, gt.ao)
+        results[method] = {"ms": ms, "passes": pas.passes_last_frame, **m}
+        tiles.append((method, ao))
+        pas.release()
+    shade.release()
+    gtr.release()
+    sheet = np.concatenate([images.to_uint8(a) for _, a in tiles], axis=1)
     images.write_png(out / "demo.png", sheet)
-    st = gtr.tracer.stats
-    (out / "demo.json").write_text(json.dumps({
-        "scene": scene.info or scene.name, "radius": radius, "rays": rays,
-        "renderer": str(info(ctx)), "seconds": dt, "rays_per_second": st.rays / max(dt, 1e-9)},
-        indent=1))
-    print(f"wrote {out}/demo.png (depth | normal | ray-traced AO), ao.png and EXRs in {dt:.1f} s "
-          f"({st.rays / max(dt, 1e-9) / 1e6:.1f} M rays/s)")
-
+    images.write_png(out / "ao.png", gt.ao)
+    (out / "demo.json").write_text(json.dumps({"renderer": str(info(ctx)), "radius": radius,
+                                               "size": size, "results": results}, indent=1))
+    print("| method | ms (wall, llvmpipe) | passes | SSIM vs ray traced | RMSE |")
+    print("|---|---|---|---|---|")
+    for k, r in results.items():
+        print(f"| {k} | {r['ms']:.1f} | {r.get('passes', '')} | "
+              f"{r.get('ssim', float('nan')):.4f} | {r.get('rmse', float('nan')):.4f} |")
+    print(f"wrote {out}/demo.png ({' | '.join(k for k, _ in tiles)}), shaded_*.png, EXRs, "
+          "demo.json")
 
 SHIPPED_FROZEN = Path(__file__).resolve().parents[1] / "model_export" / "models" / "default.deepao"
 

@@ -1,0 +1,31 @@
+"""The numbered samples run headless (small sizes)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+
+
+def run(script, *args, cwd):
+    r = subprocess.run([sys.executable, str(SAMPLES / script), *args], cwd=cwd,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout
+
+
+@pytest.mark.parametrize("method", ["gtao", "deepao"])
+def test_02_moderngl_host(tmp_path, method):
+    from deepao.engine.tools import SHIPPED_FROZEN
+    if method == "deepao" and not SHIPPED_FROZEN.is_file():
+        pytest.fail("the shipped model is missing")
+    out = run("02_moderngl_host.py", "--method", method, "--size", "48", "--out", "s.png",
+              cwd=tmp_path)
+    assert (tmp_path / "s.png").is_file() and method in out
+
+
+def test_01_gbuffer_and_ao(tmp_path):
+    run("01_gbuffer_and_ao.py", "--size", "48", "--rays", "16", "--out", "a.png", cwd=tmp_path)
+    assert (tmp_path / "a.png").is_file()
