@@ -15,7 +15,7 @@ const float PI = 3.14159265358979;
 float depth_at(ivec2 t) {
     t = clamp(t, ivec2(0), u_size - ivec2(1));
     float d = texelFetch(u_depth, t, 0).r;
-    return (d > 0.0 && !isinf(d)) ? d : 0.0;   // NaN fails d > 0
+    return (d >= 1.17549435e-38 && !isinf(d)) ? d : 0.0;   // NaN and denormals: none
 }
 
 // NDC of texel centre t (y up).

@@ -69,9 +69,12 @@ ivec2 host_texel(ivec2 q) {
 
 bool finite1(float v) { return !(isnan(v) || isinf(v)); }
 
+// Geometry = finite depth >= FLT_MIN (denormals are flushed by many GPUs: background).
+bool is_geometry(float d) { return d >= 1.17549435e-38 && finite1(d); }
+
 bool valid_depth(ivec2 q) {
     float d = texelFetch(u_depth, host_texel(q), 0).r;
-    return d > 0.0 && finite1(d);
+    return is_geometry(d);
 }
 
 // Network input features at level-0 position q (padded coordinates).
@@ -81,7 +84,7 @@ vec4 fetch_input(ivec2 q, ivec2 size) {
     if (q.x >= u_image_size.x || q.y >= u_image_size.y) return background;
     ivec2 h = host_texel(q);
     float d = texelFetch(u_depth, h, 0).r;
-    if (!(d > 0.0 && finite1(d))) return background;
+    if (!is_geometry(d)) return background;
     vec3 n = texelFetch(u_normal, h, 0).xyz;
     if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
     float len = sqrt(dot(n, n));

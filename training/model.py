@@ -11,7 +11,7 @@ moves the output very slowly (we measured a −0.08 bias after 10 epochs).
 Input normalisation is part of the model (:class:`InputNorm`): depth is divided by the AO
 radius R, clamped to ``depth_clamp`` and scaled by ``depth_scale``, so one model serves scenes
 of any scale (scaling a scene and R together leaves the input unchanged). Background pixels
-(depth 0 or non-finite) are handled explicitly: they get the "far" depth value and a zero
+(depth 0, denormal or non-finite) are handled explicitly: they get the "far" depth value and a zero
 normal, and the output there is forced to 1. Non-finite or zero normals are sanitised to 0.
 
 Any input size works: the input is padded at the bottom/right with background to a multiple of
@@ -67,11 +67,16 @@ class UNetConfig:
         return cls(**d)
 
 
+FLT_MIN = 1.1754943508222875e-38
+
+
 def normalise_inputs(depth: torch.Tensor, normal: torch.Tensor, radius: torch.Tensor,
                      cfg: UNetConfig):
     """(N,1,H,W) depth, (N,3,H,W) normal, (N,) radius → (N,4,H,W) features and (N,1,H,W) mask."""
     r = radius.reshape(-1, 1, 1, 1).to(depth.dtype)
-    finite = torch.isfinite(depth) & (depth > 0)
+    # geometry = finite depth >= FLT_MIN: GPUs flush denormals to zero, so a denormal depth
+    # is background on every backend
+    finite = torch.isfinite(depth) & (depth >= FLT_MIN)
     nrm_ok = torch.isfinite(normal).all(dim=1, keepdim=True)
     n = torch.where(nrm_ok, normal, torch.zeros_like(normal))
     ln = torch.sqrt((n * n).sum(dim=1, keepdim=True))

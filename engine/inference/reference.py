@@ -13,6 +13,9 @@ import numpy as np
 from deepao.model_export.format import FrozenModel
 
 
+FLT_MIN = 1.1754943508222875e-38  # smaller (denormal) depths are background, as on GPUs
+
+
 def padded_size(h: int, w: int, multiple: int) -> tuple[int, int]:
     return h + (-h) % multiple, w + (-w) % multiple
 
@@ -24,7 +27,7 @@ def input_features(depth, normal, radius, clamp, scale, multiple):
     h, w = depth.shape
     hp, wp = padded_size(h, w, multiple)
     with np.errstate(invalid="ignore", over="ignore"):
-        valid = np.isfinite(depth) & (depth > 0)
+        valid = np.isfinite(depth) & (depth >= FLT_MIN)
         n = np.where(np.all(np.isfinite(normal), -1, keepdims=True), normal, 0.0)
         ln = np.sqrt(np.sum(n * n, -1, keepdims=True))
         n = np.where(ln > 1e-12, n / np.where(ln > 1e-12, ln, 1.0), 0.0)

@@ -1,0 +1,155 @@
+"""Hard cases: the pass never emits NaN, sanitises bad inputs, stays deterministic, and does
+not leak GL objects."""
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from deepao.engine.ao_pass import METHODS, AmbientOcclusion
+from deepao.engine.camera import Camera
+from deepao.engine.inference.runtime import NeuralAO
+from deepao.model_export.freeze import freeze
+from deepao.training.model import DeepAO, UNetConfig
+
+SPECIAL = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e-42, 1e-30, 1e20, -1.0]
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    m = DeepAO(UNetConfig(output="sigmoid")).eval()
+    return m, freeze(m)
+
+
+def torch_ao(m, d, n, r):
+    with torch.no_grad():
+        return m(torch.from_numpy(d)[None, None],
+                 torch.from_numpy(np.ascontiguousarray(n.transpose(2, 0, 1)))[None],
+                 torch.tensor([r], dtype=torch.float32))[0, 0].numpy()
+
+
+def nasty(rng, h, w, scale=1.0):
+    d = (rng.uniform(0.5, 3.0, (h, w)) * scale).astype(np.float32)
+    n = rng.normal(size=(h, w, 3)).astype(np.float32)
+    k = max(1, h * w // 5)
+    for arr, shape in ((d, (h, w)), (n, (h, w, 3))):
+        idx = tuple(rng.integers(0, s, k) for s in shape)
+        arr[idx] = rng.choice(np.array(SPECIAL, np.float32), k)
+    d[:, : max(1, w // 4)] *= 1e4             # a 10^4 depth discontinuity
+    return d, n
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(h=st.sampled_from([1, 2, 3, 7, 13, 31]), w=st.sampled_from([1, 2, 5, 17, 29]),
+       scale=st.sampled_from([1e-3, 1.0, 1e3]), seed=st.integers(0, 1000))
+def test_deepao_sanitises_and_matches_torch(egl_ctx, model, h, w, scale, seed):
+    m, fm = model
+    rng = np.random.default_rng(seed)
+    d, n = nasty(rng, h, w, scale)
+    want = torch_ao(m, d, n, 0.5 * scale)
+    for backend in ("compute", "fragment"):
+        nao = NeuralAO(egl_ctx, fm, backend)
+        got = nao.run_arrays(d, n, 0.5 * scale)
+        nao.release()
+        assert np.all(np.isfinite(got)) and got.min() >= 0 and got.max() <= 1
+        bad = ~(np.isfinite(d) & (d > 0))
+        assert np.all(got[bad] == 1)
+        np.testing.assert_allclose(got, want, atol=1e-4, rtol=0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_survives_nasty_input(egl_ctx, model, method, rng):
+    d, n = nasty(rng, 23, 37)
+    cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=37, height=23, near=1e-3, far=1e5)
+    kw = {"model": model[1]} if method == "deepao" else {}
+    ao = AmbientOcclusion(egl_ctx, method, radius=0.5, **kw)
+    a = ao.render_arrays(d, n, cam)
+    b = ao.render_arrays(d, n, cam)
+    ao.release()
+    assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1, method
+    assert np.array_equal(a, b)                # deterministic run to run
+
+
+def test_grazing_normals_and_wide_image(egl_ctx, model):
+    m, fm = model
+    d = np.full((2, 4096), 2.0, np.float32)
+    n = np.zeros((2, 4096, 3), np.float32)
+    n[..., 0] = 1.0                            # normal ⟂ view direction
+    nao = NeuralAO(egl_ctx, fm, "compute")
+    got = nao.run_arrays(d, n, 1.0)
+    nao.release()
+    np.testing.assert_allclose(got, torch_ao(m, d, n, 1.0), atol=1e-4)
+
+
+def test_fused_unfused_bit_identical_runs(egl_ctx, model, rng):
+    _, fm = model
+    d, n = nasty(rng, 20, 24)
+    outs = []
+    for fused in (True, True, False, False):
+        nao = NeuralAO(egl_ctx, fm, "compute", fused=fused)
+        outs.append(nao.run_arrays(d, n, 0.5))
+        nao.release()
+    assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[2], outs[3])
+    np.testing.assert_allclose(outs[0], outs[2], atol=1e-5)
+
+
+class GLObjectCounter:
+    """Counts live moderngl objects created through a context (released ones have an
+    InvalidObject mglo). GL names can't be used for this: Mesa does not recycle them."""
+
+    KINDS = ("texture", "framebuffer", "buffer", "renderbuffer", "depth_renderbuffer",
+             "vertex_array", "program", "compute_shader")
+
+    def __init__(self, ctx, monkeypatch):
+        self.objects = []
+        for kind in self.KINDS:
+            orig = getattr(ctx, kind)
+
+            def make(*a, _orig=orig, **k):
+                o = _orig(*a, **k)
+                self.objects.append(o)
+                return o
+            monkeypatch.setattr(ctx, kind, make)
+
+    @property
+    def live(self) -> int:
+        import moderngl
+        return sum(1 for o in self.objects if not isinstance(o.mglo, moderngl.InvalidObject))
+
+
+def rss_mib() -> float:
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def test_no_gl_object_leak_over_many_frames(egl_ctx, model, rng, monkeypatch):
+    counter = GLObjectCounter(egl_ctx, monkeypatch)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=model[1])
+    g = AmbientOcclusion(egl_ctx, "gtao", radius=0.5)
+    sizes = [(16, 12), (9, 7), (20, 20)]
+    data = {s: nasty(rng, s[1], s[0]) for s in sizes}
+    cam = {s: Camera(eye=(0, 0, 0), target=(0, 0, -1), width=s[0], height=s[1]) for s in sizes}
+    for p in ("low", "medium", "high"):  # warm-up: every program compiled once
+        g.configure(preset=p)
+        for s in sizes:
+            ao.render_arrays(*data[s], cam[s])
+            g.render_arrays(*data[s], cam[s])
+    live0, rss0 = counter.live, rss_mib()
+    for i in range(1000):
+        s = sizes[(i // 50) % len(sizes)]
+        if i % 100 == 0:
+            g.configure(preset=("low", "medium", "high")[(i // 100) % 3])
+        ao.render_arrays(*data[s], cam[s])
+        g.render_arrays(*data[s], cam[s])
+    assert counter.live <= live0 + 4, (live0, counter.live)   # + this frame's resize targets
+    assert rss_mib() - rss0 < 64
+    ao.release()
+    g.release()
+    # what stays: the per-context program cache and the 1×1 "parking" framebuffer (+ its
+    # renderbuffer) that release_framebuffers keeps per context
+    from deepao.engine import shader_source
+    cached = sum(1 for o in counter.objects if any(o is p for p in shader_source._PROGRAMS.values()))
+    assert cached <= counter.live <= cached + 2, (counter.live, cached)
