@@ -245,3 +245,25 @@ def test_compute_on_old_context_is_a_clear_error(default_model):
         version_code = 330
     with pytest.raises(InputError, match="compute backend needs OpenGL >= 4.3.*fragment"):
         NeuralAO(Old(), default_model[1], "compute")
+
+
+def test_real_gbuffer_512(egl_ctx, default_model):
+    """A real G-buffer (procedural room) at 512²: every backend against PyTorch."""
+    from deepao.engine.camera import Camera
+    from deepao.engine.gbuffer import render_gbuffer
+    from deepao.engine.procedural import SceneSpec, generate
+    m, fm = default_model
+    scene = generate(SceneSpec("room", 8))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=512, height=512, near=0.01, far=100)
+    gb = render_gbuffer(egl_ctx, scene, cam)
+    want = torch_ao(m, gb.depth, gb.normal, 0.5)
+    for backend, fused in (("compute", True), ("compute", False), ("fragment", True),
+                           ("fragment", False)):
+        nao = NeuralAO(egl_ctx, fm, backend, fused)
+        try:
+            assert_close(nao.run_arrays(gb.depth, gb.normal, 0.5), want, ATOL_MODEL,
+                         what=f"{backend} fused={fused} 512²")
+        finally:
+            nao.release()

@@ -43,13 +43,13 @@ def nasty(rng, h, w, scale=1.0):
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(h=st.sampled_from([1, 2, 3, 7, 13, 31]), w=st.sampled_from([1, 2, 5, 17, 29]),
        scale=st.sampled_from([1e-3, 1.0, 1e3]), seed=st.integers(0, 1000))
-def test_deepao_sanitises_and_matches_torch(egl_ctx, model, h, w, scale, seed):
+def test_deepao_sanitises_and_matches_torch(ctx, model, h, w, scale, seed):
     m, fm = model
     rng = np.random.default_rng(seed)
     d, n = nasty(rng, h, w, scale)
     want = torch_ao(m, d, n, 0.5 * scale)
     for backend in ("compute", "fragment"):
-        nao = NeuralAO(egl_ctx, fm, backend)
+        nao = NeuralAO(ctx, fm, backend)
         got = nao.run_arrays(d, n, 0.5 * scale)
         nao.release()
         assert np.all(np.isfinite(got)) and got.min() >= 0 and got.max() <= 1
@@ -59,11 +59,11 @@ def test_deepao_sanitises_and_matches_torch(egl_ctx, model, h, w, scale, seed):
 
 
 @pytest.mark.parametrize("method", METHODS)
-def test_every_method_survives_nasty_input(egl_ctx, model, method, rng):
+def test_every_method_survives_nasty_input(ctx, model, method, rng):
     d, n = nasty(rng, 23, 37)
     cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=37, height=23, near=1e-3, far=1e5)
     kw = {"model": model[1]} if method == "deepao" else {}
-    ao = AmbientOcclusion(egl_ctx, method, radius=0.5, **kw)
+    ao = AmbientOcclusion(ctx, method, radius=0.5, **kw)
     a = ao.render_arrays(d, n, cam)
     b = ao.render_arrays(d, n, cam)
     ao.release()
