@@ -116,6 +116,17 @@ def _add_bench(sub):
     i.add_argument("--repeats", type=int, default=5)
     i.add_argument("--out", default=None, help="also write the results as JSON")
     i.set_defaults(func=_cmd_bench_inference)
+    a = bsub.add_parser("accuracy", help="accuracy vs time of every method (needs torch)",
+                        description="Every AO method at several settings on the same G-buffers "
+                                    "against the ray-traced GT; writes report.md, pareto.png, "
+                                    "ratios.json, accuracy.json and grid.png to OUT.")
+    a.add_argument("--data", required=True, help="dataset folder")
+    a.add_argument("--split", default="val", choices=("val", "train"))
+    a.add_argument("--out", required=True, help="report folder")
+    a.add_argument("--model", default=None, help="deepao model (default: the shipped one)")
+    a.add_argument("--quick", action="store_true", help="few views and settings (for CI)")
+    a.add_argument("--max-pairs", type=int, default=None, help="at most this many views")
+    a.set_defaults(func=_cmd_bench_accuracy)
 
 
 def _parse_res(values):
@@ -145,6 +156,14 @@ def _cmd_bench_inference(args):
     res = _parse_res(args.res) if args.res else RESOLUTIONS
     r = bench_inference(args.model, res, repeats=args.repeats, out=args.out)
     print(format_inference(r))
+
+
+def _cmd_bench_accuracy(args):
+    from pathlib import Path
+    from deepao.training.bench_accuracy import bench_accuracy
+    bench_accuracy(args.data, args.out, args.split, args.quick, args.model,
+                   max_pairs=args.max_pairs)
+    print((Path(args.out) / "report.md").read_text())
 
 
 def _cmd_infer(args):

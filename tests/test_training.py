@@ -131,3 +131,21 @@ def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):
                  str(tiny_data / pair["path"]), "--radius", "-1", "--out",
                  str(tmp_path / "x.exr")]) == 2
     assert "--radius must be > 0" in capsys.readouterr().err
+
+
+def test_bench_accuracy_quick(tiny_data, tmp_path):
+    import json
+    import math
+    from deepao.training.bench_accuracy import bench_accuracy
+    run = tmp_path / "run"
+    train(tiny_data, run, TrainConfig(epochs=1, batch=4, crop=None), progress=False)
+    out = tmp_path / "acc"
+    bench_accuracy(tiny_data, out, quick=True, model=str(run / "best.pt"), progress=False)
+    for f in ("report.md", "pareto.png", "ratios.json", "grid.png", "accuracy.json"):
+        assert (out / f).is_file(), f
+    rep = json.loads((out / "accuracy.json").read_text())
+    methods = {v["method"] for v in rep["points"].values()}
+    assert {"deepao", "gtao", "hbao", "ssao", "crytek", "raytrace"} <= methods
+    for v in rep["points"].values():
+        assert all(math.isfinite(v[k]) for k in ("ssim", "rmse", "mae", "psnr", "ms"))
+    assert rep["pareto_front"] and json.loads((out / "ratios.json").read_text())

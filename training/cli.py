@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 
 def register(sub) -> None:
@@ -55,6 +56,8 @@ def register(sub) -> None:
     e.add_argument("--baselines", action="store_true",
                    help="also evaluate the calibrated GTAO/HBAO/SSAO/Crytek on the same pairs")
     e.set_defaults(func=_cmd_eval, command="eval")
+
+
 
 
 def _cmd_train(args):

@@ -1,0 +1,227 @@
+"""``deepao bench accuracy``: what accuracy costs in time, every method on the same G-buffers.
+
+For each point (method × setting): SSIM, RMSE, MAE, PSNR against the dataset's ray-traced GT
+(the conventions of ``deepao eval``), a temporal-stability figure (mean |AO_t − AO_{t−1}| over
+consecutive frames of each camera path, beside the same figure for the GT), wall ms per frame
+(after warm-up, with ``finish()``), GL-timer ms where the driver reports it, and the renderer.
+Outputs: ``report.md``, ``pareto.png`` (quality vs ms, log-time axis, Pareto front marked),
+``ratios.json`` (time ratios between methods from the same run) and ``grid.png`` (hard views).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from deepao.engine import exr, images
+from deepao.engine.errors import InputError
+
+from .dataset import build_scene, load_manifest
+from .metrics import image_metrics
+from .recipes import Recipe
+
+
+def _camera(p):
+    from deepao.engine.camera import Camera
+    return Camera.from_dict({k: v for k, v in p["view"].items() if k != "roll_degrees"})
+
+
+def _points(quick: bool):
+    pts = [("deepao", {"backend": "compute"}, "compute fp32"),
+           ("deepao", {"backend": "compute", "fp16": True}, "compute fp16"),
+           ("deepao", {"backend": "fragment"}, "fragment fp32")]
+    for m in ("gtao", "hbao", "ssao", "crytek"):
+        for preset in (("medium",) if quick else ("low", "medium", "high")):
+            pts.append((m, {"preset": preset}, preset))
+    return pts
+
+
+def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8, 32, 128, 1024),
+                   max_pairs=None, assets=None, progress=True) -> dict:
+    from tqdm import tqdm
+
+    from deepao.engine.ao_pass import AmbientOcclusion
+    from deepao.engine.context import create_context, info, make_current
+    from deepao.engine.groundtruth import GroundTruthRenderer
+
+    data, out_dir = Path(data), Path(out_dir)
+    manifest = load_manifest(data)
+    pairs = [p for p in manifest["pairs"] if p["split"] == split and p["rotation"] == 0]
+    if max_pairs or quick:
+        pairs = pairs[:max_pairs or 4]
+    if not pairs:
+        raise InputError(f"{data}: no {split} pairs")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ctx = create_context()
+    make_current(ctx)
+    views = []
+    for p in pairs:
+        base = data / p["path"]
+        views.append((p, exr.read_depth(base / "depth.exr"), exr.read_normal(base / "normal.exr"),
+                      exr.read_ao(base / "ao.exr")))
+    results = {}
+    preds = {}
+
+    def record(name, setting, aos, ms, gl_ms=None):
+        rows = [image_metrics(a, v[3]) for a, v in zip(aos, views)]
+        r = {k: float(np.mean([x[k] for x in rows])) for k in ("ssim", "rmse", "mae", "psnr")}
+        r.update(method=name, setting=setting, ms=ms, gl_ms=gl_ms,
+                 temporal=_temporal(views, aos))
+        results[f"{name} {setting}"] = r
+        preds[f"{name} {setting}"] = aos
+
+    for name, kw, setting in tqdm(_points(quick), desc="methods", disable=not progress):
+        try:
+            ao = AmbientOcclusion(ctx, name, radius=1.0, model=model, flip_y=False, **kw) \
+                if name == "deepao" else AmbientOcclusion(ctx, name, radius=1.0, flip_y=False,
+                                                           **kw)
+        except InputError as exc:
+            print(f"skipping {name} {setting}: {exc}")
+            continue
+        aos, times = [], []
+        for p, d, n, gt in views:
+            ao.configure(radius=p["radius"])
+            dt = ctx.texture(d.shape[::-1], 1, d.tobytes(), dtype="f4")
+            nt = ctx.texture(d.shape[::-1], 3, np.ascontiguousarray(n).tobytes(), dtype="f4")
+            cam = _camera(p)
+            ao.render(dt, nt, cam)
+            ctx.finish()
+            t0 = time.perf_counter()
+            tex = ao.render(dt, nt, cam)
+            ctx.finish()
+            times.append((time.perf_counter() - t0) * 1e3)
+            aos.append(np.frombuffer(tex.read(), np.float32).reshape(d.shape).copy())
+            dt.release()
+            nt.release()
+        ao.release()
+        record(name, setting, aos, float(np.median(times)))
+    # torch CPU reference of the same model
+    try:
+        import torch
+
+        from .infer import run_torch, shipped_model_path
+        from .model import load_model
+        tm = load_model(model if model and not str(model).endswith(".deepao") else
+                        shipped_model_path())
+        aos, times = [], []
+        for p, d, n, gt in views:
+            run_torch(tm, d, n, p["radius"])
+            t0 = time.perf_counter()
+            aos.append(run_torch(tm, d, n, p["radius"]))
+            times.append((time.perf_counter() - t0) * 1e3)
+        record("deepao", f"torch CPU ({torch.get_num_threads()} threads)", aos,
+               float(np.median(times)))
+    except (ImportError, InputError) as exc:
+        print(f"skipping torch: {exc}")
+    # ray traced at several ray counts (CPU, Embree)
+    recipe = Recipe.from_dict(manifest["recipe"])
+    entries = {s.name: s for s in recipe.scenes}
+    tracers = {}
+    for n_rays in ((8, 64) if quick else rays):
+        aos, times = [], []
+        for p, d, n, gt in views:
+            if p["scene"] not in tracers:
+                tracers[p["scene"]] = GroundTruthRenderer(ctx, build_scene(entries[p["scene"]],
+                                                                           assets))
+            t0 = time.perf_counter()
+            aos.append(tracers[p["scene"]].render(_camera(p), p["radius"], n_rays,
+                                                  seed=p["seed"] + 17).ao)
+            times.append((time.perf_counter() - t0) * 1e3)
+        record("raytrace", f"{n_rays} rays (CPU)", aos, float(np.median(times)))
+    for t in tracers.values():
+        t.release()
+    gt_temporal = _temporal(views, [v[3] for v in views])
+    report = {"renderer": str(info(ctx)), "split": split, "pairs": len(views),
+              "resolution": list(views[0][1].shape[::-1]), "gt_temporal": gt_temporal,
+              "points": results, "ratios": _ratios(results)}
+    _write(out_dir, report, views, preds)
+    return report
+
+
+def _temporal(views, aos):
+    """Mean |AO_t − AO_{t−1}| over consecutive frames of the same camera path."""
+    diffs = []
+    for i in range(1, len(views)):
+        a, b = views[i - 1][0], views[i][0]
+        if a["scene"] == b["scene"] and a["camera"] == b["camera"] and \
+                b["frame"] == a["frame"] + 1:
+            m = (views[i][1] > 0) & (views[i - 1][1] > 0)
+            if m.any():
+                diffs.append(float(np.mean(np.abs(aos[i] - aos[i - 1])[m])))
+    return float(np.mean(diffs)) if diffs else None
+
+
+def _ratios(results):
+    ref = results.get("deepao compute fp32")
+    if not ref:
+        return {}
+    return {k: v["ms"] / ref["ms"] for k, v in results.items()}
+
+
+def pareto_front(points):
+    """Names of points not dominated in (lower ms, higher SSIM)."""
+    front = []
+    for k, v in points.items():
+        if not any(o["ms"] <= v["ms"] and o["ssim"] >= v["ssim"] and
+                   (o["ms"] < v["ms"] or o["ssim"] > v["ssim"]) for o in points.values()):
+            front.append(k)
+    return front
+
+
+def _write(out_dir, report, views, preds):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = report["points"]
+    front = set(pareto_front(pts))
+    report["pareto_front"] = sorted(front, key=lambda k: pts[k]["ms"])
+    fig, ax = plt.subplots(figsize=(8, 5))
+    colors = {"deepao": "C3", "gtao": "C0", "hbao": "C1", "ssao": "C2", "crytek": "C4",
+              "raytrace": "C7"}
+    for k, v in pts.items():
+        ax.scatter(v["ms"], v["ssim"], color=colors.get(v["method"], "k"),
+                   marker="*" if k in front else "o", s=120 if k in front else 40)
+        ax.annotate(k, (v["ms"], v["ssim"]), fontsize=7, xytext=(3, 3),
+                    textcoords="offset points")
+    fr = sorted((pts[k]["ms"], pts[k]["ssim"]) for k in front)
+    ax.plot([a for a, _ in fr], [b for _, b in fr], "k--", lw=0.8, label="Pareto front")
+    ax.set_xscale("log")
+    ax.set_xlabel("ms per frame (wall, log scale)")
+    ax.set_ylabel("SSIM vs ray-traced GT")
+    ax.set_title(f"{report['renderer'][:60]}\n{report['pairs']} {report['split']} views, "
+                 f"{report['resolution'][0]}x{report['resolution'][1]}", fontsize=8)
+    ax.legend()
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(out_dir / "pareto.png", dpi=110)
+    plt.close(fig)
+    lines = [f"Renderer: {report['renderer']} (llvmpipe is a CPU rasteriser: times are not GPU "
+             "times)", f"{report['pairs']} {report['split']} views at "
+             f"{report['resolution'][0]}x{report['resolution'][1]}; GT temporal change "
+             f"{report['gt_temporal']}", "",
+             "| method | setting | SSIM | RMSE | MAE | PSNR | temporal Δ | ms | ×deepao compute |"
+             " Pareto |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for k, v in sorted(pts.items(), key=lambda kv: -kv[1]["ssim"]):
+        t = "" if v["temporal"] is None else f"{v['temporal']:.4f}"
+        lines.append(f"| {v['method']} | {v['setting']} | {v['ssim']:.4f} | {v['rmse']:.4f} | "
+                     f"{v['mae']:.4f} | {v['psnr']:.2f} | {t} | {v['ms']:.1f} | "
+                     f"{report['ratios'].get(k, float('nan')):.2f} | "
+                     f"{'★' if k in front else ''} |")
+    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
+    (out_dir / "ratios.json").write_text(json.dumps(report["ratios"], indent=1))
+    (out_dir / "accuracy.json").write_text(json.dumps(report, indent=1))
+    # hard views: the views with the lowest GT mean (most contact occlusion), per method
+    order = np.argsort([float(np.mean(v[3])) for v in views])[:3]
+    names = [k for k in sorted(pts) if not k.startswith("raytrace") or "1024" in k]
+    rows = []
+    for i in order:
+        tiles = [images.to_uint8(views[i][3])] + [images.to_uint8(preds[k][i]) for k in names]
+        rows.append(np.concatenate(tiles, axis=1))
+    images.write_png(out_dir / "grid.png", np.concatenate(rows, axis=0))
+    (out_dir / "grid.txt").write_text("columns: GT | " + " | ".join(names) + "\n")
