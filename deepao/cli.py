@@ -88,6 +88,26 @@ def _add_infer(sub):
     p.set_defaults(func=_cmd_infer)
 
 
+def _add_pack(sub):
+    p = sub.add_parser("pack", help="write a self-contained shader pack for any GL host",
+                       description="Write DIR/pack.json, one GLSL file per pass and "
+                                   "weights.bin: everything a C/C++ host needs to run the net.")
+    p.add_argument("--model", default=None, help=".deepao or .pt model (default: shipped)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--target", default="compute", choices=("compute", "fragment"))
+    p.add_argument("--fp16", action="store_true", help="RGBA16F intermediates")
+    p.add_argument("--unfused", action="store_true", help="one pass per op (debugging)")
+    p.set_defaults(func=_cmd_pack)
+
+
+def _cmd_pack(args):
+    from deepao.engine.inference.pack import build_pack, save_pack
+    from deepao.engine.tools import load_frozen
+    pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16)
+    f = save_pack(pack, args.out)
+    print(f"wrote {f}: {len(pack.passes)} {args.target} passes, {len(pack.blob)} weight bytes")
+
+
 def _add_export(sub):
     p = sub.add_parser("export", help="freeze a trained model into a .deepao file",
                        description="Fold BatchNorm (float64), pack the weights in vec4 order and "
@@ -198,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="deepao", description="DeepAO-GL: neural screen-space ambient occlusion for OpenGL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for add in (_add_demo, _add_gbuffer, _add_gt, _add_ao, _add_infer, _add_export, _add_bench):
+    for add in (_add_demo, _add_gbuffer, _add_gt, _add_ao, _add_infer, _add_export, _add_pack, _add_bench):
         add(sub)
     try:
         from deepao.training import cli as training_cli

@@ -112,9 +112,10 @@ def test_every_intermediate_matches_reference(egl_ctx, default_model, backend, f
     nao = NeuralAO(egl_ctx, fm, backend, fused)
     try:
         got = nao.run_arrays(d, n, 0.7)
-        for (name, grp), tex in nao._tensors.items():
-            arr = np.frombuffer(tex.read(), np.float32).reshape(tex.height, tex.width, 4)
-            assert_close(arr, env[name][grp], ATOL_OP, RTOL_OP, f"{backend} {name}[{grp}]")
+        for key, tex in nao._tensors.items():
+            name, grp = key.rsplit(":", 1)
+            arr = nao.read_tensor(name, int(grp))
+            assert_close(arr, env[name][int(grp)], ATOL_OP, RTOL_OP, f"{backend} {key}")
         assert_close(got, want, ATOL_OP, RTOL_OP, "ao")
     finally:
         nao.release()
@@ -267,3 +268,25 @@ def test_real_gbuffer_512(egl_ctx, default_model):
                          what=f"{backend} fused={fused} 512²")
         finally:
             nao.release()
+
+
+@pytest.mark.parametrize("target", ["compute", "fragment"])
+def test_pack_round_trip_runs_the_same(egl_ctx, default_model, tmp_path, target, rng):
+    from deepao.engine.inference.pack import build_pack, load_pack, save_pack
+    m, fm = default_model
+    save_pack(build_pack(fm, target), tmp_path / "p")
+    d, n = gbuffer_like(rng, 33, 20)
+    a = NeuralAO(egl_ctx, tmp_path / "p")
+    b = NeuralAO(egl_ctx, fm, target)
+    try:
+        assert np.array_equal(a.run_arrays(d, n, 0.7), b.run_arrays(d, n, 0.7))
+    finally:
+        a.release()
+        b.release()
+    (tmp_path / "p" / "pass_00_conv_down0_conv.comp").write_text("x") if target == "compute" \
+        else (tmp_path / "p" / "pass_00_conv_down0_conv.frag").write_text("x")
+    with pytest.raises(InputError, match="checksum"):
+        load_pack(tmp_path / "p")
+    (tmp_path / "p" / "weights.bin").write_bytes(b"1234")
+    with pytest.raises(InputError, match="weights.bin: 4 bytes"):
+        load_pack(tmp_path / "p")

@@ -13,6 +13,8 @@ Textures of intermediate tensors are allocated per resolution and reused across 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import moderngl
 
@@ -38,19 +40,25 @@ def _limits(ctx, target) -> planner.Limits:
 
 
 class NeuralAO:
-    """DeepAO inference in GLSL.
+    """DeepAO inference in GLSL, executing a shader pack (see :mod:`.pack`).
 
     Args:
         ctx: moderngl context (compute needs GL ≥ 4.3).
-        model: a loaded :class:`FrozenModel`.
-        backend: ``"compute"`` or ``"fragment"``.
+        model: a loaded :class:`FrozenModel`, or a :class:`~.pack.Pack` / pack folder.
+        backend: ``"compute"`` or ``"fragment"`` (ignored for a pack: it has its target).
         fused: fused plan (default) or the unfused reference chain.
         fp16: store intermediate tensors as RGBA16F (opt-in).
         limits: override the context's limits (tests use this to force splitting).
     """
 
-    def __init__(self, ctx, model: FrozenModel, backend: str = "compute", fused: bool = True,
+    def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
                  fp16: bool = False, limits: planner.Limits | None = None):
+        from .pack import Pack, build_pack, load_pack
+
+        if isinstance(model, (str, Path)):
+            model = load_pack(model)
+        if isinstance(model, Pack):
+            backend, fp16 = model.target, model.fp16
         if backend not in ("compute", "fragment"):
             raise InputError(f"backend={backend!r}: expected 'compute' or 'fragment'")
         if backend == "compute" and ctx.version_code < 430:
@@ -59,56 +67,46 @@ class NeuralAO:
                              "backend='fragment' (or 'auto')")
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
-        self.ctx, self.model, self.backend, self.fused, self.fp16 = ctx, model, backend, fused, fp16
-        self.limits = limits or _limits(ctx, backend)
-        passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
-        self.passes = planner.split(passes, model.graph, self.limits)
-        self.programs = [codegen.generate(p, model, backend, fp16) for p in self.passes]
+        self.ctx, self.backend, self.fused, self.fp16 = ctx, backend, fused, fp16
+        if isinstance(model, Pack):
+            self.pack = model
+            self.passes = None
+        else:
+            self.limits = limits or _limits(ctx, backend)
+            self.pack = build_pack(model, backend, fused, fp16, self.limits)
+            passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
+            self.passes = planner.split(passes, model.graph, self.limits)
         self._gl = []
         make_current(ctx)
-        for prog in self.programs:
-            self._gl.append(self._compile(prog))
+        for p in self.pack.passes:
+            self._gl.append(self._compile(p))
         self._size = None
         self._tensors = {}
         self._fbos = []
         self._out = None
 
     # ------------------------------------------------------------------ setup
-    def _weights(self, prog):
-        g = self.model.graph
-        ops = {op.output: op for op in g.ops}
-        rows = []
-        for name, t, o, i in prog.mat4s:
-            op = ops[name]
-            og, ig = g.tensor(op.output).groups, g.input_groups(op)
-            k = ((t * og + o) * ig + i) * 4
-            rows.append(self.model.conv_block(op)[k:k + 4])
-        for name, o in prog.biases:
-            op = ops[name]
-            taps = 9 if op.kind == "conv3x3" else 1
-            og, ig = g.tensor(op.output).groups, g.input_groups(op)
-            rows.append(self.model.conv_block(op)[taps * og * ig * 4 + o][None])
-        return np.concatenate(rows).astype(np.float32) if rows else None
-
-    def _compile(self, prog):
+    def _compile(self, p):
         ctx = self.ctx
-        from deepao.engine.shader_source import _compile
-        if prog.target == "compute":
-            shader = _compile(ctx, prog.name, lambda: ctx.compute_shader(prog.source.text),
-                              (prog.source,))
+        from deepao.engine.shader_source import Source, _compile
+        if "compute" in p.shaders:
+            src = Source(p.shaders["compute"], (p.name,))
+            shader = _compile(ctx, p.name, lambda: ctx.compute_shader(src.text), (src,))
             vao = None
         else:
-            vs, fs = prog.source
-            outputs = {f"o_{k}": k for k in range(len(prog.outputs))}
-            shader = _compile(ctx, prog.name, lambda: ctx.program(
+            vs, fs = Source(p.shaders["vertex"], (p.name,)), Source(p.shaders["fragment"],
+                                                                    (p.name,))
+            outputs = {f"o_{k}": k for k in range(len(p.outputs))}
+            shader = _compile(ctx, p.name, lambda: ctx.program(
                 vertex_shader=vs.text, fragment_shader=fs.text, fragment_outputs=outputs),
                 (vs, fs))
             vao = ctx.vertex_array(shader, [])
-        w = self._weights(prog)
-        ubo = ctx.buffer(w.tobytes()) if w is not None else None
-        if ubo is not None:
+        ubo = None
+        if p.weights:
+            off, n = p.weights
+            ubo = ctx.buffer(self.pack.blob[off:off + n])
             shader["Weights"].binding = 0
-        for unit, (uname, _, _) in enumerate(prog.samplers):
+        for unit, (uname, _) in enumerate(p.samplers):
             if uname in shader:
                 shader[uname].value = unit
         return shader, vao, ubo
@@ -120,27 +118,19 @@ class NeuralAO:
     def _allocate(self, w, h):
         ctx = self.ctx
         self._release_targets()
-        m = self.model.graph.multiple
+        m = self.pack.multiple
         self._padded = (h + (-h) % m, w + (-w) % m)
         self._size = (w, h)
-        dtype = "f2" if self.fp16 else "f4"
-        need = {}
-        for prog, p in zip(self.programs, self.passes):
-            for name, grp in prog.outputs:
-                if name != "ao":
-                    need[(name, grp)] = p.level
-        for (name, grp), level in need.items():
-            tex = ctx.texture(self._level_size(level), 4, dtype=dtype)
+        for name, spec in self.pack.textures.items():
+            dtype = "f2" if spec["format"] == "rgba16f" else "f4"
+            tex = ctx.texture(self._level_size(spec["level"]), 4, dtype=dtype)
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            self._tensors[(name, grp)] = tex
+            self._tensors[name] = tex
         self._out = ctx.texture((w, h), 1, dtype="f4")
         self._out.filter = (moderngl.NEAREST, moderngl.NEAREST)
         if self.backend == "fragment":
-            self._fbos = []
-            for prog in self.programs:
-                atts = [self._out if n == "ao" else self._tensors[(n, g)]
-                        for n, g in prog.outputs]
-                self._fbos.append(ctx.framebuffer(atts))
+            self._fbos = [ctx.framebuffer([self._out if t == "ao" else self._tensors[t]
+                                           for t in p.outputs]) for p in self.pack.passes]
 
     def intermediate_bytes(self) -> int:
         bpp = 8 if self.fp16 else 16
@@ -148,7 +138,7 @@ class NeuralAO:
 
     @property
     def n_passes(self) -> int:
-        return len(self.programs)
+        return len(self.pack.passes)
 
     # ------------------------------------------------------------------- run
     def run(self, depth_tex, normal_tex, radius: float, flip_y: bool = False):
@@ -166,35 +156,30 @@ class NeuralAO:
         make_current(ctx)
         if self._size != (w, h):
             self._allocate(w, h)
-        for k, (prog, (shader, vao, ubo)) in enumerate(zip(self.programs, self._gl)):
-            for unit, (uname, tensor, grp) in enumerate(prog.samplers):
-                if uname == "u_depth":
-                    depth_tex.use(unit)
-                elif uname == "u_normal":
-                    normal_tex.use(unit)
-                else:
-                    self._tensors[(tensor, grp)].use(unit)
-            for uname, level in prog.levels.items():
+        inputs = {"input:depth": depth_tex, "input:normal": normal_tex}
+        n = len(self.pack.passes)
+        for k, (p, (shader, vao, ubo)) in enumerate(zip(self.pack.passes, self._gl)):
+            for unit, (uname, tex) in enumerate(p.samplers):
+                (inputs[tex] if tex in inputs else self._tensors[tex]).use(unit)
+            for uname, level in p.sizes.items():
                 if uname in shader:
-                    shader[uname].value = (w, h) if level == "image" else \
-                        self._level_size(level)
-            if prog.has_input:
+                    shader[uname].value = (w, h) if level == "image" else self._level_size(level)
+            if p.has_input:
                 for uname, val in (("u_image_size", (w, h)), ("u_radius", float(radius)),
                                    ("u_flip_y", int(flip_y))):
                     if uname in shader:
                         shader[uname].value = val
             if ubo is not None:
                 ubo.bind_to_uniform_block(0)
-            ow, oh = (w, h) if prog.crop else self._level_size(prog.dispatch_level)
+            ow, oh = (w, h) if p.dispatch == "image" else self._level_size(p.dispatch)
             if self.backend == "compute":
-                for b, (name, grp) in enumerate(prog.outputs):
-                    tex = self._out if name == "ao" else self._tensors[(name, grp)]
-                    tex.bind_to_image(b, read=False, write=True)
+                for b, tname in enumerate(p.outputs):
+                    (self._out if tname == "ao" else self._tensors[tname]).bind_to_image(
+                        b, read=False, write=True)
                 shader.run((ow + 7) // 8, (oh + 7) // 8, 1)
-                last = k == len(self.programs) - 1
                 # Between passes the next one fetches what this one stored; after the last,
                 # the host may sample, attach or read back the result.
-                ctx.memory_barrier(moderngl.ALL_BARRIER_BITS if last else
+                ctx.memory_barrier(moderngl.ALL_BARRIER_BITS if k == n - 1 else
                                    moderngl.TEXTURE_FETCH_BARRIER_BIT
                                    | moderngl.SHADER_IMAGE_ACCESS_BARRIER_BIT)
             else:
@@ -204,6 +189,12 @@ class NeuralAO:
                 ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
                 vao.render(moderngl.TRIANGLES, vertices=3)
         return self._out
+
+    def read_tensor(self, tensor: str, group: int) -> np.ndarray:
+        """An intermediate tensor group as H×W×4 float32 (debugging and parity tests)."""
+        t = self._tensors[f"{tensor}:{group}"]
+        dtype = np.float16 if self.fp16 else np.float32
+        return np.frombuffer(t.read(), dtype).astype(np.float32).reshape(t.height, t.width, 4)
 
     def run_arrays(self, depth: np.ndarray, normal: np.ndarray, radius: float) -> np.ndarray:
         """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal, read AO."""

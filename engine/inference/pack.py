@@ -1,0 +1,190 @@
+"""Shader packs: the network as plain data any GL host can run (``deepao pack``).
+
+A pack folder holds one GLSL file per pass (``#version`` included), ``weights.bin`` (all the
+passes' uniform blocks, little-endian float32, each block starting on a 256-byte boundary:
+``mat4 W[n]`` column-major then ``vec4 B[m]``, std140) and ``pack.json``, which lists in order
+every pass with its shader file(s), the textures it samples (``input:depth``,
+``input:normal`` or an intermediate) and writes, its size uniforms, its weight range and its
+dispatch/draw size — plus the intermediate textures (format, level: size = padded / 2^level,
+padded = input rounded up to ``multiple``), the normalisation, the format version and a
+checksum. The Python runtime (:class:`~deepao.engine.inference.runtime.NeuralAO`) executes
+exactly this description, in memory or loaded from a folder.
+
+pack.json fields per pass: ``name``, ``shaders`` ({"compute": file} or {"vertex", "fragment"}),
+``samplers`` ([uniform, texture] in unit order), ``outputs`` (textures in image-binding /
+draw-buffer order), ``sizes`` ({uniform: level or "image"}), ``weights`` ([offset, bytes] or
+null; bind at uniform block binding 0), ``dispatch`` (level or "image"; compute local size
+8×8, fragment: one full-screen triangle into that size). Inputs also need ``u_image_size``
+(W, H), ``u_radius`` (R) and ``u_flip_y`` (1 when row 0 is the bottom) where present.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from deepao.engine.errors import InputError
+from deepao.model_export.format import FrozenModel
+
+from . import codegen, plan as planner
+
+PACK_VERSION = 1
+ALIGN = 256
+
+
+@dataclass
+class PackPass:
+    name: str
+    shaders: dict                 # stage -> source text (in memory) / file name (on disk)
+    samplers: list                # [(uniform, texture)]
+    outputs: list                 # [texture]
+    sizes: dict                   # uniform -> level | "image"
+    weights: list | None          # [offset, nbytes]
+    dispatch: object              # level | "image"
+    has_input: bool
+
+
+@dataclass
+class Pack:
+    target: str
+    fp16: bool
+    multiple: int
+    norm: dict
+    textures: dict                # name -> {"level": L, "format": "rgba32f"|"rgba16f"}
+    passes: list
+    blob: bytes = field(repr=False, default=b"")
+
+
+def _tex(tensor, grp):
+    return f"{tensor}:{grp}"
+
+
+def _gather(model: FrozenModel, prog) -> np.ndarray | None:
+    g = model.graph
+    ops = {op.output: op for op in g.ops}
+    rows = []
+    for name, t, o, i in prog.mat4s:
+        op = ops[name]
+        og, ig = g.tensor(op.output).groups, g.input_groups(op)
+        k = ((t * og + o) * ig + i) * 4
+        rows.append(model.conv_block(op)[k:k + 4])
+    for name, o in prog.biases:
+        op = ops[name]
+        taps = 9 if op.kind == "conv3x3" else 1
+        og, ig = g.tensor(op.output).groups, g.input_groups(op)
+        rows.append(model.conv_block(op)[taps * og * ig * 4 + o][None])
+    return np.concatenate(rows).astype("<f4") if rows else None
+
+
+def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool = False,
+               limits: planner.Limits | None = None) -> Pack:
+    passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
+    passes = planner.split(passes, model.graph, limits or planner.Limits())
+    fmt = "rgba16f" if fp16 else "rgba32f"
+    textures, out, blob = {}, [], bytearray()
+    for p in passes:
+        prog = codegen.generate(p, model, target, fp16)
+        w = _gather(model, prog)
+        wr = None
+        if w is not None:
+            blob += b"\0" * ((-len(blob)) % ALIGN)
+            wr = [len(blob), w.nbytes]
+            blob += w.tobytes()
+        samplers = []
+        for uname, tensor, grp in prog.samplers:
+            samplers.append([uname, f"input:{grp}" if tensor == "" else _tex(tensor, grp)])
+        outputs = []
+        for tensor, grp in prog.outputs:
+            if tensor == "ao":
+                outputs.append("ao")
+            else:
+                outputs.append(_tex(tensor, grp))
+                textures[_tex(tensor, grp)] = {"level": p.level, "format": fmt}
+        shaders = {"compute": prog.source.text} if target == "compute" else \
+            {"vertex": prog.source[0].text, "fragment": prog.source[1].text}
+        out.append(PackPass(p.name, shaders, samplers, outputs, dict(prog.levels), wr,
+                            "image" if p.crop else p.level, prog.has_input))
+    return Pack(target, fp16, model.graph.multiple, dict(model.graph.norm), textures, out,
+                bytes(blob))
+
+
+def _checksum(pack: Pack) -> str:
+    h = hashlib.sha256(pack.blob)
+    for p in pack.passes:
+        for stage in sorted(p.shaders):
+            h.update(p.shaders[stage].encode())
+    return h.hexdigest()
+
+
+def save_pack(pack: Pack, folder) -> Path:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    ext = {"compute": "comp", "vertex": "vert", "fragment": "frag"}
+    passes = []
+    for i, p in enumerate(pack.passes):
+        files = {}
+        for stage, text in p.shaders.items():
+            name = f"pass_{i:02d}_{p.name}.{ext[stage]}"
+            (folder / name).write_text(text)
+            files[stage] = name
+        d = asdict(p)
+        d["shaders"] = files
+        passes.append(d)
+    (folder / "weights.bin").write_bytes(pack.blob)
+    doc = {"format": "deepao-pack", "version": PACK_VERSION, "target": pack.target,
+           "fp16": pack.fp16, "multiple": pack.multiple, "norm": pack.norm,
+           "inputs": {"depth": "r32f linear view depth, 0 = background",
+                      "normal": "rgb(a)32f view-space normal"},
+           "output": {"texture": "ao", "format": "r32f", "size": "image"},
+           "textures": pack.textures,
+           "weights": {"file": "weights.bin", "bytes": len(pack.blob),
+                       "sha256": hashlib.sha256(pack.blob).hexdigest()},
+           "passes": passes, "checksum": _checksum(pack)}
+    tmp = folder / ".pack.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, folder / "pack.json")
+    return folder / "pack.json"
+
+
+def load_pack(folder) -> Pack:
+    folder = Path(folder)
+    f = folder / "pack.json"
+    if not f.is_file():
+        raise InputError(f"{folder}: no pack.json")
+    try:
+        doc = json.loads(f.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{f}: not valid JSON ({exc.msg})") from None
+    if doc.get("format") != "deepao-pack" or doc.get("version") != PACK_VERSION:
+        raise InputError(f"{f}: pack format {doc.get('format')!r} version "
+                         f"{doc.get('version')!r}; this runtime reads deepao-pack v{PACK_VERSION}")
+    blob_file = folder / doc["weights"]["file"]
+    if not blob_file.is_file():
+        raise InputError(f"{f}: weights file {blob_file.name} is missing")
+    blob = blob_file.read_bytes()
+    if len(blob) != doc["weights"]["bytes"]:
+        raise InputError(f"{blob_file}: {len(blob)} bytes, pack.json says "
+                         f"{doc['weights']['bytes']}")
+    passes = []
+    for d in doc["passes"]:
+        shaders = {}
+        for stage, name in d["shaders"].items():
+            sf = folder / name
+            if not sf.is_file():
+                raise InputError(f"{f}: shader file {name} of pass {d['name']} is missing")
+            shaders[stage] = sf.read_text()
+        if d["weights"] and d["weights"][0] + d["weights"][1] > len(blob):
+            raise InputError(f"{f}: pass {d['name']} weights lie outside weights.bin")
+        passes.append(PackPass(d["name"], shaders, [list(s) for s in d["samplers"]],
+                               d["outputs"], d["sizes"], d["weights"], d["dispatch"],
+                               d["has_input"]))
+    pack = Pack(doc["target"], doc["fp16"], doc["multiple"], doc["norm"], doc["textures"],
+                passes, blob)
+    if _checksum(pack) != doc["checksum"]:
+        raise InputError(f"{f}: checksum mismatch (edited or corrupt pack)")
+    return pack
