@@ -1,0 +1,366 @@
+/* Reference C host for DeepAO shader packs (C99, libepoxy + EGL, headless).
+ *
+ *   deepao_host PACK_DIR --size W H --radius R --depth depth.f32 --normal normal.f32
+ *               --out ao.f32 [--flip-y] [--time]
+ *
+ * depth.f32: W*H float32 (linear view depth, 0 = background), normal.f32: W*H*3 float32
+ * (view-space normals), both row 0 first as in the pack's texel order; ao.f32: W*H float32.
+ * Loads pack.json, creates a headless EGL context, uploads the inputs, runs every pass as the
+ * pack describes (see engine/inference/pack.py) and writes the AO. Every GL call is checked;
+ * a bad pack or input gives a message and a non-zero exit. --time prints GL-timer ms per pass.
+ */
+#include <epoxy/egl.h>
+#include <epoxy/gl.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "json.h"
+
+#define MAX_TEX 512
+#define MAX_PASS 256
+
+static void die(const char *fmt, ...) {
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "deepao_host: error: ");
+    vfprintf(stderr, fmt, ap);
+    fprintf(stderr, "\n");
+    va_end(ap);
+    exit(1);
+}
+
+static void check_gl(const char *what, const char *file, int line) {
+    GLenum e = glGetError();
+    if (e != GL_NO_ERROR) die("GL error 0x%04x after %s (%s:%d)", e, what, file, line);
+}
+#define GL(call) do { call; check_gl(#call, __FILE__, __LINE__); } while (0)
+
+static char *read_file(const char *path, size_t *len) {
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    char *buf = malloc((size_t)n + 1);
+    if (!buf || fread(buf, 1, (size_t)n, f) != (size_t)n) { fclose(f); free(buf); return NULL; }
+    fclose(f);
+    buf[n] = 0;
+    if (len) *len = (size_t)n;
+    return buf;
+}
+
+static const char *jstr(const jval *o, const char *k, const char *where) {
+    jval *v = json_get(o, k);
+    if (!v || v->type != J_STR) die("pack.json: %s needs a string '%s'", where, k);
+    return v->str;
+}
+
+static double jnum(const jval *o, const char *k, const char *where) {
+    jval *v = json_get(o, k);
+    if (!v || v->type != J_NUM) die("pack.json: %s needs a number '%s'", where, k);
+    return v->num;
+}
+
+/* ------------------------------------------------------------------------------- EGL */
+static void make_context(int need_compute) {
+    EGLDisplay dpy = EGL_NO_DISPLAY;
+    if (epoxy_has_egl_extension(EGL_NO_DISPLAY, "EGL_MESA_platform_surfaceless"))
+        dpy = eglGetPlatformDisplayEXT(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, NULL);
+    if (dpy == EGL_NO_DISPLAY) dpy = eglGetDisplay(EGL_DEFAULT_DISPLAY);
+    if (dpy == EGL_NO_DISPLAY || !eglInitialize(dpy, NULL, NULL))
+        die("no EGL display (tried surfaceless and default): 0x%x", eglGetError());
+    if (!eglBindAPI(EGL_OPENGL_API)) die("eglBindAPI(EGL_OPENGL_API) failed");
+    /* EGL_SURFACE_TYPE defaults to EGL_WINDOW_BIT; we draw into textures only */
+    EGLint cfg_attr[] = {EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT, EGL_SURFACE_TYPE, 0, EGL_NONE};
+    EGLConfig cfg;
+    EGLint n = 0;
+    if (!eglChooseConfig(dpy, cfg_attr, &cfg, 1, &n) || n < 1) die("no EGL config for OpenGL");
+    EGLint ctx_attr[] = {EGL_CONTEXT_MAJOR_VERSION, need_compute ? 4 : 3,
+                         EGL_CONTEXT_MINOR_VERSION, need_compute ? 3 : 3,
+                         EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
+                         EGL_NONE};
+    EGLContext ctx = eglCreateContext(dpy, cfg, EGL_NO_CONTEXT, ctx_attr);
+    if (ctx == EGL_NO_CONTEXT)
+        die("could not create an OpenGL %s core context (0x%x)", need_compute ? "4.3" : "3.3",
+            eglGetError());
+    if (!eglMakeCurrent(dpy, EGL_NO_SURFACE, EGL_NO_SURFACE, ctx))
+        die("eglMakeCurrent (surfaceless) failed: 0x%x", eglGetError());
+}
+
+/* ------------------------------------------------------------------------- shaders */
+static GLuint compile(GLenum stage, const char *src, const char *name) {
+    GLuint s = glCreateShader(stage);
+    glShaderSource(s, 1, &src, NULL);
+    glCompileShader(s);
+    GLint ok = 0;
+    glGetShaderiv(s, GL_COMPILE_STATUS, &ok);
+    if (!ok) {
+        char log[4096];
+        glGetShaderInfoLog(s, sizeof log, NULL, log);
+        die("shader %s failed to compile:\n%s", name, log);
+    }
+    return s;
+}
+
+static void link(GLuint prog, const char *name) {
+    glLinkProgram(prog);
+    GLint ok = 0;
+    glGetProgramiv(prog, GL_LINK_STATUS, &ok);
+    if (!ok) {
+        char log[4096];
+        glGetProgramInfoLog(prog, sizeof log, NULL, log);
+        die("program %s failed to link:\n%s", name, log);
+    }
+    check_gl("link", __FILE__, __LINE__);
+}
+
+/* ------------------------------------------------------------------------ textures */
+typedef struct { char name[128]; GLuint tex; int level; GLenum fmt; } texture;
+static texture textures[MAX_TEX];
+static int n_textures = 0;
+
+static GLuint make_tex(int w, int h, GLenum internal, GLenum format, const void *data) {
+    GLuint t;
+    GL(glGenTextures(1, &t));
+    GL(glBindTexture(GL_TEXTURE_2D, t));
+    GL(glTexImage2D(GL_TEXTURE_2D, 0, (GLint)internal, w, h, 0, format, GL_FLOAT, data));
+    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST));
+    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST));
+    return t;
+}
+
+static texture *find_tex(const char *name) {
+    for (int i = 0; i < n_textures; i++)
+        if (!strcmp(textures[i].name, name)) return &textures[i];
+    die("pack.json: texture '%s' is not declared", name);
+    return NULL;
+}
+
+static void size_of_level(const jval *lv, int pw, int ph, int w, int h, int *ow, int *oh) {
+    if (lv->type == J_STR && !strcmp(lv->str, "image")) { *ow = w; *oh = h; return; }
+    if (lv->type != J_NUM || lv->num < 0 || lv->num > 16) die("pack.json: bad level");
+    *ow = pw >> (int)lv->num;
+    *oh = ph >> (int)lv->num;
+}
+
+static float *read_floats(const char *path, size_t count, const char *what) {
+    size_t len = 0;
+    char *b = read_file(path, &len);
+    if (!b) die("cannot read %s file %s", what, path);
+    if (len != count * 4)
+        die("%s file %s has %zu bytes; --size needs %zu (%zu float32)", what, path, len,
+            count * 4, count);
+    return (float *)b;
+}
+
+int main(int argc, char **argv) {
+    const char *pack_dir = NULL, *depth_path = NULL, *normal_path = NULL, *out_path = NULL;
+    int w = 0, h = 0, flip_y = 0, timing = 0;
+    double radius = 0;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--size") && i + 2 < argc) { w = atoi(argv[++i]); h = atoi(argv[++i]); }
+        else if (!strcmp(argv[i], "--radius") && i + 1 < argc) radius = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--depth") && i + 1 < argc) depth_path = argv[++i];
+        else if (!strcmp(argv[i], "--normal") && i + 1 < argc) normal_path = argv[++i];
+        else if (!strcmp(argv[i], "--out") && i + 1 < argc) out_path = argv[++i];
+        else if (!strcmp(argv[i], "--flip-y")) flip_y = 1;
+        else if (!strcmp(argv[i], "--time")) timing = 1;
+        else if (!strcmp(argv[i], "--help")) {
+            printf("usage: deepao_host PACK_DIR --size W H --radius R --depth depth.f32 "
+                   "--normal normal.f32 --out ao.f32 [--flip-y] [--time]\n");
+            return 0;
+        } else if (argv[i][0] != '-' && !pack_dir) pack_dir = argv[i];
+        else die("unknown or incomplete argument '%s' (see --help)", argv[i]);
+    }
+    if (!pack_dir || !depth_path || !normal_path || !out_path || w < 1 || h < 1)
+        die("need PACK_DIR, --size W H, --depth, --normal and --out (see --help)");
+    if (!(radius > 0) || !isfinite(radius)) die("--radius must be a finite number > 0");
+
+    char path[4096];
+    snprintf(path, sizeof path, "%s/pack.json", pack_dir);
+    char *text = read_file(path, NULL);
+    if (!text) die("cannot read %s", path);
+    char err[256];
+    jval *doc = json_parse(text, err, sizeof err);
+    if (!doc) die("%s: %s", path, err);
+    if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") || jnum(doc, "version", "the pack") != 1)
+        die("%s: not a deepao-pack version 1 (format/version)", path);
+    const char *target = jstr(doc, "target", "the pack");
+    int compute = !strcmp(target, "compute");
+    if (!compute && strcmp(target, "fragment")) die("%s: unknown target '%s'", path, target);
+    int multiple = (int)jnum(doc, "multiple", "the pack");
+    if (multiple < 1 || multiple > 65536) die("%s: bad 'multiple'", path);
+    int pw = w + (multiple - w % multiple) % multiple, ph = h + (multiple - h % multiple) % multiple;
+
+    make_context(compute);
+    /* weights */
+    jval *wj = json_get(doc, "weights");
+    snprintf(path, sizeof path, "%s/%s", pack_dir, jstr(wj, "file", "weights"));
+    size_t blob_len = 0;
+    char *blob = read_file(path, &blob_len);
+    if (!blob) die("weights file %s is missing", path);
+    if ((double)blob_len != jnum(wj, "bytes", "weights"))
+        die("%s: %zu bytes, pack.json says %.0f", path, blob_len, jnum(wj, "bytes", "weights"));
+
+    /* inputs and output */
+    float *depth = read_floats(depth_path, (size_t)w * h, "depth");
+    float *normal = read_floats(normal_path, (size_t)w * h * 3, "normal");
+    snprintf(textures[0].name, 128, "input:depth");
+    textures[0].tex = make_tex(w, h, GL_R32F, GL_RED, depth);
+    snprintf(textures[1].name, 128, "input:normal");
+    textures[1].tex = make_tex(w, h, GL_RGB32F, GL_RGB, normal);
+    snprintf(textures[2].name, 128, "ao");
+    textures[2].tex = make_tex(w, h, GL_R32F, GL_RED, NULL);
+    textures[2].fmt = GL_R32F;
+    n_textures = 3;
+    jval *tj = json_get(doc, "textures");
+    for (jval *t = tj ? tj->child : NULL; t; t = t->next) {
+        if (n_textures >= MAX_TEX) die("too many textures");
+        texture *x = &textures[n_textures++];
+        snprintf(x->name, sizeof x->name, "%s", t->key);
+        x->level = (int)jnum(t, "level", t->key);
+        int f16 = !strcmp(jstr(t, "format", t->key), "rgba16f");
+        x->fmt = f16 ? GL_RGBA16F : GL_RGBA32F;
+        x->tex = make_tex(pw >> x->level, ph >> x->level, x->fmt, GL_RGBA, NULL);
+    }
+
+    /* passes */
+    jval *passes = json_get(doc, "passes");
+    int n_pass = json_len(passes);
+    if (n_pass < 1 || n_pass > MAX_PASS) die("%s: needs 1..%d passes", path, MAX_PASS);
+    GLuint vao;
+    GL(glGenVertexArrays(1, &vao));
+    GL(glBindVertexArray(vao));
+    GLuint queries[MAX_PASS];
+    if (timing) GL(glGenQueries(n_pass, queries));
+    /* with --time the whole chain runs twice: the first run warms up (driver JIT) */
+    for (int rep = 0; rep < (timing ? 2 : 1); rep++)
+    for (int k = 0; k < n_pass; k++) {
+        int timed = timing && rep == 1;
+        jval *p = json_at(passes, k);
+        const char *name = jstr(p, "name", "a pass");
+        jval *sh = json_get(p, "shaders");
+        GLuint prog = glCreateProgram();
+        const char *stages[3] = {"compute", "vertex", "fragment"};
+        GLenum kinds[3] = {GL_COMPUTE_SHADER, GL_VERTEX_SHADER, GL_FRAGMENT_SHADER};
+        for (int s = 0; s < 3; s++) {
+            jval *f = json_get(sh, stages[s]);
+            if (!f) continue;
+            snprintf(path, sizeof path, "%s/%s", pack_dir, f->str);
+            char *src = read_file(path, NULL);
+            if (!src) die("pass %s: shader file %s is missing", name, path);
+            GLuint so = compile(kinds[s], src, path);
+            GL(glAttachShader(prog, so));
+            free(src);
+        }
+        jval *outs = json_get(p, "outputs");
+        int n_out = json_len(outs);
+        if (!compute)
+            for (int o = 0; o < n_out; o++) {
+                char var[16];
+                snprintf(var, sizeof var, "o_%d", o);
+                GL(glBindFragDataLocation(prog, (GLuint)o, var));
+            }
+        link(prog, name);
+        GL(glUseProgram(prog));
+        /* samplers */
+        jval *sm = json_get(p, "samplers");
+        int unit = 0;
+        for (jval *s = sm ? sm->child : NULL; s; s = s->next, unit++) {
+            texture *t = find_tex(json_at(s, 1)->str);
+            GLint loc = glGetUniformLocation(prog, json_at(s, 0)->str);
+            GL(glActiveTexture(GL_TEXTURE0 + unit));
+            GL(glBindTexture(GL_TEXTURE_2D, t->tex));
+            if (loc >= 0) GL(glUniform1i(loc, unit));
+        }
+        /* size uniforms */
+        jval *sizes = json_get(p, "sizes");
+        for (jval *s = sizes ? sizes->child : NULL; s; s = s->next) {
+            int sw, shh;
+            size_of_level(s, pw, ph, w, h, &sw, &shh);
+            GLint loc = glGetUniformLocation(prog, s->key);
+            if (loc >= 0) GL(glUniform2i(loc, sw, shh));
+        }
+        GLint loc;
+        if ((loc = glGetUniformLocation(prog, "u_image_size")) >= 0) GL(glUniform2i(loc, w, h));
+        if ((loc = glGetUniformLocation(prog, "u_radius")) >= 0) GL(glUniform1f(loc, (float)radius));
+        if ((loc = glGetUniformLocation(prog, "u_flip_y")) >= 0) GL(glUniform1i(loc, flip_y));
+        /* weights */
+        jval *wr = json_get(p, "weights");
+        GLuint ubo = 0;
+        if (wr && wr->type == J_ARR) {
+            size_t off = (size_t)json_at(wr, 0)->num, len = (size_t)json_at(wr, 1)->num;
+            if (off + len > blob_len) die("pass %s: weights outside weights.bin", name);
+            GLuint bi = glGetUniformBlockIndex(prog, "Weights");
+            if (bi == GL_INVALID_INDEX) die("pass %s: shader has no 'Weights' block", name);
+            GL(glUniformBlockBinding(prog, bi, 0));
+            GL(glGenBuffers(1, &ubo));
+            GL(glBindBuffer(GL_UNIFORM_BUFFER, ubo));
+            GL(glBufferData(GL_UNIFORM_BUFFER, (GLsizeiptr)len, blob + off, GL_STATIC_DRAW));
+            GL(glBindBufferBase(GL_UNIFORM_BUFFER, 0, ubo));
+        }
+        int ow, oh;
+        size_of_level(json_get(p, "dispatch"), pw, ph, w, h, &ow, &oh);
+        if (timed) GL(glBeginQuery(GL_TIME_ELAPSED, queries[k]));
+        if (compute) {
+            for (int o = 0; o < n_out; o++) {
+                texture *t = find_tex(json_at(outs, o)->str);
+                GL(glBindImageTexture((GLuint)o, t->tex, 0, GL_FALSE, 0, GL_WRITE_ONLY, t->fmt));
+            }
+            GL(glDispatchCompute((GLuint)(ow + 7) / 8, (GLuint)(oh + 7) / 8, 1));
+            GL(glMemoryBarrier(GL_ALL_BARRIER_BITS));
+        } else {
+            GLuint fbo;
+            GLenum bufs[16];
+            GL(glGenFramebuffers(1, &fbo));
+            GL(glBindFramebuffer(GL_FRAMEBUFFER, fbo));
+            for (int o = 0; o < n_out && o < 16; o++) {
+                texture *t = find_tex(json_at(outs, o)->str);
+                GL(glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0 + o, GL_TEXTURE_2D,
+                                          t->tex, 0));
+                bufs[o] = GL_COLOR_ATTACHMENT0 + o;
+            }
+            GL(glDrawBuffers(n_out, bufs));
+            if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+                die("pass %s: framebuffer incomplete", name);
+            GL(glViewport(0, 0, ow, oh));
+            GL(glDisable(GL_DEPTH_TEST));
+            GL(glDisable(GL_BLEND));
+            GL(glDrawArrays(GL_TRIANGLES, 0, 3));
+            GL(glBindFramebuffer(GL_FRAMEBUFFER, 0));
+            GL(glDeleteFramebuffers(1, &fbo));
+        }
+        if (timed) GL(glEndQuery(GL_TIME_ELAPSED));
+        if (ubo) GL(glDeleteBuffers(1, &ubo));
+        GL(glUseProgram(0));
+        GL(glDeleteProgram(prog));
+    }
+    GL(glFinish());
+    if (timing) {
+        jval *p;
+        double total = 0;
+        for (int k = 0; k < n_pass && (p = json_at(passes, k)); k++) {
+            GLuint64 ns = 0;
+            GL(glGetQueryObjectui64v(queries[k], GL_QUERY_RESULT, &ns));
+            total += ns / 1e6;
+            printf("pass %2d %-24s %8.3f ms (GL timer)\n", k, jstr(p, "name", "a pass"), ns / 1e6);
+        }
+        printf("total %.3f ms (GL timer after a warm-up run; llvmpipe reports 0 for compute)\n",
+               total);
+    }
+    float *ao = malloc((size_t)w * h * 4);
+    GL(glBindTexture(GL_TEXTURE_2D, textures[2].tex));
+    GL(glPixelStorei(GL_PACK_ALIGNMENT, 1));
+    GL(glGetTexImage(GL_TEXTURE_2D, 0, GL_RED, GL_FLOAT, ao));
+    FILE *f = fopen(out_path, "wb");
+    if (!f || fwrite(ao, 4, (size_t)w * h, f) != (size_t)w * h) die("cannot write %s", out_path);
+    fclose(f);
+    printf("wrote %s (%dx%d, %d %s passes, renderer %s)\n", out_path, w, h, n_pass, target,
+           (const char *)glGetString(GL_RENDERER));
+    json_free(doc);
+    free(text); free(blob); free(depth); free(normal); free(ao);
+    return 0;
+}

@@ -1,0 +1,79 @@
+"""The reference C host runs packs headless and matches the Python runtime (same driver)."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from deepao.engine.camera import Camera
+from deepao.engine.gbuffer import render_gbuffer
+from deepao.engine.inference.pack import build_pack, save_pack
+from deepao.engine.inference.runtime import NeuralAO
+from deepao.engine.procedural import SceneSpec, generate
+from deepao.model_export.freeze import freeze
+from deepao.training.model import DeepAO
+
+C_DIR = Path(__file__).resolve().parents[1] / "engine" / "c"
+
+
+@pytest.fixture(scope="module")
+def host():
+    if shutil.which("make") is None or shutil.which("cc") is None:
+        pytest.fail("make and a C compiler are needed (install.sh installs them)")
+    r = subprocess.run(["make", "-C", str(C_DIR)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return C_DIR / "deepao_host"
+
+
+@pytest.fixture(scope="module")
+def frozen():
+    from deepao.engine.tools import SHIPPED_FROZEN
+    from deepao.model_export import format as fmt
+    if SHIPPED_FROZEN.is_file():
+        return fmt.load(SHIPPED_FROZEN)
+    torch.manual_seed(0)
+    return freeze(DeepAO().eval())
+
+
+@pytest.mark.parametrize("target", ["compute", "fragment"])
+def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target):
+    scene = generate(SceneSpec("room", 8))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=131, height=77, near=0.01, far=100)
+    gb = render_gbuffer(egl_ctx, scene, cam)
+    gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
+    gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
+    pack = tmp_path / "pack"
+    save_pack(build_pack(frozen, target), pack)
+    r = subprocess.run([str(host), str(pack), "--size", "131", "77", "--radius", "0.5",
+                        "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
+                        "--out", str(tmp_path / "ao.f32")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    c = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(77, 131)
+    nao = NeuralAO(egl_ctx, pack)
+    py = nao.run_arrays(gb.depth, gb.normal, 0.5)
+    nao.release()
+    assert np.abs(c - py).max() <= 1e-5
+
+
+def test_c_host_rejects_bad_input(host, frozen, tmp_path):
+    pack = tmp_path / "pack"
+    save_pack(build_pack(frozen, "compute"), pack)
+    np.zeros(10, "<f4").tofile(tmp_path / "d.f32")
+    np.zeros(30, "<f4").tofile(tmp_path / "n.f32")
+    base = [str(host), str(pack), "--radius", "1", "--depth", str(tmp_path / "d.f32"),
+            "--normal", str(tmp_path / "n.f32"), "--out", str(tmp_path / "o.f32")]
+    r = subprocess.run(base + ["--size", "4", "4"], capture_output=True, text=True)
+    assert r.returncode != 0 and "has 40 bytes; --size needs 64" in r.stderr
+    doc = (pack / "pack.json").read_text().replace('"version": 1', '"version": 7')
+    (pack / "pack.json").write_text(doc)
+    r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
+    assert r.returncode != 0 and "version 1" in r.stderr
+    r = subprocess.run(base[:1] + [str(tmp_path / "nowhere")] + base[2:] + ["--size", "5", "2"],
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "cannot read" in r.stderr
