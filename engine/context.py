@@ -216,3 +216,45 @@ def make_current(ctx: moderngl.Context) -> None:
     under a host renderer — or from an enclosing ``with`` in the caller.
     """
     ctx.__enter__()
+
+
+class _CurrentOSMesaLoader(_OSMesaLoader):
+    """Loader over an OSMesa context someone else made current (e.g. pyrender's)."""
+
+    def __init__(self):  # noqa: D107 - no context of our own
+        name = ctypes.util.find_library("OSMesa") or "libOSMesa.so.8"
+        lib = ctypes.CDLL(name)
+        lib.OSMesaGetProcAddress.restype = ctypes.c_void_p
+        lib.OSMesaGetProcAddress.argtypes = [ctypes.c_char_p]
+        lib.OSMesaGetCurrentContext.restype = ctypes.c_void_p
+        if not lib.OSMesaGetCurrentContext():
+            raise ContextError("no OSMesa context is current on this thread")
+        self._lib = lib
+        self._ctx = None
+        self.load_opengl_function = self._load
+
+    def __enter__(self):
+        pass
+
+    def release(self):
+        pass
+
+
+def wrap_current_context(platform: str = "egl") -> moderngl.Context:
+    """A moderngl context over the GL context a host already made current.
+
+    This is how a PyOpenGL/pyrender host shares its context with the AO pass: its raw texture
+    ids are then wrapped with ``ctx.external_texture``. ``platform`` is the host's: ``egl``
+    (or GLX, through moderngl's detection) or ``osmesa``.
+    """
+    if platform == "osmesa":
+        previous = moderngl._store.default_context
+        try:
+            moderngl.init_context(loader=_CurrentOSMesaLoader())
+            ctx = moderngl.get_context()
+        finally:
+            moderngl._store.default_context = previous
+    else:
+        ctx = moderngl.create_context(require=310)
+    ctx.extra = {"deepao_backend": f"host-{platform}"}
+    return ctx

@@ -29,3 +29,12 @@ def test_02_moderngl_host(tmp_path, method):
 def test_01_gbuffer_and_ao(tmp_path):
     run("01_gbuffer_and_ao.py", "--size", "48", "--rays", "16", "--out", "a.png", cwd=tmp_path)
     assert (tmp_path / "a.png").is_file()
+
+
+def test_03_pyopengl_host(tmp_path):
+    pytest.importorskip("pyrender")
+    out = run("03_pyopengl_host.py", "--size", "48", "--out", "p.png", cwd=tmp_path)
+    from PIL import Image
+    import numpy as np
+    a = np.asarray(Image.open(tmp_path / "p.png"))
+    assert "inside pyrender" in out and a.min() < 250 and a.max() == 255
