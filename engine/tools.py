@@ -84,34 +84,26 @@ def demo_camera(scene, size: int) -> Camera:
                   near=0.01 * float(np.linalg.norm(ext)) / 10, far=10 * float(np.linalg.norm(ext)))
 
 
-def demo_command(scene_path, out, size=512, rays=256) -> None:
-    """The main job on a built-in default: the procedural room (or a scene file) rendered with
-    every AO method beside the ray-traced ground truth; PNG/EXR outputs and a timing table."""
+def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
+                    methods=None, quiet=False) -> dict:
+    """Every AO method and the ray tracer on one view; writes ``{prefix}demo.png``
+    (ray traced | methods...), ``{prefix}shaded_*.png`` and EXRs; returns times and metrics."""
     from .ao_pass import METHODS, AmbientOcclusion
     from .composite import Composite
-    from .groundtruth import default_radius
-    from .procedural import default_scene
+    from deepao.training.metrics import image_metrics
 
-    scene = load_scene(scene_path) if scene_path else default_scene()
-    camera = demo_camera(scene, size)
-    radius = default_radius(scene, 0.1) if scene_path is None else default_radius(scene)
-    out = _out_dir(out)
-    ctx = create_context()
-    print(f"renderer: {info(ctx)}")
-    print(f"scene: {scene.name} ({scene.n_triangles} triangles), {size}x{size}, R={radius:.3g}")
-    gtr = GroundTruthRenderer(ctx, scene)
+    size = (camera.width, camera.height)
     t0 = time.perf_counter()
-    gt = _trace_with_progress(gtr, camera, radius, rays, 0)
+    gt = gtr.render(camera, radius, rays, 0) if quiet else \
+        _trace_with_progress(gtr, camera, radius, rays, 0)
     t_gt = time.perf_counter() - t0
-    write_gbuffer(out, gt.gbuffer.depth, gt.gbuffer.normal)
-    exr.write_ao(out / "ao_raytrace.exr", gt.ao)
-    camera.save(out / "camera.json")
+    write_gbuffer(out, gt.gbuffer.depth, gt.gbuffer.normal) if not prefix else None
+    exr.write_ao(out / f"{prefix}ao_raytrace.exr", gt.ao)
     results = {"raytrace": {"ms": t_gt * 1e3, "note": f"{rays} rays, CPU Embree"}}
     tiles = [("raytrace", gt.ao)]
     depth_tex, normal_tex = gtr.gbuffer.draw(camera)    # host-style GL-layout textures
     shade = Composite(ctx)
-    from deepao.training.metrics import image_metrics
-    for method in METHODS:
+    for method in methods or METHODS:
         try:
             pas = AmbientOcclusion(ctx, method, radius=radius)
         except InputError as exc:  # e.g. the shipped model missing in a source checkout
@@ -123,27 +115,54 @@ def demo_command(scene_path, out, size=512, rays=256) -> None:
         tex = pas.render(depth_tex, normal_tex, camera)
         ctx.finish()
         ms = (time.perf_counter() - t0) * 1e3
-        ao = np.frombuffer(tex.read(), np.float32).reshape(size, size)[::-1].copy()
+        ao = np.frombuffer(tex.read(), np.float32).reshape(size[1], size[0])[::-1].copy()
         shade.render(tex, depth_tex, normal_tex)
-        images.write_png(out / f"shaded_{method}.png", shade.read())
-        exr.write_ao(out / f"ao_{method}.exr", ao)
+        images.write_png(out / f"{prefix}shaded_{method}.png", shade.read())
+        exr.write_ao(out / f"{prefix}ao_{method}.exr", ao)
         m = image_metrics(ao, gt.ao)
         results[method] = {"ms": ms, "passes": pas.passes_last_frame, **m}
         tiles.append((method, ao))
         pas.release()
     shade.release()
-    gtr.release()
     sheet = np.concatenate([images.to_uint8(a) for _, a in tiles], axis=1)
-    images.write_png(out / "demo.png", sheet)
-    images.write_png(out / "ao.png", gt.ao)
+    images.write_png(out / f"{prefix}demo.png", sheet)
+    results["_columns"] = [k for k, _ in tiles]
+    return results
+
+
+def format_results(results: dict) -> str:
+    lines = ["| method | ms (wall) | passes | SSIM vs ray traced | RMSE |", "|---|---|---|---|---|"]
+    for k, r in results.items():
+        if k.startswith("_"):
+            continue
+        lines.append(f"| {k} | {r['ms']:.1f} | {r.get('passes', '')} | "
+                     f"{r.get('ssim', float('nan')):.4f} | {r.get('rmse', float('nan')):.4f} |")
+    return "\n".join(lines)
+
+
+def demo_command(scene_path, out, size=512, rays=256) -> None:
+    """The main job on a built-in default: the procedural room (or a scene file) rendered with
+    every AO method beside the ray-traced ground truth; PNG/EXR outputs and a timing table."""
+    from .groundtruth import default_radius
+    from .procedural import default_scene
+
+    scene = load_scene(scene_path) if scene_path else default_scene()
+    camera = demo_camera(scene, size)
+    radius = default_radius(scene, 0.1) if scene_path is None else default_radius(scene)
+    out = _out_dir(out)
+    ctx = create_context()
+    print(f"renderer: {info(ctx)}")
+    print(f"scene: {scene.name} ({scene.n_triangles} triangles), {size}x{size}, R={radius:.3g}")
+    gtr = GroundTruthRenderer(ctx, scene)
+    results = compare_methods(ctx, gtr, camera, radius, rays, out)
+    gtr.release()
+    camera.save(out / "camera.json")
+    ao = exr.read_ao(out / "ao_raytrace.exr")
+    images.write_png(out / "ao.png", ao)
     (out / "demo.json").write_text(json.dumps({"renderer": str(info(ctx)), "radius": radius,
                                                "size": size, "results": results}, indent=1))
-    print("| method | ms (wall, llvmpipe) | passes | SSIM vs ray traced | RMSE |")
-    print("|---|---|---|---|---|")
-    for k, r in results.items():
-        print(f"| {k} | {r['ms']:.1f} | {r.get('passes', '')} | "
-              f"{r.get('ssim', float('nan')):.4f} | {r.get('rmse', float('nan')):.4f} |")
-    print(f"wrote {out}/demo.png ({' | '.join(k for k, _ in tiles)}), shaded_*.png, EXRs, "
+    print(format_results(results))
+    print(f"wrote {out}/demo.png ({' | '.join(results['_columns'])}), shaded_*.png, EXRs, "
           "demo.json")
 
 SHIPPED_FROZEN = Path(__file__).resolve().parents[1] / "model_export" / "models" / "default.deepao"

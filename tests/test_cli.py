@@ -75,4 +75,4 @@ def test_demo_small(tmp_path):
     import json
     res = json.load(open(tmp_path / "demo" / "demo.json"))["results"]
     assert {"raytrace", "gtao", "hbao", "ssao", "crytek"} <= set(res)
-    assert all(0 <= r["ssim"] <= 1 for k, r in res.items() if k != "raytrace")
+    assert all(0 <= r["ssim"] <= 1 for k, r in res.items() if k not in ("raytrace", "_columns"))

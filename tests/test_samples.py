@@ -38,3 +38,18 @@ def test_03_pyopengl_host(tmp_path):
     import numpy as np
     a = np.asarray(Image.open(tmp_path / "p.png"))
     assert "inside pyrender" in out and a.min() < 250 and a.max() == 255
+
+
+def test_sponza_demo_fallback_atrium(tmp_path, monkeypatch):
+    monkeypatch.setenv("DEEPAO_ASSETS", str(tmp_path / "no-assets"))
+    out = run("sponza/sponza_demo.py", "--frames", "2", "--size", "32", "--rays", "8",
+              "--out", "o", cwd=tmp_path)
+    assert "procedural atrium" in out
+    assert (tmp_path / "o" / "frame_01_demo.png").is_file()
+    assert (tmp_path / "o" / "timing.md").read_text().count("| gtao |") == 2
+
+
+def test_sponza_demo_on_sponza(tmp_path, assets):
+    out = run("sponza/sponza_demo.py", str(assets / "sponza" / "sponza_mcguire.obj"),
+              "--frames", "1", "--size", "48", "--rays", "8", "--out", "o", cwd=tmp_path)
+    assert "sponza_mcguire" in out and (tmp_path / "o" / "frame_00_demo.png").is_file()
