@@ -45,6 +45,11 @@ def _add_demo(sub):
     p.add_argument("--out", default="deepao_demo", help="output folder (default deepao_demo)")
     p.add_argument("--size", type=int, default=512, help="image width and height (default 512)")
     p.add_argument("--rays", type=int, default=256, help="rays per pixel (default 256)")
+    p.add_argument("--window", action="store_true",
+                   help="open a GLFW window to fly through (keys 1-5 switch methods)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="window mode: quit after this many frames")
+    p.add_argument("--screenshot", default=None, help="window mode: PNG of the last frame")
     p.set_defaults(func=_cmd_demo)
 
 
@@ -210,7 +215,10 @@ def _cmd_gt(args):
 
 def _cmd_demo(args):
     from deepao.engine import tools
-    tools.demo_command(args.scene, args.out, args.size, args.rays)
+    if args.window:
+        tools.window_command(args.scene, args.size, args.frames, args.screenshot)
+    else:
+        tools.demo_command(args.scene, args.out, args.size, args.rays)
 
 
 def build_parser() -> argparse.ArgumentParser:

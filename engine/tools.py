@@ -165,6 +165,19 @@ def demo_command(scene_path, out, size=512, rays=256) -> None:
     print(f"wrote {out}/demo.png ({' | '.join(results['_columns'])}), shaded_*.png, EXRs, "
           "demo.json")
 
+def window_command(scene_path, size, frames=None, screenshot=None) -> None:
+    from .groundtruth import default_radius
+    from .procedural import default_scene
+    from .window import run_window
+
+    scene = load_scene(scene_path) if scene_path else default_scene()
+    camera = demo_camera(scene, size)
+    radius = default_radius(scene, 0.1) if scene_path is None else default_radius(scene)
+    r = run_window(scene, camera, radius, frames, screenshot)
+    print(f"window closed after {r['frames']} frames ({r['renderer']})"
+          + (f"; screenshot {screenshot}" if screenshot else ""))
+
+
 SHIPPED_FROZEN = Path(__file__).resolve().parents[1] / "model_export" / "models" / "default.deepao"
 
 

@@ -53,3 +53,18 @@ def test_sponza_demo_on_sponza(tmp_path, assets):
     out = run("sponza/sponza_demo.py", str(assets / "sponza" / "sponza_mcguire.obj"),
               "--frames", "1", "--size", "48", "--rays", "8", "--out", "o", cwd=tmp_path)
     assert "sponza_mcguire" in out and (tmp_path / "o" / "frame_00_demo.png").is_file()
+
+
+def test_demo_window_under_xvfb(tmp_path):
+    import shutil
+    import numpy as np
+    from PIL import Image
+    if shutil.which("xvfb-run") is None:
+        pytest.fail("xvfb-run is needed (install.sh installs xvfb)")
+    shot = tmp_path / "win.png"
+    r = subprocess.run(["xvfb-run", "-a", sys.executable, "-m", "deepao", "demo", "--window",
+                        "--size", "64", "--frames", "3", "--screenshot", str(shot)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    a = np.asarray(Image.open(shot))
+    assert a.shape == (64, 64, 3) and a.std() > 5 and "3 frames" in r.stdout
