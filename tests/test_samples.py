@@ -68,3 +68,16 @@ def test_demo_window_under_xvfb(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     a = np.asarray(Image.open(shot))
     assert a.shape == (64, 64, 3) and a.std() > 5 and "3 frames" in r.stdout
+
+
+def test_sponza_window_under_xvfb(tmp_path, monkeypatch):
+    import shutil
+    if shutil.which("xvfb-run") is None:
+        pytest.fail("xvfb-run is needed (install.sh installs xvfb)")
+    monkeypatch.setenv("DEEPAO_ASSETS", str(tmp_path / "none"))
+    r = subprocess.run(["xvfb-run", "-a", sys.executable, str(SAMPLES / "sponza" /
+                        "sponza_demo.py"), "--window", "--size", "48", "--frames-window", "2",
+                        "--screenshot", str(tmp_path / "s.png")], capture_output=True,
+                       text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "s.png").is_file() and "2 frames" in r.stdout

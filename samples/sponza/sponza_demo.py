@@ -7,6 +7,7 @@ model never saw it. Writes per-frame ``frame_NN_demo.png`` (ray traced | deepao 
 ssao | crytek), ``frame_NN_shaded_*.png`` and ``timing.md``.
 
     python samples/sponza/sponza_demo.py [SPONZA.obj] [--frames 4] [--size 256] [--out sponza_out]
+    xvfb-run -a python samples/sponza/sponza_demo.py --window      # interactive
 """
 
 import argparse
@@ -29,6 +30,10 @@ parser.add_argument("--frames", type=int, default=4)
 parser.add_argument("--size", type=int, default=256)
 parser.add_argument("--rays", type=int, default=256)
 parser.add_argument("--out", default="sponza_out")
+parser.add_argument("--window", action="store_true",
+                    help="fly through in a GLFW window instead (1-5 switch methods, Esc quits)")
+parser.add_argument("--frames-window", type=int, default=None, help=argparse.SUPPRESS)
+parser.add_argument("--screenshot", default=None, help="window mode: PNG of the last frame")
 args = parser.parse_args()
 
 path = Path(args.scene) if args.scene else None
@@ -50,6 +55,14 @@ else:
     lo, hi = scene.bounds()
     eyes = [(0.0, 2.0, z) for z in np.linspace(lo[2] * 0.6, hi[2] * 0.6, args.frames)]
     look = [(2.0 * np.sin(i), 1.2, e[2] + 5.0) for i, e in enumerate(eyes)]
+
+if args.window:
+    from deepao.engine.window import run_window
+    cam = Camera(eye=tuple(eyes[0]), target=tuple(look[0]), width=args.size, height=args.size,
+                 near=0.01, far=1000)
+    r = run_window(scene, cam, radius, args.frames_window, args.screenshot)
+    print(f"window closed after {r['frames']} frames ({r['renderer']})")
+    raise SystemExit(0)
 
 out = Path(args.out)
 out.mkdir(parents=True, exist_ok=True)
