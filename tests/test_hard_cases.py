@@ -153,3 +153,56 @@ def test_no_gl_object_leak_over_many_frames(egl_ctx, model, rng, monkeypatch):
     from deepao.engine import shader_source
     cached = sum(1 for o in counter.objects if any(o is p for p in shader_source._PROGRAMS.values()))
     assert cached <= counter.live <= cached + 2, (counter.live, cached)
+
+
+def _resign(body: bytes) -> bytes:
+    import hashlib
+    return body + hashlib.sha256(body).digest()
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_loader_fuzz_never_crashes(data):
+    """Truncations, bit flips and re-signed mutated headers: InputError, nothing else."""
+    import json
+    import struct
+    from deepao.engine.errors import InputError
+    from deepao.model_export import format as fmt
+    torch.manual_seed(0)
+    fm = freeze(DeepAO(UNetConfig(widths=(4, 8))).eval())
+    import tempfile, os
+    with tempfile.TemporaryDirectory() as tmp:
+        p = os.path.join(tmp, "m.deepao")
+        fmt.save(p, fm)
+        raw = open(p, "rb").read()
+    kind = data.draw(st.sampled_from(["truncate", "flip", "header"]))
+    if kind == "truncate":
+        blob = raw[:data.draw(st.integers(0, len(raw) - 1))]
+    elif kind == "flip":
+        i = data.draw(st.integers(0, len(raw) - 1))
+        blob = raw[:i] + bytes([raw[i] ^ (1 << data.draw(st.integers(0, 7)))]) + raw[i + 1:]
+    else:
+        hlen = struct.unpack("<I", raw[12:16])[0]
+        header = json.loads(raw[16:16 + hlen])
+        body_blob = raw[16 + hlen:-32]
+        what = data.draw(st.sampled_from(["channels", "level", "offset", "count", "op", "blob",
+                                          "levels"]))
+        g = header["graph"]
+        if what == "channels":
+            g["tensors"][1]["channels"] = data.draw(st.sampled_from([0, -1, 10 ** 9]))
+        elif what == "level":
+            g["tensors"][1]["level"] = 10 ** 6
+        elif what == "offset":
+            g["ops"][1]["weight_offset"] = data.draw(st.sampled_from([-5, 10 ** 12]))
+        elif what == "count":
+            g["ops"][1]["weight_vec4s"] += 1
+        elif what == "op":
+            del g["ops"][data.draw(st.integers(0, len(g["ops"]) - 1))]
+        elif what == "blob":
+            header["blob_bytes"] = 10 ** 12
+        else:
+            g["levels"] = "many"
+        h = json.dumps(header).encode()
+        blob = _resign(raw[:8] + struct.pack("<II", 1, len(h)) + h + body_blob)
+    with pytest.raises(InputError):
+        fmt.loads(blob, "fuzz")
