@@ -48,7 +48,7 @@ class SceneEntry:
 class Recipe:
     name: str
     scenes: list
-    resolution: int = 256
+    resolution: int = 512             # the default recipe sets 256 (see its docstring)
     cameras_per_scene: int = 8
     frames_per_camera: int = 8
     val_frames_per_camera: int | None = None  # validation frames (4096-ray GT is costly)
