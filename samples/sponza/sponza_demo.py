@@ -46,8 +46,8 @@ if path is not None:
     radius = 0.5                                       # metres
     lo, hi = scene.bounds()
     y = lo[1] + 0.15 * (hi - lo)[1]
-    eyes = [(x, y, 0.0) for x in np.linspace(lo[0] * 0.7, hi[0] * 0.7, args.frames)]
-    look = [(e[0] + 6.0, y - 0.8, 3.0 * np.sin(i)) for i, e in enumerate(eyes)]
+    eyes = [(x, y, 0.0) for x in np.linspace(lo[0] * 0.7, hi[0] * 0.35, args.frames)]
+    look = [(e[0] + 6.0, y - 0.4, 0.6 * np.sin(i)) for i, e in enumerate(eyes)]   # down the nave
 else:
     print("Sponza not found: using the built-in procedural atrium")
     scene = generate(SceneSpec("atrium", 7))
