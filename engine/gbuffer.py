@@ -106,30 +106,13 @@ class GBufferRenderer:
         return self._depth_tex, self._normal_tex
 
     def render(self, camera: Camera) -> GBuffer:
-        """Draw the scene from ``camera`` and read the buffers back."""
-        ctx = self.ctx
+        """Draw the scene from ``camera`` and read the buffers back (row 0 at the top)."""
         w, h = camera.width, camera.height
-        make_current(ctx)
-        self._targets(w, h)
-        view = camera.view_matrix()
-        model = np.eye(4)
-        model[:3, 3] = self.centre
-        mv = view @ model  # float64, then cast: scene-local coordinates keep precision
-        self.prog["u_model_view"].write(mv.T.astype(np.float32).tobytes())
-        self.prog["u_projection"].write(camera.projection_matrix().T.astype(np.float32)
-                                        .tobytes())
-        self._fbo.use()
-        self._fbo.viewport = (0, 0, w, h)
-        self._fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.disable(moderngl.CULL_FACE)
-        self._vao.render(moderngl.TRIANGLES)
-        depth = np.frombuffer(self._depth_tex.read(), np.float32).reshape(h, w)
-        normal = np.frombuffer(self._normal_tex.read(), np.float32).reshape(h, w, 4)
-        depth = np.ascontiguousarray(depth[::-1])
-        normal = np.ascontiguousarray(normal[::-1, :, :3])
-        # Clip-plane culling only; a depth beyond far can't be drawn, one below near neither.
-        return GBuffer(depth, normal)
+        depth_tex, normal_tex = self.draw(camera)
+        depth = np.frombuffer(depth_tex.read(), np.float32).reshape(h, w)
+        normal = np.frombuffer(normal_tex.read(), np.float32).reshape(h, w, 4)
+        return GBuffer(np.ascontiguousarray(depth[::-1]),
+                       np.ascontiguousarray(normal[::-1, :, :3]))
 
     def _release_targets(self):
         if self._fbo is not None:
