@@ -206,3 +206,56 @@ def test_loader_fuzz_never_crashes(data):
         blob = _resign(raw[:8] + struct.pack("<II", 1, len(h)) + h + body_blob)
     with pytest.raises(InputError):
         fmt.loads(blob, "fuzz")
+
+
+def test_batchnorm_near_zero_variance_exports_exactly(egl_ctx, rng):
+    torch.manual_seed(2)
+    m = DeepAO(UNetConfig(output="sigmoid")).eval()
+    for bn in m.bn:
+        bn.running_var.fill_(1e-12)          # folded scale ≈ γ/√eps: large weights
+        bn.running_mean.uniform_(-0.1, 0.1)
+    fm = freeze(m)
+    assert np.all(np.isfinite(fm.weights))
+    d, n = nasty(rng, 19, 21)
+    want = torch_ao(m, d, n, 0.5)
+    nao = NeuralAO(egl_ctx, fm, "compute")
+    got = nao.run_arrays(d, n, 0.5)
+    nao.release()
+    np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)
+
+
+def test_two_passes_in_one_context_do_not_interfere(egl_ctx, model, rng):
+    d1, n1 = nasty(rng, 20, 30)
+    d2, n2 = nasty(rng, 11, 13)
+    c1 = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=30, height=20)
+    c2 = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=13, height=11)
+    a = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=model[1])
+    b = AmbientOcclusion(egl_ctx, "gtao", radius=0.7)
+    alone_a = a.render_arrays(d1, n1, c1)
+    alone_b = b.render_arrays(d2, n2, c2)
+    for _ in range(3):
+        got_b = b.render_arrays(d2, n2, c2)
+        got_a = a.render_arrays(d1, n1, c1)
+        assert np.array_equal(got_a, alone_a) and np.array_equal(got_b, alone_b)
+    a.release()
+    b.release()
+
+
+@pytest.mark.parametrize("reversed_z", [False, True])
+def test_extreme_near_far_hardware_depth(egl_ctx, reversed_z, rng):
+    n_, f_ = 1e-3, 1e5
+    d = rng.uniform(0.01, 5e4, (17, 23)).astype(np.float32)
+    d[:3] = 0
+    z = np.where(d > 0, (f_ + n_) / (f_ - n_) - 2 * f_ * n_ / ((f_ - n_) * np.maximum(d, 1e-9)),
+                 1.0)
+    win = np.where(d > 0, (z + 1) / 2, 1.0).astype(np.float32)
+    if reversed_z:
+        win = 1 - win
+    cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=23, height=17, near=n_, far=f_)
+    for method in METHODS[1:]:
+        ao = AmbientOcclusion(egl_ctx, method, radius=10.0, depth_mode="hardware",
+                              reversed_z=reversed_z)
+        a = ao.render_arrays(win, None, cam)
+        ao.release()
+        assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1, method
+        assert np.all(a[:3] == 1), method
