@@ -29,7 +29,7 @@ def view_camera(pair) -> Camera:
 def calibrate(data, n_pairs: int = 8, out=CALIBRATION_FILE, methods=None, progress=True):
     from tqdm import tqdm
 
-    from deepao.training.metrics import image_metrics
+    from .metrics import image_metrics
 
     data = Path(data)
     m = json.loads((data / "manifest.json").read_text())

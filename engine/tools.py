@@ -90,7 +90,7 @@ def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
     (ray traced | methods...), ``{prefix}shaded_*.png`` and EXRs; returns times and metrics."""
     from .ao_pass import METHODS, AmbientOcclusion
     from .composite import Composite
-    from deepao.training.metrics import image_metrics
+    from .metrics import image_metrics
 
     size = (camera.width, camera.height)
     t0 = time.perf_counter()

@@ -149,3 +149,11 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
     for v in rep["points"].values():
         assert all(math.isfinite(v[k]) for k in ("ssim", "rmse", "mae", "psnr", "ms"))
     assert rep["pareto_front"] and json.loads((out / "ratios.json").read_text())
+
+
+def test_numpy_and_torch_ssim_agree(rng):
+    from deepao.engine.metrics import ssim as np_ssim
+    a = rng.random((37, 41))
+    b = np.clip(a + rng.normal(0, 0.1, a.shape), 0, 1)
+    t = float(ssim(torch.from_numpy(a)[None, None], torch.from_numpy(b)[None, None])[0])
+    assert abs(np_ssim(a, b) - t) < 1e-10

@@ -1,10 +1,8 @@
-"""Image metrics: SSIM (Gaussian window 11, σ 1.5, data range 1, c1 = 1e-4, c2 = 9e-4, "valid"
-filtering, as pytorch_msssim), true RMSE, MAE and PSNR. One definition for the loss, the
-training log and ``deepao eval``; a numpy SSIM for code without torch."""
+"""Torch SSIM (Gaussian window 11, σ 1.5, data range 1, c1 = 1e-4, c2 = 9e-4, "valid"
+filtering, as pytorch_msssim) for the training loss. Reported metrics (SSIM, RMSE, MAE, PSNR)
+come from :mod:`deepao.engine.metrics`, the same definition in numpy; a test keeps the two equal."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import torch
@@ -51,11 +49,6 @@ def ssim_loss(pred, target, l1_weight: float = 0.0):
 
 
 def image_metrics(pred: np.ndarray, gt: np.ndarray) -> dict:
-    """SSIM, RMSE, MAE, PSNR of one H×W prediction against its ground truth."""
-    p = torch.from_numpy(np.array(pred, np.float32))[None, None].double()
-    g = torch.from_numpy(np.array(gt, np.float32))[None, None].double()
-    s = float(ssim(p, g)[0])
-    err = (p - g).numpy()
-    mse = float(np.mean(err ** 2))
-    return {"ssim": s, "rmse": math.sqrt(mse), "mae": float(np.mean(np.abs(err))),
-            "psnr": 10 * math.log10(1.0 / mse) if mse > 0 else float("inf")}
+    """SSIM, RMSE, MAE, PSNR of one H×W prediction (the engine's numpy definition)."""
+    from deepao.engine.metrics import image_metrics as numpy_metrics
+    return numpy_metrics(pred, gt)
