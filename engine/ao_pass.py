@@ -20,6 +20,7 @@ the network's own passes for deepao. ``passes_last_frame`` counts what ran.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -45,8 +46,11 @@ PRESETS = {
 CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
 
 
+@functools.lru_cache(maxsize=1)
 def calibration() -> dict:
-    """Calibrated (radius_scale, power) per method and preset; 1.0 where not calibrated."""
+    """Calibrated (radius_scale, power) per method and preset; 1.0 where not calibrated.
+
+    Read once per process (it is consulted every frame)."""
     if CALIBRATION_FILE.is_file():
         return json.loads(CALIBRATION_FILE.read_text())
     return {}
@@ -244,7 +248,6 @@ class AmbientOcclusion:
 
     def _classical(self, depth, normal, camera, common):
         s = self.settings
-        ctx = self.ctx
         w, h = depth.size
         defines = dict(PRESETS[s.method][s.preset])
         prog, vao = self._program(f"ao_{s.method}.glsl", defines)

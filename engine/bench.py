@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import Camera
 from .context import create_context, info, make_current
 
 
@@ -82,8 +81,6 @@ RESOLUTIONS = [(512, 512), (1280, 720), (1920, 1080)]
 
 def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=5,
                     torch_too=True, variants=None, out=None) -> dict:
-    import moderngl
-
     from .inference.runtime import NeuralAO
     from .tools import load_frozen
 

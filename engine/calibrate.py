@@ -73,4 +73,6 @@ def calibrate(data, n_pairs: int = 8, out=CALIBRATION_FILE, methods=None, progre
     tmp = Path(out).with_suffix(".tmp")
     tmp.write_text(json.dumps(result, indent=1))
     os.replace(tmp, out)
+    from .ao_pass import calibration
+    calibration.cache_clear()
     return result

@@ -116,7 +116,6 @@ class Pipeline:
 
     def frame(self) -> dict:
         """Render one frame; returns the textures of the effects that were asked for."""
-        ctx = self.ctx
         passes = 1
         depth, normal = self.gbuffer.draw(self.camera)
         out = {"depth": depth, "normal": normal}

@@ -238,6 +238,3 @@ class AOTracer:
                                        progress)
         return hits, ao
 
-
-def world_to_view_normals(camera: Camera, n_world: np.ndarray) -> np.ndarray:
-    return n_world @ camera.basis().T

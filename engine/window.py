@@ -12,7 +12,7 @@ import math
 import moderngl
 import numpy as np
 
-from .ao_pass import METHODS, AmbientOcclusion
+from .ao_pass import AmbientOcclusion
 from .camera import Camera
 from .composite import Composite
 from .errors import DeepAOError
@@ -52,7 +52,7 @@ def run_window(scene, camera: Camera, radius: float, frames: int | None = None,
             glfw.KEY_5: "crytek", glfw.KEY_0: None}
 
     def on_key(w, key, sc, action, mods):
-        nonlocal eye, yaw, pitch
+        nonlocal eye, yaw
         if action not in (glfw.PRESS, glfw.REPEAT):
             return
         if key in keys:

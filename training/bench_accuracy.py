@@ -11,8 +11,6 @@ Outputs: ``report.md``, ``pareto.png`` (quality vs ms, log-time axis, Pareto fro
 from __future__ import annotations
 
 import json
-import math
-import os
 import time
 from pathlib import Path
 

@@ -17,7 +17,7 @@ from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
 from .data import PairSet
-from .dataset import build_scene, load_manifest, rotate_pair
+from .dataset import build_scene, load_manifest
 from .metrics import image_metrics
 from .recipes import Recipe
 

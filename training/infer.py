@@ -7,10 +7,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from deepao.engine import exr
 from deepao.engine.errors import InputError
 
-from .model import DeepAO, load_model
+from .model import DeepAO
 
 SHIPPED = Path(__file__).resolve().parent / "models" / "default" / "model.pt"
 

@@ -20,8 +20,7 @@ Any input size works: the input is padded at the bottom/right with background to
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 import torch.nn as nn

@@ -21,7 +21,7 @@ import torch
 from deepao.engine.errors import InputError
 
 from .data import PairSet
-from .metrics import image_metrics, ssim, ssim_loss
+from .metrics import image_metrics, ssim_loss
 from .model import DeepAO, UNetConfig, save_model
 
 

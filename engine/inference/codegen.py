@@ -17,9 +17,6 @@ from deepao.model_export.format import FrozenModel
 
 from .plan import Pass
 
-TAPS3 = [(ky, kx) for ky in range(3) for kx in range(3)]
-
-
 @dataclass
 class PassProgram:
     """Everything the runtime needs to run one pass."""
@@ -41,11 +38,9 @@ def _size_uniform(level) -> str:
     return f"u_size_{level}"
 
 
-def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
-             unroll: bool = False) -> PassProgram:
+def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False) -> PassProgram:
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
-    g = model.graph
     decl, body = [], []
     samplers, outputs, mat4s, biases = [], [], [], []
     levels = {"u_out_size": p.level if not p.crop else "image"}
@@ -86,7 +81,6 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     # ---- accumulate
     outs = p.out_groups
     if p.conv is not None:
-        taps = TAPS3 if p.conv.kind == "conv3x3" else [(1, 1)]
         for o in outs:
             if p.bias:
                 body.append(f"    vec4 acc{o} = B[{len(biases)}];")
@@ -99,16 +93,16 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                 decl.append(f"uniform sampler2D {tex};")
                 body.append(f"    acc{o} += texelFetch({tex}, p, 0);")
         body.append("    vec4 x;")
-        if p.conv.kind == "conv1x1" or unroll:
-            for t, (ky, kx) in enumerate(taps):
-                for gi, fname in fetchers:
-                    body.append(f"    x = {fname}(p + ivec2({kx - 1}, {ky - 1}));")
-                    for o in outs:
-                        body.append(f"    acc{o} += W[{len(mat4s)}] * x;")
-                        mat4s.append((p.conv.output, t, o, gi))
+        if p.conv.kind == "conv1x1":
+            for gi, fname in fetchers:
+                body.append(f"    x = {fname}(p);")
+                for o in outs:
+                    body.append(f"    acc{o} += W[{len(mat4s)}] * x;")
+                    mat4s.append((p.conv.output, 0, o, gi))
         else:
-            # A loop over the 9 taps keeps the shader small (LLVM compile time grows fast
-            # with straight-line code); weights are indexed as t * stride + constant.
+            # A loop over the 9 taps keeps the shader small: unrolled straight-line code made
+            # llvmpipe's LLVM compile for minutes and ran no faster. Weights are indexed as
+            # t * stride + constant.
             stride = len(fetchers) * len(outs)
             body.append("    for (int t = 0; t < 9; ++t) {")
             body.append("        ivec2 q = p + ivec2(t - 3 * (t / 3) - 1, t / 3 - 1);")

@@ -82,13 +82,13 @@ def _gather(model: FrozenModel, prog) -> np.ndarray | None:
 
 
 def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool = False,
-               limits: planner.Limits | None = None, unroll: bool = False) -> Pack:
+               limits: planner.Limits | None = None) -> Pack:
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
     passes = planner.split(passes, model.graph, limits or planner.Limits())
     fmt = "rgba16f" if fp16 else "rgba32f"
     textures, out, blob = {}, [], bytearray()
     for p in passes:
-        prog = codegen.generate(p, model, target, fp16, unroll=unroll)
+        prog = codegen.generate(p, model, target, fp16)
         w = _gather(model, prog)
         wr = None
         if w is not None:

@@ -19,7 +19,7 @@ Splitting: a pass is split when it would write more output groups than ``max_out
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from deepao.model_export.format import FrozenModel
 from deepao.model_export.graph import Graph

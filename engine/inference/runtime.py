@@ -21,9 +21,8 @@ import moderngl
 from deepao.engine.context import release_framebuffers
 from deepao.engine.context import make_current
 from deepao.engine.errors import InputError
-from deepao.model_export.format import FrozenModel
 
-from . import codegen, plan as planner
+from . import plan as planner
 
 
 def _limits(ctx, target) -> planner.Limits:
