@@ -22,10 +22,6 @@ POWERS = (0.75, 1.0, 1.5, 2.0)
 CALIBRATED_PRESET = "medium"   # its values apply to every preset of the method
 
 
-def view_camera(pair) -> Camera:
-    return Camera.from_dict({k: v for k, v in pair["view"].items() if k != "roll_degrees"})
-
-
 def calibrate(data, n_pairs: int = 8, out=CALIBRATION_FILE, methods=None, progress=True):
     from tqdm import tqdm
 
@@ -39,7 +35,7 @@ def calibrate(data, n_pairs: int = 8, out=CALIBRATION_FILE, methods=None, progre
     pick = pairs[:: max(1, len(pairs) // n_pairs)][:n_pairs]
     views = [(exr.read_depth(data / p["path"] / "depth.exr"),
               exr.read_normal(data / p["path"] / "normal.exr"),
-              exr.read_ao(data / p["path"] / "ao.exr"), view_camera(p), p["radius"])
+              exr.read_ao(data / p["path"] / "ao.exr"), Camera.of_pair(p), p["radius"])
              for p in pick]
     ctx = create_context()
     texs = [(ctx.texture(d.shape[::-1], 1, d.tobytes(), dtype="f4"),

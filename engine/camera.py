@@ -105,6 +105,13 @@ class Camera:
             raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
         return cls.from_dict(d, where=str(path))
 
+    @classmethod
+    def of_pair(cls, pair: dict) -> "Camera":
+        """The camera of a dataset pair (its manifest ``view``; the ``roll_degrees`` note of a
+        rotated pair is dropped: rotations are exact image rotations of a square view)."""
+        view = {k: v for k, v in pair["view"].items() if k != "roll_degrees"}
+        return cls.from_dict(view, where=f"pair {pair.get('path', '?')}")
+
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in _FIELDS}
         d["eye"], d["target"], d["up"] = list(self.eye), list(self.target), list(self.up)

@@ -17,16 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine import exr, images
+from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
 from .dataset import build_scene, load_manifest
 from .metrics import image_metrics
 from .recipes import Recipe
-
-
-def _camera(p):
-    from deepao.engine.camera import Camera
-    return Camera.from_dict({k: v for k, v in p["view"].items() if k != "roll_degrees"})
 
 
 def _points(quick: bool):
@@ -64,6 +60,10 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
                       exr.read_ao(base / "ao.exr")))
     results = {}
     preds = {}
+    # upload each view once; every GL method reads the same textures
+    textures = [(ctx.texture(d.shape[::-1], 1, d.tobytes(), dtype="f4"),
+                 ctx.texture(d.shape[::-1], 3, np.ascontiguousarray(n).tobytes(), dtype="f4"))
+                for _, d, n, _ in views]
 
     def record(name, setting, aos, ms, gl_ms=None):
         rows = [image_metrics(a, v[3]) for a, v in zip(aos, views)]
@@ -75,18 +75,15 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
 
     for name, kw, setting in tqdm(_points(quick), desc="methods", disable=not progress):
         try:
-            ao = AmbientOcclusion(ctx, name, radius=1.0, model=model, flip_y=False, **kw) \
-                if name == "deepao" else AmbientOcclusion(ctx, name, radius=1.0, flip_y=False,
-                                                           **kw)
+            extra = {"model": model} if name == "deepao" else {}
+            ao = AmbientOcclusion(ctx, name, radius=1.0, flip_y=False, **extra, **kw)
         except InputError as exc:
             print(f"skipping {name} {setting}: {exc}")
             continue
         aos, times = [], []
-        for p, d, n, gt in views:
+        for (p, d, n, gt), (dt, nt) in zip(views, textures):
             ao.configure(radius=p["radius"])
-            dt = ctx.texture(d.shape[::-1], 1, d.tobytes(), dtype="f4")
-            nt = ctx.texture(d.shape[::-1], 3, np.ascontiguousarray(n).tobytes(), dtype="f4")
-            cam = _camera(p)
+            cam = Camera.of_pair(p)
             ao.render(dt, nt, cam)
             ctx.finish()
             t0 = time.perf_counter()
@@ -94,10 +91,11 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
             ctx.finish()
             times.append((time.perf_counter() - t0) * 1e3)
             aos.append(np.frombuffer(tex.read(), np.float32).reshape(d.shape).copy())
-            dt.release()
-            nt.release()
         ao.release()
         record(name, setting, aos, float(np.median(times)))
+    for dt, nt in textures:
+        dt.release()
+        nt.release()
     # torch CPU reference of the same model
     try:
         import torch
@@ -127,7 +125,7 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
                 tracers[p["scene"]] = GroundTruthRenderer(ctx, build_scene(entries[p["scene"]],
                                                                            assets))
             t0 = time.perf_counter()
-            aos.append(tracers[p["scene"]].render(_camera(p), p["radius"], n_rays,
+            aos.append(tracers[p["scene"]].render(Camera.of_pair(p), p["radius"], n_rays,
                                                   seed=p["seed"] + 17).ao)
             times.append((time.perf_counter() - t0) * 1e3)
         record("raytrace", f"{n_rays} rays (CPU)", aos, float(np.median(times)))

@@ -42,8 +42,7 @@ def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None) -
         gtr = GroundTruthRenderer(ctx, scene)
         vals = []
         for p in ps[::max(1, len(ps) // per_scene)][:per_scene]:
-            view = {k: v for k, v in p["view"].items() if k != "roll_degrees"}
-            cam = Camera.from_dict(view)
+            cam = Camera.of_pair(p)
             b = gtr.render(cam, p["radius"], p["rays"], seed=p["seed"] + 1).ao
             a = exr.read_ao(folder / p["path"] / "ao.exr")
             vals.append(image_metrics(b, a))
@@ -123,20 +122,20 @@ def evaluate_baselines(data, split: str = "val", methods=("gtao", "hbao", "ssao"
 
     data = Path(data)
     manifest = load_manifest(data)
-    pairs = [p for p in manifest["pairs"] if p["split"] == split]
+    views = []   # read every pair once, for all methods
+    for p in tqdm([p for p in manifest["pairs"] if p["split"] == split], desc="loading",
+                  disable=not progress, leave=False):
+        base = data / p["path"]
+        views.append((p, Camera.of_pair(p), exr.read_depth(base / "depth.exr"),
+                      exr.read_normal(base / "normal.exr"), exr.read_ao(base / "ao.exr")))
     ctx = create_context()
     out = {}
     for method in methods:
         rows = []
         ao = AmbientOcclusion(ctx, method, radius=1.0, preset=preset)
-        for p in tqdm(pairs, desc=method, disable=not progress, leave=False):
-            cam = Camera.from_dict({k: v for k, v in p["view"].items() if k != "roll_degrees"})
-            base = data / p["path"]
-            d, n = exr.read_depth(base / "depth.exr"), exr.read_normal(base / "normal.exr")
+        for p, cam, d, n, gt in tqdm(views, desc=method, disable=not progress, leave=False):
             ao.configure(radius=p["radius"])
-            m = image_metrics(ao.render_arrays(d, n, cam), exr.read_ao(base / "ao.exr"))
-            m["scene"] = p["scene"]
-            rows.append(m)
+            rows.append(image_metrics(ao.render_arrays(d, n, cam), gt))
         ao.release()
         keys = ("ssim", "rmse", "mae", "psnr")
         out[f"{method}-{preset}"] = {k: float(np.mean([r[k] for r in rows])) for k in keys}
