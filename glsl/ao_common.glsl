@@ -67,6 +67,15 @@ vec2 texel_dir(vec2 d) {
     return u_flip_y != 0 ? vec2(d.x, -d.y) : d;
 }
 
+// The shading point of this fragment: false on background (then AO = 1).
+bool surface_at(ivec2 t, out float d, out vec3 p, out vec3 n) {
+    d = depth_at(t);
+    if (d == 0.0) return false;
+    p = view_pos(vec2(t), d);
+    n = normal_at(t, p);
+    return true;
+}
+
 // Interleaved gradient noise (Jimenez 2014) of texel t: a per-pixel rotation in [0, 1).
 float ign(ivec2 t) {
     vec2 c = image_coord(t) + 0.5;

@@ -10,10 +10,9 @@ uniform float u_power;
 out vec4 o_ao;
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
-    float d = depth_at(t);
-    if (d == 0.0) { o_ao = vec4(1.0); return; }
-    vec3 p = view_pos(vec2(t), d);
-    vec3 n = normal_at(t, p);
+    float d;
+    vec3 p, n;
+    if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
     float rad_px = u_radius * texels_per_unit(d);
     float step_px = max(rad_px / float(STEPS + 1), 1.0);
     float jitter = ign(t);

@@ -11,10 +11,9 @@ uniform float u_bias;       // relative to R
 out vec4 o_ao;
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
-    float d = depth_at(t);
-    if (d == 0.0) { o_ao = vec4(1.0); return; }
-    vec3 p = view_pos(vec2(t), d);
-    vec3 n = normal_at(t, p);
+    float d;
+    vec3 p, n;
+    if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
     float a = ign(t) * 2.0 * PI;
     vec3 r = vec3(cos(a), sin(a), 0.0);
     vec3 tg = normalize(abs(dot(r, n)) > 0.99 ? cross(n, vec3(0, 1, 0)) : r - n * dot(r, n));

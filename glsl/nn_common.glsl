@@ -21,15 +21,22 @@ vec4 fetch_pool(sampler2D t, ivec2 q, ivec2 size) {
     return pool_at(t, q);
 }
 
-// Bilinear x2 upsampling of the coarser tensor `t` (size src), read at fine position q;
-// PyTorch's align_corners=False: src = max((q + 0.5) / 2 - 0.5, 0), edge-clamped.
+// Taps and weights of bilinear x2 upsampling from a coarse tensor of size `src` at fine
+// position q; PyTorch's align_corners=False: s = max((q + 0.5) / 2 - 0.5, 0), edge-clamped.
+void up_taps(ivec2 q, ivec2 src, out ivec2 i0, out ivec2 i1, out vec2 l0, out vec2 l1) {
+    vec2 s = max((vec2(q) + 0.5) * 0.5 - 0.5, vec2(0.0));
+    i0 = ivec2(floor(s));
+    i1 = min(i0 + ivec2(1), src - ivec2(1));
+    l1 = s - vec2(i0);
+    l0 = vec2(1.0) - l1;
+}
+
+// Bilinear x2 upsampling of the coarser tensor `t` (size src), read at fine position q.
 vec4 fetch_up(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
     if (outside(q, size)) return vec4(0.0);
-    vec2 s = max((vec2(q) + 0.5) * 0.5 - 0.5, vec2(0.0));
-    ivec2 i0 = ivec2(floor(s));
-    ivec2 i1 = min(i0 + ivec2(1), src - ivec2(1));
-    vec2 l1 = s - vec2(i0);
-    vec2 l0 = vec2(1.0) - l1;
+    ivec2 i0, i1;
+    vec2 l0, l1;
+    up_taps(q, src, i0, i1, l0, l1);
     vec4 a = l0.x * texelFetch(t, i0, 0) + l1.x * texelFetch(t, ivec2(i1.x, i0.y), 0);
     vec4 b = l0.x * texelFetch(t, ivec2(i0.x, i1.y), 0) + l1.x * texelFetch(t, i1, 0);
     return l0.y * a + l1.y * b;
@@ -46,11 +53,9 @@ vec4 pool_at(sampler2D t, ivec2 c) {
 // before pooling, `src` the pooled size.
 vec4 fetch_up_pool(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
     if (outside(q, size)) return vec4(0.0);
-    vec2 s = max((vec2(q) + 0.5) * 0.5 - 0.5, vec2(0.0));
-    ivec2 i0 = ivec2(floor(s));
-    ivec2 i1 = min(i0 + ivec2(1), src - ivec2(1));
-    vec2 l1 = s - vec2(i0);
-    vec2 l0 = vec2(1.0) - l1;
+    ivec2 i0, i1;
+    vec2 l0, l1;
+    up_taps(q, src, i0, i1, l0, l1);
     vec4 a = l0.x * pool_at(t, i0) + l1.x * pool_at(t, ivec2(i1.x, i0.y));
     vec4 b = l0.x * pool_at(t, ivec2(i0.x, i1.y)) + l1.x * pool_at(t, i1);
     return l0.y * a + l1.y * b;
