@@ -22,7 +22,7 @@ class Composite:
         self._tex = self._fbo = None
 
     def render(self, ao_tex, depth_tex, normal_tex):
-        """RGBA8 texture of the shaded image (GL layout)."""
+        """RGBA8 texture of the shaded image (GL layout); ``ao_tex=None`` shades without AO."""
         ctx = self.ctx
         make_current(ctx)
         size = depth_tex.size
@@ -31,10 +31,11 @@ class Composite:
                 release_framebuffers(ctx, self._fbo, self._tex)
             self._tex = ctx.texture(size, 4)
             self._fbo = ctx.framebuffer([self._tex])
-        ao_tex.use(0)
+        (ao_tex or depth_tex).use(0)
         depth_tex.use(1)
         normal_tex.use(2)
-        for k, v in dict(self.values, u_ao=0, u_depth=1, u_normal=2).items():
+        for k, v in dict(self.values, u_ao=0, u_depth=1, u_normal=2,
+                         u_has_ao=int(ao_tex is not None)).items():
             if k in self.prog:
                 self.prog[k].value = v
         self._fbo.use()

@@ -19,7 +19,6 @@ import json
 from pathlib import Path
 
 import moderngl
-import numpy as np
 
 from . import shader_source
 from .ao_pass import AmbientOcclusion
@@ -128,18 +127,10 @@ class Pipeline:
                 passes += 1
             out["ao"] = ao
         if self.composite is not None:
-            if ao is None:
-                ao = self._white(depth.size)
             out["shaded"] = self.composite.render(ao, depth, normal)
             passes += 1
         self.passes_last_frame = passes
         return out
-
-    def _white(self, size):
-        if getattr(self, "_white_tex", None) is None or self._white_tex.size != size:
-            self._white_tex = self.ctx.texture(size, 1, np.ones(size[::-1], np.float32)
-                                               .tobytes(), dtype="f4")
-        return self._white_tex
 
     def _blur(self, ao, depth):
         ctx = self.ctx

@@ -97,7 +97,8 @@ def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
     gt = gtr.render(camera, radius, rays, 0) if quiet else \
         _trace_with_progress(gtr, camera, radius, rays, 0)
     t_gt = time.perf_counter() - t0
-    write_gbuffer(out, gt.gbuffer.depth, gt.gbuffer.normal) if not prefix else None
+    if not prefix:
+        write_gbuffer(out, gt.gbuffer.depth, gt.gbuffer.normal)
     exr.write_ao(out / f"{prefix}ao_raytrace.exr", gt.ao)
     results = {"raytrace": {"ms": t_gt * 1e3, "note": f"{rays} rays, CPU Embree"}}
     tiles = [("raytrace", gt.ao)]

@@ -75,7 +75,6 @@ def run_window(scene, camera: Camera, radius: float, frames: int | None = None,
     glfw.set_key_callback(win, on_key)
     blit = shader_source.program(ctx, "blit.glsl")
     vao = ctx.vertex_array(blit, [])
-    white = ctx.texture((1, 1), 1, np.ones(1, np.float32).tobytes(), dtype="f4")
     try:
         while not glfw.window_should_close(win):
             d = np.array([math.cos(yaw) * math.cos(pitch), math.sin(pitch),
@@ -87,19 +86,14 @@ def run_window(scene, camera: Camera, radius: float, frames: int | None = None,
             m = state["method"]
             if m is not None and m not in passes:
                 passes[m] = AmbientOcclusion(ctx, m, radius=radius)
-            ao = passes[m].render(depth, normal, cam) if m else white
-            if m is None:
-                ao = ctx.texture(depth.size, 1, np.ones(depth.size[::-1], np.float32).tobytes(),
-                                 dtype="f4")
+            ao = passes[m].render(depth, normal, cam) if m else None
             shaded = shade.render(ao, depth, normal)
             ctx.screen.use()
             ctx.viewport = (0, 0, camera.width, camera.height)
-            (ao if state["ao_only"] else shaded).use(0)
+            (ao if state["ao_only"] and ao is not None else shaded).use(0)
             blit["u_tex"].value = 0
-            blit["u_grey"].value = int(state["ao_only"])
+            blit["u_grey"].value = int(state["ao_only"] and ao is not None)
             vao.render(moderngl.TRIANGLES, vertices=3)
-            if m is None:
-                ao.release()
             state["frames"] += 1
             if frames is not None and state["frames"] >= frames:
                 if screenshot:

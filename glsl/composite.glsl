@@ -12,6 +12,7 @@ uniform float u_ambient;
 uniform float u_direct;
 uniform float u_albedo;
 uniform int u_multibounce;
+uniform int u_has_ao;        // 0: shade without AO (no AO effect requested)
 out vec4 o_color;
 
 vec3 multibounce(float v, vec3 albedo) {
@@ -26,7 +27,7 @@ void main() {
     float d = texelFetch(u_depth, t, 0).r;
     if (!(d > 0.0)) { o_color = vec4(0.55, 0.65, 0.8, 1.0); return; }
     vec3 n = normalize(texelFetch(u_normal, t, 0).xyz);
-    float ao = texelFetch(u_ao, t, 0).r;
+    float ao = u_has_ao != 0 ? texelFetch(u_ao, t, 0).r : 1.0;
     vec3 albedo = vec3(u_albedo);
     vec3 occ = u_multibounce != 0 ? multibounce(ao, albedo) : vec3(ao);
     vec3 c = albedo * (u_ambient * occ + u_direct * max(dot(n, normalize(u_light_dir)), 0.0));

@@ -54,3 +54,19 @@ def assets():
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+@pytest.fixture
+def scene_and_camera(tmp_path):
+    """A floor with a sphere on it (OBJ) and a 24×20 camera JSON looking at it."""
+    import json
+    import trimesh
+    floor = trimesh.creation.box((4, 0.1, 4))
+    sph = trimesh.creation.icosphere(radius=0.5)
+    sph.apply_translation((0, 0.55, 0))
+    p = tmp_path / "s.obj"
+    trimesh.util.concatenate([floor, sph]).export(p)
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps({"eye": [0, 2, 3], "target": [0, 0, 0], "width": 24,
+                               "height": 20, "near": 0.1, "far": 100}))
+    return p, cam

@@ -140,21 +140,12 @@ def test_bad_settings_and_inputs(egl_ctx, view):
     ao.release()
 
 
-def test_ao_cli(tmp_path):
-    import json
-    import trimesh
+def test_ao_cli(tmp_path, scene_and_camera):
     from deepao.cli import main
     from deepao.engine import exr
-    floor = trimesh.creation.box((4, 0.1, 4))
-    sph = trimesh.creation.icosphere(radius=0.5)
-    sph.apply_translation((0, 0.55, 0))
-    p = tmp_path / "s.obj"
-    trimesh.util.concatenate([floor, sph]).export(p)
-    cam = tmp_path / "cam.json"
-    cam.write_text(json.dumps({"eye": [0, 2, 3], "target": [0, 0, 0], "width": 32,
-                               "height": 24, "near": 0.1, "far": 100}))
+    p, cam = scene_and_camera
     for method in ("gtao", "raytrace"):
         assert main(["ao", str(p), "--camera", str(cam), "--radius", "0.5", "--method", method,
                      "--rays", "16", "--out", str(tmp_path / method)]) == 0
-        a = exr.read_ao(tmp_path / method / "ao.exr", shape=(24, 32))
+        a = exr.read_ao(tmp_path / method / "ao.exr", shape=(20, 24))
         assert a.min() < 1 and (tmp_path / method / "depth.exr").is_file()

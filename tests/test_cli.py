@@ -1,10 +1,8 @@
-import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-import trimesh
 
 from deepao.cli import build_parser, main
 from deepao.engine import exr
@@ -30,19 +28,6 @@ def test_console_script_help():
     out = subprocess.run([sys.executable, "-m", "deepao", "--help"], capture_output=True,
                          text=True, check=True).stdout
     assert "gbuffer" in out and "gt" in out
-
-
-@pytest.fixture
-def scene_and_camera(tmp_path):
-    floor = trimesh.creation.box((4, 0.1, 4))
-    sph = trimesh.creation.icosphere(radius=0.5)
-    sph.apply_translation((0, 0.55, 0))
-    p = tmp_path / "s.obj"
-    trimesh.util.concatenate([floor, sph]).export(p)
-    cam = tmp_path / "cam.json"
-    cam.write_text(json.dumps({"eye": [0, 2, 3], "target": [0, 0, 0], "width": 24,
-                               "height": 20, "near": 0.1, "far": 100}))
-    return p, cam
 
 
 def test_gbuffer_and_gt_commands(tmp_path, scene_and_camera):

@@ -8,7 +8,7 @@ from deepao.engine.errors import InputError
 from deepao.engine.gbuffer import render_gbuffer
 from deepao.engine.procedural import SceneSpec, generate
 from deepao.training import dataset as ds
-from deepao.training.recipes import Recipe, SceneEntry, load_recipe, tiny
+from deepao.training.recipes import SceneEntry, load_recipe, tiny
 
 
 def checksums(folder):

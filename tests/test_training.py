@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from deepao.training import dataset as ds
-from deepao.training.data import PairSet, flip, rot90
+from deepao.training.data import flip, rot90
 from deepao.training.metrics import image_metrics, ssim
 from deepao.training.model import DeepAO, UNetConfig, load_model
 from deepao.training.recipes import tiny
