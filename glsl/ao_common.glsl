@@ -12,10 +12,12 @@ uniform float u_radius;         // world-space radius R
 
 const float PI = 3.14159265358979;
 
+#include "geometry.glsl"
+
 float depth_at(ivec2 t) {
     t = clamp(t, ivec2(0), u_size - ivec2(1));
     float d = texelFetch(u_depth, t, 0).r;
-    return (d >= 1.17549435e-38 && !isinf(d)) ? d : 0.0;   // NaN and denormals: none
+    return is_geometry(d) ? d : 0.0;
 }
 
 // NDC of texel centre t (y up).
@@ -46,11 +48,15 @@ vec3 normal_at(ivec2 t, vec3 p) {
     float l = dot(n, n);
     if (!(l > 1e-24) || isinf(l)) {
         // No usable normal: reconstruct from depth derivatives of the neighbours.
+        // The edges are normalised first: at millimetre scale their cross product is ~1e-24
+        // long, so any absolute threshold on it would break scale invariance.
         vec3 px = view_pos(vec2(t + ivec2(1, 0)), depth_at(t + ivec2(1, 0))) - p;
         vec3 py = view_pos(vec2(t + ivec2(0, 1)), depth_at(t + ivec2(0, 1))) - p;
-        n = cross(px, py);
+        float lx = dot(px, px), ly = dot(py, py);
+        if (!(lx > 0.0 && ly > 0.0) || isinf(lx) || isinf(ly)) return vec3(0.0, 0.0, 1.0);
+        n = cross(px * inversesqrt(lx), py * inversesqrt(ly));
         l = dot(n, n);
-        if (!(l > 0.0)) return vec3(0.0, 0.0, 1.0);
+        if (!(l > 1e-12)) return vec3(0.0, 0.0, 1.0);
     }
     n *= inversesqrt(l);
     return dot(n, p) > 0.0 ? -n : n;

@@ -8,16 +8,17 @@ uniform sampler2D u_depth;
 uniform ivec2 u_size;
 uniform float u_sharpness;   // relative depth difference that halves a weight
 out vec4 o_ao;
+#include "geometry.glsl"
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
     float d = texelFetch(u_depth, t, 0).r;
-    if (!(d > 0.0) || isinf(d)) { o_ao = vec4(1.0); return; }
+    if (!is_geometry(d)) { o_ao = vec4(1.0); return; }
     float sum = 0.0, wsum = 0.0;
     for (int y = -2; y <= 2; ++y) {
         for (int x = -2; x <= 2; ++x) {
             ivec2 s = clamp(t + ivec2(x, y), ivec2(0), u_size - ivec2(1));
             float ds = texelFetch(u_depth, s, 0).r;
-            if (!(ds > 0.0) || isinf(ds)) continue;
+            if (!is_geometry(ds)) continue;
             float rel = abs(ds - d) / d / u_sharpness;
             float w = exp(-0.5 * float(x * x + y * y) / 2.25) / (1.0 + rel * rel);
             sum += w * texelFetch(u_ao, s, 0).r;

@@ -15,6 +15,7 @@ uniform float u_aspect;
 uniform int u_flip_y;
 layout(location = 0) out vec4 o_depth;
 layout(location = 1) out vec4 o_normal;
+#include "geometry.glsl"
 
 float linear_depth(ivec2 t) {
     t = clamp(t, ivec2(0), u_size - ivec2(1));
@@ -27,7 +28,7 @@ float linear_depth(ivec2 t) {
     float ndc = z * 2.0 - 1.0;
     return 2.0 * u_near * u_far / (u_far + u_near - ndc * (u_far - u_near));
 #else
-    return (z > 0.0 && !isinf(z)) ? z : 0.0;
+    return is_geometry(z) ? z : 0.0;
 #endif
 }
 
@@ -53,8 +54,15 @@ void main() {
             bool use_a = da > 0.0 && (db == 0.0 || abs(da - d) <= abs(db - d));
             best[axis] = use_a ? pa : pb;
         }
-        n = normalize(cross(best[0], best[1]));
-        if (dot(n, p) > 0.0) n = -n;
+        // normalised edges: no absolute length threshold (scale invariance), and no
+        // normalize(0) = NaN where both neighbours of an axis are sky
+        float la = dot(best[0], best[0]), lb = dot(best[1], best[1]);
+        if (la > 0.0 && lb > 0.0 && !isinf(la) && !isinf(lb)) {
+            vec3 c = cross(best[0] * inversesqrt(la), best[1] * inversesqrt(lb));
+            float lc = dot(c, c);
+            n = lc > 1e-12 ? c * inversesqrt(lc) : vec3(0.0);
+            if (dot(n, p) > 0.0) n = -n;
+        }
     }
 #endif
     o_normal = vec4(n, 1.0);

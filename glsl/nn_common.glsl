@@ -4,6 +4,12 @@
 // size returns 0 (the conv's zero padding).
 // Requires: DEPTH_CLAMP, DEPTH_SCALE (input normalisation) when HAS_INPUT is defined.
 
+// fp16 storage: values beyond half's range saturate at ±65504 instead of turning into Inf
+// (and Inf − Inf into NaN in the next layer); the numpy reference does the same.
+vec4 fp16_saturate(vec4 v) {
+    return clamp(v, vec4(-65504.0), vec4(65504.0));
+}
+
 bool outside(ivec2 q, ivec2 size) {
     return any(lessThan(q, ivec2(0))) || any(greaterThanEqual(q, size));
 }
@@ -72,10 +78,7 @@ ivec2 host_texel(ivec2 q) {
     return u_flip_y != 0 ? ivec2(q.x, u_image_size.y - 1 - q.y) : q;
 }
 
-bool finite1(float v) { return !(isnan(v) || isinf(v)); }
-
-// Geometry = finite depth >= FLT_MIN (denormals are flushed by many GPUs: background).
-bool is_geometry(float d) { return d >= 1.17549435e-38 && finite1(d); }
+#include "geometry.glsl"
 
 bool valid_depth(ivec2 q) {
     float d = texelFetch(u_depth, host_texel(q), 0).r;

@@ -71,27 +71,30 @@ def test_every_method_survives_nasty_input(ctx, model, method, rng):
     assert np.array_equal(a, b)                # deterministic run to run
 
 
-def test_grazing_normals_and_wide_image(egl_ctx, model):
+def test_grazing_normals_and_wide_image(ctx, model):
     m, fm = model
     d = np.full((2, 4096), 2.0, np.float32)
     n = np.zeros((2, 4096, 3), np.float32)
     n[..., 0] = 1.0                            # normal ⟂ view direction
-    nao = NeuralAO(egl_ctx, fm, "compute")
+    nao = NeuralAO(ctx, fm, "compute")
     got = nao.run_arrays(d, n, 1.0)
     nao.release()
     np.testing.assert_allclose(got, torch_ao(m, d, n, 1.0), atol=1e-4)
 
 
-def test_fused_unfused_bit_identical_runs(egl_ctx, model, rng):
+def test_fused_unfused_bit_identical_runs(ctx, model, rng):
+    """Same driver: bit-identical run to run and between the fused and the unfused chain."""
     _, fm = model
     d, n = nasty(rng, 20, 24)
-    outs = []
-    for fused in (True, True, False, False):
-        nao = NeuralAO(egl_ctx, fm, "compute", fused=fused)
-        outs.append(nao.run_arrays(d, n, 0.5))
-        nao.release()
-    assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[2], outs[3])
-    np.testing.assert_allclose(outs[0], outs[2], atol=1e-5)
+    for backend in ("compute", "fragment"):
+        outs = []
+        for fused in (True, True, False, False):
+            nao = NeuralAO(ctx, fm, backend, fused=fused)
+            outs.append(nao.run_arrays(d, n, 0.5))
+            nao.release()
+        for k, o in enumerate(outs[1:], 1):
+            assert np.array_equal(outs[0], o), \
+                (backend, k, float(np.abs(outs[0] - o).max()))
 
 
 class GLObjectCounter:
@@ -125,10 +128,10 @@ def rss_mib() -> float:
     return 0.0
 
 
-def test_no_gl_object_leak_over_many_frames(egl_ctx, model, rng, monkeypatch):
-    counter = GLObjectCounter(egl_ctx, monkeypatch)
-    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=model[1])
-    g = AmbientOcclusion(egl_ctx, "gtao", radius=0.5)
+def test_no_gl_object_leak_over_many_frames(ctx, model, rng, monkeypatch):
+    counter = GLObjectCounter(ctx, monkeypatch)
+    ao = AmbientOcclusion(ctx, "deepao", radius=0.5, model=model[1])
+    g = AmbientOcclusion(ctx, "gtao", radius=0.5)
     sizes = [(16, 12), (9, 7), (20, 20)]
     data = {s: nasty(rng, s[1], s[0]) for s in sizes}
     cam = {s: Camera(eye=(0, 0, 0), target=(0, 0, -1), width=s[0], height=s[1]) for s in sizes}
@@ -208,7 +211,7 @@ def test_loader_fuzz_never_crashes(data):
         fmt.loads(blob, "fuzz")
 
 
-def test_batchnorm_near_zero_variance_exports_exactly(egl_ctx, rng):
+def test_batchnorm_near_zero_variance_exports_exactly(ctx, rng):
     torch.manual_seed(2)
     m = DeepAO(UNetConfig(output="sigmoid")).eval()
     for bn in m.bn:
@@ -218,19 +221,19 @@ def test_batchnorm_near_zero_variance_exports_exactly(egl_ctx, rng):
     assert np.all(np.isfinite(fm.weights))
     d, n = nasty(rng, 19, 21)
     want = torch_ao(m, d, n, 0.5)
-    nao = NeuralAO(egl_ctx, fm, "compute")
+    nao = NeuralAO(ctx, fm, "compute")
     got = nao.run_arrays(d, n, 0.5)
     nao.release()
     np.testing.assert_allclose(got, want, atol=1e-4, rtol=1e-4)
 
 
-def test_two_passes_in_one_context_do_not_interfere(egl_ctx, model, rng):
+def test_two_passes_in_one_context_do_not_interfere(ctx, model, rng):
     d1, n1 = nasty(rng, 20, 30)
     d2, n2 = nasty(rng, 11, 13)
     c1 = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=30, height=20)
     c2 = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=13, height=11)
-    a = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=model[1])
-    b = AmbientOcclusion(egl_ctx, "gtao", radius=0.7)
+    a = AmbientOcclusion(ctx, "deepao", radius=0.5, model=model[1])
+    b = AmbientOcclusion(ctx, "gtao", radius=0.7)
     alone_a = a.render_arrays(d1, n1, c1)
     alone_b = b.render_arrays(d2, n2, c2)
     for _ in range(3):
@@ -242,7 +245,7 @@ def test_two_passes_in_one_context_do_not_interfere(egl_ctx, model, rng):
 
 
 @pytest.mark.parametrize("reversed_z", [False, True])
-def test_extreme_near_far_hardware_depth(egl_ctx, reversed_z, rng):
+def test_extreme_near_far_hardware_depth(ctx, reversed_z, rng):
     n_, f_ = 1e-3, 1e5
     d = rng.uniform(0.01, 5e4, (17, 23)).astype(np.float32)
     d[:3] = 0
@@ -253,9 +256,96 @@ def test_extreme_near_far_hardware_depth(egl_ctx, reversed_z, rng):
         win = 1 - win
     cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=23, height=17, near=n_, far=f_)
     for method in METHODS[1:]:
-        ao = AmbientOcclusion(egl_ctx, method, radius=10.0, depth_mode="hardware",
+        ao = AmbientOcclusion(ctx, method, radius=10.0, depth_mode="hardware",
                               reversed_z=reversed_z)
         a = ao.render_arrays(win, None, cam)
         ao.release()
         assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1, method
         assert np.all(a[:3] == 1), method
+
+
+@pytest.mark.parametrize("peak", [1e-4, 6e4, 1e6])   # half's subnormals, its limit, beyond
+def test_fp16_storage_near_its_range_limits(ctx, rng, peak):
+    """The first level's tensor is scaled to ``peak`` (its consumers' weights scaled back, so the
+    fp32 network is unchanged): fp16 storage stays finite, in [0, 1], and matches the
+    fp16-emulating reference (saturating at ±65504); within half's range it also matches fp32."""
+    import torch.nn.functional as F
+    from deepao.engine.inference import reference as ref
+    from deepao.training.model import normalise_inputs
+    torch.manual_seed(3)
+    m = DeepAO(UNetConfig(output="sigmoid")).eval()
+    d, n = nasty(rng, 19, 21)
+    want32 = torch_ao(m, d, n, 0.5)
+    with torch.no_grad():
+        x, _ = normalise_inputs(torch.from_numpy(np.nan_to_num(d))[None, None],
+                                torch.from_numpy(n.transpose(2, 0, 1).copy())[None],
+                                torch.tensor([0.5]), m.cfg)
+        k = peak / float(F.leaky_relu(m.down[0](x), m.cfg.slope).abs().max())
+        w0 = m.cfg.widths[0]
+        m.down[0].weight *= k
+        m.down[0].bias *= k
+        m.down[1].weight /= k
+        m.up[-1].weight[:, -w0:] /= k          # the skip channels come last in the concat
+    fm = freeze(m)
+    for backend in ("compute", "fragment"):
+        nao = NeuralAO(ctx, fm, backend, fp16=True)
+        try:
+            stored = {p.output for p in nao.passes if p.output != "ao"}
+            got = nao.run_arrays(d, n, 0.5)
+        finally:
+            nao.release()
+        assert np.all(np.isfinite(got)) and got.min() >= 0 and got.max() <= 1, backend
+        want16 = ref.run(fm, d, n, 0.5, fp16_tensors=stored)
+        err = float(np.abs(got - want16).max())
+        assert err <= 5e-3, (backend, peak, err)
+        if peak <= 65504:
+            err32 = float(np.abs(got - want32).max())
+            assert err32 <= 5e-3, (backend, peak, err32)
+
+
+def sanitised(d, n):
+    """What the passes make of bad input: depth that is not finite ≥ FLT_MIN → background (0);
+    normals whose squared length is not a finite float32 above 1e-24 → none (0, reconstructed),
+    others unit length."""
+    good_d = np.isfinite(d) & (d >= np.finfo(np.float32).tiny)
+    with np.errstate(over="ignore", invalid="ignore"):
+        l2 = (n.astype(np.float32) ** 2).sum(-1, keepdims=True)
+    good_n = np.isfinite(n).all(-1, keepdims=True) & np.isfinite(l2) & (l2 > 1e-24)
+    nn = np.where(good_n, n / np.sqrt(np.where(good_n, l2, 1.0)), 0.0).astype(np.float32)
+    return np.where(good_d, d, 0.0).astype(np.float32), nn
+
+
+# ~1 mm and ~1 km for a 1 m scene; powers of two scale float rounding exactly, so any
+# absolute (world-unit) constant in a shader shows up as a difference, not as rounding noise
+SCALES = (2.0 ** -10, 1.0, 2.0 ** 10)
+
+
+@pytest.mark.parametrize("method", METHODS[1:])
+def test_classical_methods_match_their_sanitised_and_rescaled_reference(ctx, method, rng):
+    """The classical passes have no numpy port; their reference is the same pass on clean
+    input: nasty input gives what its sanitised version gives (bad values never propagate),
+    and scaling a well-formed view's depth, radius and near/far together (mm … km) leaves
+    the AO unchanged."""
+    d, n = nasty(rng, 23, 37)
+    # a well-formed view for the scale check: depths 0.5…3 and ×10^4 behind, some sky
+    clean_d = np.where(np.isfinite(d) & (np.abs(d) > 1e-3), np.abs(d), 0.0)
+    clean_d = np.where(clean_d < 1e6, clean_d, 0.0).astype(np.float32)
+    clean_n = sanitised(clean_d, n)[1]
+    ao = AmbientOcclusion(ctx, method, radius=0.5)
+    out = {}
+    try:
+        for scale in SCALES:
+            cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=37, height=23,
+                         near=1e-3 * scale, far=1e5 * scale)
+            ao.configure(radius=0.5 * scale)
+            ds, ns = sanitised(d * np.float32(scale), n)
+            got = ao.render_arrays(d * np.float32(scale), n, cam)
+            assert np.all(np.isfinite(got)) and got.min() >= 0 and got.max() <= 1
+            np.testing.assert_allclose(got, ao.render_arrays(ds, ns, cam), atol=1e-5, rtol=0,
+                                       err_msg=f"{method}: nasty vs sanitised input, ×{scale}")
+            out[scale] = ao.render_arrays(clean_d * np.float32(scale), clean_n, cam)
+    finally:
+        ao.release()
+    for scale in (SCALES[0], SCALES[2]):
+        np.testing.assert_allclose(out[scale], out[1.0], atol=1e-5, rtol=0,
+                                   err_msg=f"{method}: scene and radius ×{scale}")

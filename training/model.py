@@ -3,7 +3,8 @@
 Default config (the paper's): four down levels of 3×3 conv (stride 1, zero padding) +
 LeakyReLU(0.01) with 4, 8, 16, 32 channels, each followed by 2×2 average pooling; per up level
 a bilinear ×2 upsample, concatenation with the skip of that resolution, a 3×3 conv halving the
-incoming channels, BatchNorm and LeakyReLU; a final 1×1 conv to one channel, clamped to [0, 1] (``output="clamp"``, default)
+channels coming up from below (16, 8, 4, 2; ``up_widths`` sets other counts), BatchNorm and
+LeakyReLU; a final 1×1 conv to one channel, clamped to [0, 1] (``output="clamp"``, default)
 or squashed by a sigmoid (``output="sigmoid"``). The clamp lets the many fully open pixels
 (AO = 1) be reached exactly; with a sigmoid they sit in its saturated tail, where lr 1e-4
 moves the output very slowly (we measured a −0.08 bias after 10 epochs).
@@ -36,11 +37,19 @@ class UNetConfig:
     batchnorm: bool = True
     bn_eps: float = 1e-5
     output: str = "clamp"           # "clamp" (to [0, 1]) or "sigmoid"
+    # output channels of the up convs, deepest level first; None: each up conv halves the
+    # channels coming up from below (the paper's rule: 16, 8, 4, 2 for the default widths)
+    up_widths: tuple | None = None
 
     def __post_init__(self):
         self.widths = tuple(int(w) for w in self.widths)
         if not self.widths or any(w < 1 for w in self.widths):
             raise ValueError(f"widths must be positive, got {self.widths}")
+        if self.up_widths is not None:
+            self.up_widths = tuple(int(w) for w in self.up_widths)
+            if len(self.up_widths) != len(self.widths) or any(w < 1 for w in self.up_widths):
+                raise ValueError(f"up_widths must be {len(self.widths)} positive channel counts "
+                                 f"(one per level, deepest first), got {self.up_widths}")
         if self.output not in ("clamp", "sigmoid"):
             raise ValueError(f"output must be 'clamp' or 'sigmoid', got {self.output!r}")
 
@@ -55,6 +64,10 @@ class UNetConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["widths"] = list(self.widths)
+        if self.up_widths is None:
+            del d["up_widths"]      # files from before the field existed stay byte-identical
+        else:
+            d["up_widths"] = list(self.up_widths)
         return d
 
     @classmethod
@@ -101,8 +114,8 @@ class DeepAO(nn.Module):
         self.up = nn.ModuleList()
         self.bn = nn.ModuleList()
         x_ch = w[-1]
-        for k in reversed(range(len(w))):
-            out = max(1, x_ch // 2)
+        for i, k in enumerate(reversed(range(len(w)))):
+            out = max(1, x_ch // 2) if self.cfg.up_widths is None else self.cfg.up_widths[i]
             self.up.append(nn.Conv2d(x_ch + w[k], out, 3, padding=1))
             self.bn.append(nn.BatchNorm2d(out, eps=self.cfg.bn_eps) if self.cfg.batchnorm
                            else nn.Identity())

@@ -174,12 +174,13 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False) -> Pa
     else:
         for k, o in enumerate(outs):
             outputs.append((p.output, o))
+            v = f"fp16_saturate(acc{o})" if fp16 else f"acc{o}"
             if target == "compute":
                 decl.append(f"layout({fmt}, binding = {k}) writeonly uniform image2D o_{k};")
-                body.append(f"    imageStore(o_{k}, p, acc{o});")
+                body.append(f"    imageStore(o_{k}, p, {v});")
             else:
                 decl.append(f"out vec4 o_{k};")
-                body.append(f"    o_{k} = acc{o};")
+                body.append(f"    o_{k} = {v};")
     defines = {}
     if has_input:
         norm = model.graph.norm

@@ -83,6 +83,9 @@ def upsample2(x):
     return top * (1 - ly) + bot * ly
 
 
+FP16_MAX = 65504.0
+
+
 def sigmoid(x):
     return 1.0 / (1.0 + np.exp(-x))
 
@@ -91,7 +94,8 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
         fp16_tensors=()):
     """AO (H×W float64) for one view; with ``keep`` also every intermediate tensor.
 
-    ``fp16_tensors``: names of tensors stored as float16 (emulates the fp16-storage runtime).
+    ``fp16_tensors``: names of tensors stored as float16 (emulates the fp16-storage runtime:
+    values beyond half's range saturate at ±65504, as the shaders' ``fp16_saturate``).
     """
     g = model.graph
     env: dict = {}
@@ -124,6 +128,7 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
         else:  # validated at load time; kept for safety
             raise ValueError(f"unknown op {op.kind}")
         if op.output in fp16_tensors and op.output in env:
-            env[op.output] = env[op.output].astype(np.float16).astype(np.float64)
+            env[op.output] = np.clip(env[op.output], -FP16_MAX, FP16_MAX) \
+                .astype(np.float16).astype(np.float64)
     out = env[g.ops[-1].output]
     return (out, env) if keep else out
