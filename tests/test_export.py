@@ -147,8 +147,11 @@ def test_osmesa_compute_matches_torch(ctx, default_model, rng):
         nao.release()
 
 
-def test_changed_config_needs_no_code_change(egl_ctx, rng):
-    m = random_model(UNetConfig(widths=(8, 12, 20), slope=0.1, output="sigmoid"), seed=3)
+@pytest.mark.parametrize("cfg", [UNetConfig(widths=(8, 12, 20), slope=0.1, output="sigmoid"),
+                                 UNetConfig(up_widths=(32, 16, 8, 4)),
+                                 UNetConfig(widths=(4, 6), up_widths=(5, 3))])
+def test_changed_config_needs_no_code_change(egl_ctx, rng, cfg):
+    m = random_model(cfg, seed=3)
     fm = freeze(m)
     d, n = gbuffer_like(rng, 30, 41)
     for backend in ("compute", "fragment"):

@@ -54,6 +54,12 @@ def test_config_variants_need_no_code_change():
     m = DeepAO(UNetConfig(widths=(8, 16, 32), slope=0.2))
     y = m(torch.rand(1, 1, 24, 40) + 1, torch.randn(1, 3, 24, 40), torch.ones(1))
     assert y.shape == (1, 1, 24, 40) and m.cfg.multiple == 8
+    m = DeepAO(UNetConfig(up_widths=(32, 16, 8, 4)))
+    assert [c.out_channels for c in m.up] == [32, 16, 8, 4] and m.n_parameters() == 33941
+    assert UNetConfig.from_dict(m.cfg.to_dict()) == m.cfg
+    assert "up_widths" not in UNetConfig().to_dict()       # old config files stay identical
+    with pytest.raises(ValueError, match="up_widths"):
+        UNetConfig(up_widths=(4, 2))
 
 
 def test_flip_negates_matching_normal_component(rng):
