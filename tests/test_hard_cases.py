@@ -349,3 +349,29 @@ def test_classical_methods_match_their_sanitised_and_rescaled_reference(ctx, met
     for scale in (SCALES[0], SCALES[2]):
         np.testing.assert_allclose(out[scale], out[1.0], atol=1e-5, rtol=0,
                                    err_msg=f"{method}: scene and radius ×{scale}")
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_on_tiny_prime_wide_grazing_and_sky_views(ctx, model, method, rng):
+    """1×1, 2×2, prime and 4096-wide views; normals ⟂ view; sky everywhere and at the borders:
+    finite, in [0, 1], sky exactly 1 (deepao: also equal to PyTorch)."""
+    backends = ("compute", "fragment") if method == "deepao" else (None,)
+    for backend in backends:
+        kw = {"model": model[1], "backend": backend} if method == "deepao" else {}
+        ao = AmbientOcclusion(ctx, method, radius=0.5, **kw)
+        try:
+            for h, w in ((1, 1), (2, 2), (13, 7), (2, 4096)):
+                d = rng.uniform(0.5, 3.0, (h, w)).astype(np.float32)
+                n = rng.normal(size=(h, w, 3)).astype(np.float32)
+                if w > 2:
+                    d[:, 0] = d[:, -1] = 0                  # sky at the borders
+                    n[0, :] = (1, 0, 0)                     # grazing: normal ⟂ view
+                cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=w, height=h)
+                for dd in (d, np.zeros_like(d)):            # … and sky everywhere
+                    a = ao.render_arrays(dd, n, cam)
+                    assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1, (h, w)
+                    assert np.all(a[dd == 0] == 1), (method, backend, h, w)
+                    if method == "deepao":
+                        np.testing.assert_allclose(a, torch_ao(model[0], dd, n, 0.5), atol=1e-4)
+        finally:
+            ao.release()
