@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from deepao.engine.errors import DeepAOError
+from deepao.engine.errors import DeepAOError, InputError
 
 
 def _add_gbuffer(sub):
@@ -122,6 +122,28 @@ def _add_export(sub):
     p.set_defaults(func=_cmd_export)
 
 
+def _add_calibrate(sub):
+    p = sub.add_parser("calibrate", help="fit the classical baselines to the ray-traced GT",
+                       description="Grid-search radius scale and power of every classical "
+                                   "method and preset against a dataset's ray-traced training "
+                                   "pairs; writes engine/calibration.json (or --out).")
+    p.add_argument("--data", required=True, help="dataset folder (as `deepao dataset build`)")
+    p.add_argument("--pairs", type=int, default=36,
+                   help="training pairs, spread over the scenes (default 36)")
+    p.add_argument("--methods", nargs="+", default=None, help="subset of gtao hbao ssao crytek")
+    p.add_argument("--out", default=None, help="calibration file (default: the package's)")
+    p.set_defaults(func=_cmd_calibrate)
+
+
+def _cmd_calibrate(args):
+    from deepao.engine.ao_pass import CALIBRATION_FILE
+    from deepao.engine.calibrate import calibrate, format_calibration
+    if args.pairs < 1:
+        raise InputError(f"--pairs must be >= 1, got {args.pairs}")
+    r = calibrate(args.data, args.pairs, args.out or CALIBRATION_FILE, args.methods)
+    print(format_calibration(r))
+
+
 def _add_bench(sub):
     p = sub.add_parser("bench", help="benchmarks (print what they measured, and where)",
                        description="Benchmarks. They print their measurements and the GL "
@@ -146,16 +168,19 @@ def _add_bench(sub):
                                     "against the ray-traced GT; writes report.md, pareto.png, "
                                     "ratios.json, accuracy.json and grid.png to OUT.")
     a.add_argument("--data", required=True, help="dataset folder")
-    a.add_argument("--split", default="val", choices=("val", "train"))
+    a.add_argument("--split", default="val", choices=("val", "test", "train"),
+                   help="val: the validation scenes; test: a generalisation set such as the "
+                        "`sponza` recipe")
     a.add_argument("--out", required=True, help="report folder")
     a.add_argument("--model", default=None, help="deepao model (default: the shipped one)")
     a.add_argument("--quick", action="store_true", help="few views and settings (for CI)")
     a.add_argument("--max-pairs", type=int, default=None, help="at most this many views")
+    a.add_argument("--variants", nargs="*", default=(),
+                   help="more deepao models (other widths): each adds a compute fp32 point")
     a.set_defaults(func=_cmd_bench_accuracy)
 
 
 def _parse_res(values):
-    from deepao.engine.errors import InputError
     out = []
     for v in values:
         try:
@@ -187,7 +212,7 @@ def _cmd_bench_accuracy(args):
     from pathlib import Path
     from deepao.training.bench_accuracy import bench_accuracy
     bench_accuracy(args.data, args.out, args.split, args.quick, args.model,
-                   max_pairs=args.max_pairs)
+                   max_pairs=args.max_pairs, variants=args.variants)
     print((Path(args.out) / "report.md").read_text())
 
 
@@ -226,7 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="deepao", description="DeepAO-GL: neural screen-space ambient occlusion for OpenGL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for add in (_add_demo, _add_gbuffer, _add_gt, _add_ao, _add_infer, _add_export, _add_pack, _add_bench):
+    for add in (_add_demo, _add_gbuffer, _add_gt, _add_ao, _add_infer, _add_export,
+                _add_pack, _add_calibrate, _add_bench):
         add(sub)
     try:
         from deepao.training import cli as training_cli

@@ -77,11 +77,13 @@ class AOSettings:
     radius_scale: float | None = None   # None: calibrated default
     power: float | None = None          # None: calibrated default
     bias: float = 0.02                  # ssao depth bias, fraction of R
+    angle_bias: float = 0.1             # hbao: sin of the angle bias above the tangent plane
     falloff: float = 0.3                # gtao fade range, fraction of R
     denoise: bool = True                # gtao spatial denoise
     denoise_sharpness: float = 0.05
     backend: str = "auto"               # deepao: auto | compute | fragment
     fp16: bool = False
+    fused: bool = True                  # deepao: False runs the unfused reference chain
     depth_mode: str = "linear"          # linear | hardware
     reversed_z: bool = False
     flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
@@ -129,7 +131,8 @@ class AmbientOcclusion:
         if s.depth_mode not in ("linear", "hardware"):
             raise InputError(f"depth_mode={s.depth_mode!r}: expected 'linear' or 'hardware'")
         if s.method == "deepao" and ("backend" in changes or "fp16" in changes
-                                     or "method" in changes or self._neural is None):
+                                     or "fused" in changes or "method" in changes
+                                     or self._neural is None):
             self._build_neural()
 
     def _build_neural(self):
@@ -142,7 +145,8 @@ class AmbientOcclusion:
         frozen = self._model_arg if isinstance(self._model_arg, FrozenModel) else \
             load_frozen(self._model_arg)
         backend = pick_backend(self.ctx, self.settings.backend)
-        self._neural = NeuralAO(self.ctx, frozen, backend, fused=True, fp16=self.settings.fp16)
+        self._neural = NeuralAO(self.ctx, frozen, backend, fused=self.settings.fused,
+                                fp16=self.settings.fp16)
 
     def _calibrated(self, key):
         s = self.settings
@@ -256,7 +260,8 @@ class AmbientOcclusion:
         normal.use(1)
         values = dict(common, u_depth=0, u_normal=1,
                       u_radius=float(s.radius) * self._calibrated("radius_scale"),
-                      u_power=self._calibrated("power"), u_bias=s.bias, u_falloff=s.falloff)
+                      u_power=self._calibrated("power"), u_bias=s.bias, u_falloff=s.falloff,
+                      u_angle_bias=s.angle_bias)
         self._set(prog, values)
         if "SAMPLES" in defines and "u_kernel" in prog:
             prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao").tobytes())

@@ -114,8 +114,10 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 ctx.finish()
                 wall_ms.append((time.perf_counter() - t0) * 1e3)
                 gl_ms.append(q.elapsed / 1e6)
-            # llvmpipe's GL_TIME_ELAPSED does not cover compute dispatches (reads 0): say so
-            gl = float(np.median(gl_ms)) if np.median(gl_ms) > 0 else None
+            # llvmpipe's GL_TIME_ELAPSED does not cover compute dispatches (reads ~1 ns): a
+            # timer that saw under 1% of the wall time measured nothing; report none
+            gl = float(np.median(gl_ms))
+            gl = gl if gl >= 0.01 * float(np.median(wall_ms)) else None
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
                          "height": h, "gl_ms": gl,
                          "wall_ms": float(np.median(wall_ms)), "passes": nao.n_passes,
@@ -179,8 +181,10 @@ def format_inference(result: dict) -> str:
                      f"{r['fp16']} | {r['width']}x{r['height']} | {f(r['gl_ms'], '.1f')} | "
                      f"{r['wall_ms']:.1f} | {f(r['passes'], 'd')} | "
                      f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} |")
-    lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up (empty where the driver "
-                 "reports 0, as llvmpipe does for compute); wall ms: with finish().")
+    lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up, empty where the query saw "
+                 "under 1% of the wall time (llvmpipe runs compute dispatches outside its timer "
+                 "queries, and covers them only partly at large sizes: on llvmpipe compare wall "
+                 "times); wall ms: with finish().")
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
         lines.append(f"\nfused compute / torch CPU wall time at {k}: {v:.2f}")
     return "\n".join(lines)

@@ -1,12 +1,15 @@
 """Calibrate the classical baselines against the ray-traced ground truth (as XeGTAO tuned
-against its reference): a grid over (radius_scale, power) per method and preset on training
-pairs, maximising mean SSIM − mean RMSE. Writes ``engine/calibration.json``."""
+against its reference): for every method *and every preset*, a coarse grid over
+(radius_scale, power) and then a finer grid around its best point, on training pairs spread
+evenly over the training scenes, maximising mean SSIM − mean RMSE. Writes
+``engine/calibration.json`` (atomically). Run it with ``deepao calibrate --data DIR``."""
 
 from __future__ import annotations
 
 import itertools
 import json
 import os
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -17,22 +20,47 @@ from .camera import Camera
 from .context import create_context
 from .errors import InputError
 
-RADIUS_SCALES = (0.75, 1.0, 1.25, 1.5)
-POWERS = (0.75, 1.0, 1.5, 2.0)
-CALIBRATED_PRESET = "medium"   # its values apply to every preset of the method
+RADIUS_SCALES = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0)
+POWERS = (0.25, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
+REFINE = (0.85, 1.0, 1.15)      # second stage: these factors around the coarse optimum
 
 
-def calibrate(data, n_pairs: int = 8, out=CALIBRATION_FILE, methods=None, progress=True):
+def pick_pairs(manifest: dict, n_pairs: int) -> list:
+    """``n_pairs`` training pairs spread over the training scenes (round robin over scenes,
+    evenly strided within each), so no scene dominates the fit."""
+    by_scene = defaultdict(list)
+    for p in manifest["pairs"]:
+        if p["split"] == "train":
+            by_scene[p["scene"]].append(p)
+    if not by_scene:
+        raise InputError("the dataset has no training pairs to calibrate on")
+    scenes = sorted(by_scene)
+    per = -(-n_pairs // len(scenes))
+    chosen = {s: by_scene[s][:: max(1, len(by_scene[s]) // per)][:per] for s in scenes}
+    out = []
+    for k in range(per):
+        for s in scenes:
+            if k < len(chosen[s]) and len(out) < n_pairs:
+                out.append(chosen[s][k])
+    return out
+
+
+def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progress=True):
     from tqdm import tqdm
 
     from .metrics import image_metrics
 
     data = Path(data)
-    m = json.loads((data / "manifest.json").read_text())
-    pairs = [p for p in m["pairs"] if p["split"] == "train"]
-    if not pairs:
-        raise InputError(f"{data}: no training pairs to calibrate on")
-    pick = pairs[:: max(1, len(pairs) // n_pairs)][:n_pairs]
+    mfile = data / "manifest.json"
+    if not mfile.is_file():
+        raise InputError(f"--data {data}: no manifest.json (build a dataset with "
+                         "`deepao dataset build` first)")
+    m = json.loads(mfile.read_text())
+    unknown = sorted(set(methods or ()) - set(PRESETS))
+    if unknown:
+        raise InputError(f"--methods: unknown method(s) {', '.join(unknown)}; expected "
+                         f"{', '.join(PRESETS)}")
+    pick = pick_pairs(m, n_pairs)
     views = [(exr.read_depth(data / p["path"] / "depth.exr"),
               exr.read_normal(data / p["path"] / "normal.exr"),
               exr.read_ao(data / p["path"] / "ao.exr"), Camera.of_pair(p), p["radius"])
@@ -42,33 +70,73 @@ def calibrate(data, n_pairs: int = 8, out=CALIBRATION_FILE, methods=None, progre
              ctx.texture(d.shape[::-1], 3, np.ascontiguousarray(n).tobytes(), dtype="f4"))
             for d, n, *_ in views]
     result = {"dataset": m["recipe"]["name"], "pairs": len(views),
-              "objective": "mean SSIM - mean RMSE"}
-    jobs = [(meth, CALIBRATED_PRESET) for meth in (methods or PRESETS)]
-    for meth, pre in tqdm(jobs, desc="calibrating", disable=not progress):
-        best = None
-        ao = AmbientOcclusion(ctx, meth, radius=1.0, preset=pre, flip_y=False)
-        for rs, pw in itertools.product(RADIUS_SCALES, POWERS):
-            scores = []
-            for (d, n, gt, cam, r), (dt, nt) in zip(views, texs):
-                ao.configure(radius=r, radius_scale=rs, power=pw)
-                tex = ao.render(dt, nt, cam)
-                a = np.frombuffer(tex.read(), np.float32).reshape(d.shape)
-                scores.append(image_metrics(a, gt))
-            s = float(np.mean([x["ssim"] for x in scores]))
-            e = float(np.mean([x["rmse"] for x in scores]))
-            if best is None or s - e > best[0]:
-                best = (s - e, rs, pw, s, e)
-        ao.release()
-        for p_name in PRESETS[meth]:
-            result.setdefault(meth, {})[p_name] = {
+              "scenes": sorted({p["scene"] for p in pick}),
+              "objective": "mean SSIM - mean RMSE",
+              "grid": {"radius_scale": list(RADIUS_SCALES), "power": list(POWERS),
+                       "refine": list(REFINE)}}
+    if out and Path(out).is_file():          # keep methods not recalibrated this time
+        old = json.loads(Path(out).read_text())
+        result.update({k: v for k, v in old.items() if k in PRESETS})
+    jobs = [(meth, pre) for meth in (methods or PRESETS) for pre in PRESETS[meth]]
+
+    def score(ao, rs, pw):
+        scores = []
+        for (d, n, gt, cam, r), (dt, nt) in zip(views, texs):
+            ao.configure(radius=r, radius_scale=rs, power=pw)
+            tex = ao.render(dt, nt, cam)
+            scores.append(image_metrics(np.frombuffer(tex.read(), np.float32).reshape(d.shape),
+                                        gt))
+        s = float(np.mean([x["ssim"] for x in scores]))
+        e = float(np.mean([x["rmse"] for x in scores]))
+        return s - e, rs, pw, s, e
+
+    n_eval = len(RADIUS_SCALES) * len(POWERS) + len(REFINE) ** 2 - 1
+    bar = tqdm(total=len(jobs) * n_eval, desc="calibrating", unit="setting",
+               disable=not progress)
+    try:
+        for meth, pre in jobs:
+            ao = AmbientOcclusion(ctx, meth, radius=1.0, preset=pre, flip_y=False)
+            best = None
+            for rs, pw in itertools.product(RADIUS_SCALES, POWERS):
+                cand = score(ao, rs, pw)
+                best = cand if best is None or cand[0] > best[0] else best
+                bar.update()
+            _, rs0, pw0, *_ = best
+            for fr, fp in itertools.product(REFINE, REFINE):
+                if fr == fp == 1.0:
+                    continue
+                cand = score(ao, round(rs0 * fr, 4), round(pw0 * fp, 4))
+                best = cand if cand[0] > best[0] else best
+                bar.update()
+            ao.release()
+            # the coarse optimum on the grid's border: the true one may lie outside it
+            on_edge = rs0 in (RADIUS_SCALES[0], RADIUS_SCALES[-1]) \
+                or pw0 in (POWERS[0], POWERS[-1])
+            result.setdefault(meth, {})[pre] = {
                 "radius_scale": best[1], "power": best[2], "calibrated_on": pre,
-                "train_ssim": best[3], "train_rmse": best[4]}
-    for dt, nt in texs:
-        dt.release()
-        nt.release()
-    tmp = Path(out).with_suffix(".tmp")
+                "train_ssim": best[3], "train_rmse": best[4], "at_grid_edge": bool(on_edge)}
+            bar.set_postfix_str(f"{meth}-{pre}: r×{best[1]} p {best[2]} SSIM {best[3]:.3f}")
+    finally:
+        bar.close()
+        for dt, nt in texs:
+            dt.release()
+            nt.release()
+    tmp = Path(out).with_name(f".{Path(out).name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps(result, indent=1))
     os.replace(tmp, out)
     from .ao_pass import calibration
     calibration.cache_clear()
     return result
+
+
+def format_calibration(result: dict) -> str:
+    lines = [f"calibrated on {result['pairs']} training pairs of {len(result.get('scenes', []))} "
+             f"scenes ({result['dataset']}), objective {result['objective']}",
+             "", "| method | preset | radius scale | power | train SSIM | train RMSE |",
+             "|---|---|---|---|---|---|"]
+    for meth in PRESETS:
+        for pre, v in result.get(meth, {}).items():
+            edge = " (grid edge)" if v.get("at_grid_edge") else ""
+            lines.append(f"| {meth} | {pre} | {v['radius_scale']} | {v['power']}{edge} | "
+                         f"{v['train_ssim']:.4f} | {v['train_rmse']:.4f} |")
+    return "\n".join(lines)

@@ -1,12 +1,16 @@
 #version 330
 // HBAO (Bavoil, Sainz & Dimitrov 2008): per direction, march in screen space and keep the
-// highest horizon above the tangent plane; AO = 1 - mean(sin h - sin t) with a distance falloff.
-// Defines: DIRECTIONS, STEPS.
+// highest horizon above the tangent plane; AO = 1 - mean(sum of sin h increments) with a
+// distance falloff. Elevations are measured from the tangent plane itself (sin h = h·n/|h|,
+// as HBAO+ does), not from a per-direction tangent vector: a sample rounded to a pixel centre
+// still lies in a flat floor's plane, so flat surfaces stay open; u_angle_bias (sin of the
+// bias angle) absorbs depth quantisation on curved surfaces. Defines: DIRECTIONS, STEPS.
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
 #include "ao_common.glsl"
 uniform float u_power;
+uniform float u_angle_bias;
 out vec4 o_ao;
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
@@ -20,13 +24,7 @@ void main() {
     for (int i = 0; i < DIRECTIONS; ++i) {
         float a = (float(i) + jitter) * (2.0 * PI / float(DIRECTIONS));
         vec2 dir = texel_dir(vec2(cos(a), sin(a)));
-        // tangent direction in view space along this screen direction
-        vec3 pn = view_pos(vec2(t) + dir, d);
-        vec3 tv = pn - p;
-        tv -= n * dot(tv, n);
-        float tan_t = tv.z / max(length(tv.xy), 1e-12);
-        float sin_t = tan_t * inversesqrt(1.0 + tan_t * tan_t);
-        float best = sin_t;
+        float best = u_angle_bias;
         float acc = 0.0;
         for (int s = 1; s <= STEPS; ++s) {
             vec2 st = vec2(t) + dir * (float(s) - 0.5 + jitter) * step_px;
@@ -37,7 +35,7 @@ void main() {
             vec3 h = view_pos(vec2(si), ds) - p;
             float l2 = dot(h, h);
             if (l2 > u_radius * u_radius || l2 < 1e-24) continue;
-            float sin_h = h.z * inversesqrt(l2);   // elevation towards the camera (+z)
+            float sin_h = dot(h, n) * inversesqrt(l2);   // elevation above the tangent plane
             if (sin_h > best) {
                 float w = 1.0 - l2 / (u_radius * u_radius);
                 acc += (sin_h - best) * w;

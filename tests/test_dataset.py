@@ -93,6 +93,12 @@ def test_recipes():
     assert d.rays_train >= 278  # per-pixel standard error 0.5/sqrt(N) <= 0.03
     with pytest.raises(InputError, match="never trained"):
         SceneEntry("s", "train", "asset", assets=["sponza/sponza.obj"])
+    with pytest.raises(InputError, match="never trained"):
+        SceneEntry("s", "val", "asset", assets=["sponza_dabrovic/sponza.obj"])
+    sp = load_recipe("sponza")       # the generalisation set: test split only, converged GT
+    assert {s.split for s in sp.scenes} == {"test"} and sp.rays_for("test") >= 4096
+    with pytest.raises(InputError, match="split must be one of"):
+        SceneEntry("s", "holdout", "room")
     with pytest.raises(InputError, match="neither a built-in recipe"):
         load_recipe("nonexistent")
 

@@ -145,15 +145,23 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
     from deepao.training.bench_accuracy import bench_accuracy
     run = tmp_path / "run"
     train(tiny_data, run, TrainConfig(epochs=1, batch=4, crop=None), progress=False)
+    narrow = tmp_path / "narrow"          # a width variant, as a second trained model
+    train(tiny_data, narrow, TrainConfig(model={"widths": [2, 4]}, epochs=1, batch=4, crop=None),
+          progress=False)
     out = tmp_path / "acc"
-    bench_accuracy(tiny_data, out, quick=True, model=str(run / "best.pt"), progress=False)
+    bench_accuracy(tiny_data, out, quick=True, model=str(run / "best.pt"), progress=False,
+                   variants=[str(narrow / "best.pt")])
     for f in ("report.md", "pareto.png", "ratios.json", "grid.png", "accuracy.json"):
         assert (out / f).is_file(), f
     rep = json.loads((out / "accuracy.json").read_text())
     methods = {v["method"] for v in rep["points"].values()}
     assert {"deepao", "gtao", "hbao", "ssao", "crytek", "raytrace"} <= methods
+    settings = {v["setting"] for v in rep["points"].values() if v["method"] == "deepao"}
+    assert "compute fp32 unfused" in settings
+    assert any("widths 2-4" in s for s in settings), settings
     for v in rep["points"].values():
         assert all(math.isfinite(v[k]) for k in ("ssim", "rmse", "mae", "psnr", "ms"))
+        assert v["gl_ms"] is None or math.isfinite(v["gl_ms"])
     assert rep["pareto_front"] and json.loads((out / "ratios.json").read_text())
 
 

@@ -25,18 +25,44 @@ from .metrics import image_metrics
 from .recipes import Recipe
 
 
-def _points(quick: bool):
+def _points(quick: bool, variants=()):
     pts = [("deepao", {"backend": "compute"}, "compute fp32"),
            ("deepao", {"backend": "compute", "fp16": True}, "compute fp16"),
+           ("deepao", {"backend": "compute", "fused": False}, "compute fp32 unfused"),
            ("deepao", {"backend": "fragment"}, "fragment fp32")]
+    for path in variants:       # width variants: other trained configs, same settings
+        pts.append(("deepao", {"backend": "compute", "model": str(path)},
+                    f"compute fp32 {_variant_name(path)}"))
     for m in ("gtao", "hbao", "ssao", "crytek"):
         for preset in (("medium",) if quick else ("low", "medium", "high")):
             pts.append((m, {"preset": preset}, preset))
     return pts
 
 
+def _variant_name(path) -> str:
+    """'widths 4-8-16-32 up 32-16-8-4, 33,941 params' for a model file."""
+    from deepao.engine.tools import load_frozen
+    cfg = load_frozen(path).meta.get("config", {})
+    up = cfg.get("up_widths")
+    name = "widths " + "-".join(str(w) for w in cfg.get("widths", []))
+    if up:
+        name += " up " + "-".join(str(w) for w in up)
+    n = _n_params(path)
+    return f"[{name}{f', {n:,} params' if n else ''}]"
+
+
+def _n_params(path):
+    try:
+        from .model import load_model
+        from deepao.model_export.export import resolve_model_file
+        return load_model(resolve_model_file(path)).n_parameters() \
+            if not str(path).endswith(".deepao") else None
+    except Exception:   # noqa: BLE001 - only a label
+        return None
+
+
 def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8, 32, 128, 1024),
-                   max_pairs=None, assets=None, progress=True) -> dict:
+                   max_pairs=None, assets=None, progress=True, variants=()) -> dict:
     from tqdm import tqdm
 
     from deepao.engine.ao_pass import AmbientOcclusion
@@ -68,31 +94,42 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     def record(name, setting, aos, ms, gl_ms=None):
         rows = [image_metrics(a, v[3]) for a, v in zip(aos, views)]
         r = {k: float(np.mean([x[k] for x in rows])) for k in ("ssim", "rmse", "mae", "psnr")}
-        r.update(method=name, setting=setting, ms=ms, gl_ms=gl_ms,
-                 temporal=_temporal(views, aos))
+        # llvmpipe runs compute dispatches outside GL timer queries (they read ~1 ns): a
+        # timer that saw (almost) none of the wall time measured nothing, so report none
+        unmeasured = gl_ms is not None and gl_ms < 0.01 * ms
+        r.update(method=name, setting=setting, ms=ms, gl_ms=None if unmeasured else gl_ms,
+                 gl_timer_saw_no_work=unmeasured, temporal=_temporal(views, aos))
         results[f"{name} {setting}"] = r
         preds[f"{name} {setting}"] = aos
 
-    for name, kw, setting in tqdm(_points(quick), desc="methods", disable=not progress):
+    query = ctx.query(time=True)
+    for name, kw, setting in tqdm(_points(quick, variants), desc="methods",
+                                  disable=not progress):
+        kw = dict(kw)
         try:
-            extra = {"model": model} if name == "deepao" else {}
+            extra = {"model": kw.pop("model", model)} if name == "deepao" else {}
             ao = AmbientOcclusion(ctx, name, radius=1.0, flip_y=False, **extra, **kw)
         except InputError as exc:
             print(f"skipping {name} {setting}: {exc}")
             continue
-        aos, times = [], []
+        aos, times, gl_times = [], [], []
         for (p, d, n, gt), (dt, nt) in zip(views, textures):
             ao.configure(radius=p["radius"])
             cam = Camera.of_pair(p)
-            ao.render(dt, nt, cam)
+            ao.render(dt, nt, cam)          # warm-up (compiles, allocates)
             ctx.finish()
             t0 = time.perf_counter()
-            tex = ao.render(dt, nt, cam)
+            with query:
+                tex = ao.render(dt, nt, cam)
             ctx.finish()
             times.append((time.perf_counter() - t0) * 1e3)
+            if query.elapsed:
+                gl_times.append(query.elapsed / 1e6)
             aos.append(np.frombuffer(tex.read(), np.float32).reshape(d.shape).copy())
         ao.release()
-        record(name, setting, aos, float(np.median(times)))
+        record(name, setting, aos, float(np.median(times)),
+               float(np.median(gl_times)) if gl_times else None)
+    del query       # moderngl queries have no release(); freed with the context
     for dt, nt in textures:
         dt.release()
         nt.release()
@@ -201,14 +238,20 @@ def _write(out_dir, report, views, preds):
              "times)", f"{report['pairs']} {report['split']} views at "
              f"{report['resolution'][0]}x{report['resolution'][1]}; GT temporal change "
              f"{report['gt_temporal']}", "",
-             "| method | setting | SSIM | RMSE | MAE | PSNR | temporal Δ | ms | ×deepao compute |"
-             " Pareto |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| method | setting | SSIM | RMSE | MAE | PSNR | temporal Δ | ms (wall) | ms (GL timer) "
+             "| ×deepao compute | Pareto |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, v in sorted(pts.items(), key=lambda kv: -kv[1]["ssim"]):
         t = "" if v["temporal"] is None else f"{v['temporal']:.4f}"
+        g = "n/a¹" if v.get("gl_timer_saw_no_work") else \
+            "" if v.get("gl_ms") is None else f"{v['gl_ms']:.1f}"
         lines.append(f"| {v['method']} | {v['setting']} | {v['ssim']:.4f} | {v['rmse']:.4f} | "
-                     f"{v['mae']:.4f} | {v['psnr']:.2f} | {t} | {v['ms']:.1f} | "
+                     f"{v['mae']:.4f} | {v['psnr']:.2f} | {t} | {v['ms']:.1f} | {g} | "
                      f"{report['ratios'].get(k, float('nan')):.2f} | "
                      f"{'★' if k in front else ''} |")
+    lines += ["", "ms (wall): median over the views of one warm frame with `finish()`; "
+              "ms (GL timer): GL_TIME_ELAPSED around the same frame (empty for CPU methods).",
+              "¹ the timer query saw no work: this driver runs compute dispatches outside GL "
+              "timer queries (llvmpipe does), so only the wall time measures them."]
     (out_dir / "report.md").write_text("\n".join(lines) + "\n")
     (out_dir / "ratios.json").write_text(json.dumps(report["ratios"], indent=1))
     (out_dir / "accuracy.json").write_text(json.dumps(report, indent=1))

@@ -322,10 +322,14 @@ def write_manifest(out: Path, recipe: Recipe, records: list, summary: dict) -> N
                                        "n_triangles": r["n_triangles"]})
     train = sorted(n for n, s in scenes.items() if s["split"] == "train")
     val = sorted(n for n, s in scenes.items() if s["split"] == "val")
+    test = sorted(n for n, s in scenes.items() if s["split"] == "test")
     assert not set(train) & set(val)
     pairs = [p for r in sorted(records, key=lambda r: r["shard"]) for p in r["pairs"]]
+    split = {"train": train, "val": val}
+    if test:
+        split["test"] = test        # only when present: older manifests stay identical
     manifest = {"version": MANIFEST_VERSION, "recipe": recipe.to_dict(),
-                "split": {"train": train, "val": val}, "scenes": list(scenes.values()),
+                "split": split, "scenes": list(scenes.values()),
                 "pairs": pairs,
                 "build_seconds_total": sum(r["seconds"] for r in records),
                 "last_run": summary}

@@ -8,6 +8,10 @@ A recipe is plain data (JSON-able). Built-in recipes:
   8 cameras per scene on paths; training GT at 289 rays (per-pixel standard error ≤ 0.5/√289 =
   0.0294), validation GT at 4096 rays.
 * ``paper`` — the paper's scale: 42,000 pairs at 512² from 15 + 2 scenes.
+* ``sponza`` — the generalisation test: Crytek Sponza (McGuire's cleaned version, metres) as a
+  ``test`` split only, 256², 3 cameras × 4 frames, GT at 4096 rays. ``test`` scenes are never
+  trained or validated on (training reads ``train`` and ``val`` only), and Sponza may only be a
+  ``test`` scene.
 
 A recipe may also be a JSON file with the same fields.
 """
@@ -21,6 +25,7 @@ from pathlib import Path
 from deepao.engine.errors import InputError
 
 ROTATIONS = (0, 90, 180, 270)
+SPLITS = ("train", "val", "test")    # test: generalisation only, never read by training
 
 
 @dataclass
@@ -35,13 +40,13 @@ class SceneEntry:
     radius: float | None = None   # world-space AO radius; None: derived from the scene scale
 
     def __post_init__(self):
-        if self.split not in ("train", "val"):
-            raise InputError(f"scene {self.name!r}: split must be 'train' or 'val', "
+        if self.split not in SPLITS:
+            raise InputError(f"scene {self.name!r}: split must be one of {', '.join(SPLITS)}, "
                              f"got {self.split!r}")
         for a in self.assets:
-            if "sponza" in str(a).lower():
+            if "sponza" in str(a).lower() and self.split != "test":
                 raise InputError(f"scene {self.name!r}: Sponza is a generalisation test and is "
-                                 "never trained or validated on")
+                                 "never trained or validated on (use split 'test')")
 
 
 @dataclass
@@ -66,9 +71,10 @@ class Recipe:
         names = [s.name for s in self.scenes]
         if len(set(names)) != len(names):
             raise InputError(f"recipe {self.name!r}: scene names must be unique")
-        if not any(s.split == "train" for s in self.scenes) or not any(
-                s.split == "val" for s in self.scenes):
-            raise InputError(f"recipe {self.name!r}: needs at least one train and one val scene")
+        has = {s.split for s in self.scenes}
+        if not ({"train", "val"} <= has or has == {"test"}):
+            raise InputError(f"recipe {self.name!r}: needs at least one train and one val scene "
+                             "(or only test scenes, for a generalisation set)")
         self.rotations = tuple(int(r) for r in self.rotations)
         if any(r not in ROTATIONS for r in self.rotations):
             raise InputError(f"recipe {self.name!r}: rotations must be among {ROTATIONS}")
@@ -79,12 +85,13 @@ class Recipe:
         return [s for s in self.scenes if s.split == split]
 
     def frames_for(self, split: str) -> int:
-        if split == "val" and self.val_frames_per_camera is not None:
+        if split != "train" and self.val_frames_per_camera is not None:
             return self.val_frames_per_camera
         return self.frames_per_camera
 
     def rays_for(self, split: str) -> int:
-        return self.rays_val if split == "val" else self.rays_train
+        """Validation and test GT is converged (``rays_val``); training GT may be noisier."""
+        return self.rays_train if split == "train" else self.rays_val
 
     @property
     def n_pairs(self) -> int:
@@ -151,7 +158,13 @@ def paper() -> Recipe:
     return Recipe("paper", scenes, resolution=512, cameras_per_scene=8, frames_per_camera=78)
 
 
-BUILTIN = {"tiny": tiny, "default": default, "paper": paper}
+def sponza() -> Recipe:
+    return Recipe("sponza", [SceneEntry("sponza", "test", "asset",
+                                        assets=["sponza/sponza_mcguire.obj"])],
+                  resolution=256, cameras_per_scene=3, frames_per_camera=4, rotations=(0,))
+
+
+BUILTIN = {"tiny": tiny, "default": default, "paper": paper, "sponza": sponza}
 
 
 def load_recipe(name_or_file) -> Recipe:

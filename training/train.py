@@ -112,11 +112,13 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
                              "or choose a new folder")
         if config is not None:
             a, b = asdict(config), asdict(saved)
-            for k in ("epochs", "max_minutes"):   # a resumed run may be lengthened
+            # a resumed run may be lengthened, or use another number of CPU threads
+            for k in ("epochs", "max_minutes", "threads"):
                 a.pop(k), b.pop(k)
             if a != b:
                 raise InputError(f"--config differs from the run's config.json in {run}")
             saved.epochs, saved.max_minutes = config.epochs, config.max_minutes
+            saved.threads = config.threads
             (run / "config.json").write_text(json.dumps(asdict(saved), indent=1))
         config = saved
     else:
