@@ -171,3 +171,19 @@ def test_numpy_and_torch_ssim_agree(rng):
     b = np.clip(a + rng.normal(0, 0.1, a.shape), 0, 1)
     t = float(ssim(torch.from_numpy(a)[None, None], torch.from_numpy(b)[None, None])[0])
     assert abs(np_ssim(a, b) - t) < 1e-10
+
+
+def test_calibrate_fits_every_preset(tiny_data, tmp_path, capsys):
+    import json
+    from deepao.cli import main
+    out = tmp_path / "cal.json"
+    assert main(["calibrate", "--data", str(tiny_data), "--pairs", "2", "--methods", "ssao",
+                 "--out", str(out)]) == 0
+    cal = json.loads(out.read_text())
+    assert set(cal["ssao"]) == {"low", "medium", "high"}
+    for pre, v in cal["ssao"].items():
+        assert v["calibrated_on"] == pre and 0 <= v["train_ssim"] <= 1 and v["power"] > 0
+    assert cal["pairs"] == 2 and "| ssao | high |" in capsys.readouterr().out
+    assert main(["calibrate", "--data", str(tiny_data), "--methods", "vxao",
+                 "--out", str(out)]) == 2
+    assert "unknown method" in capsys.readouterr().err
