@@ -15,11 +15,14 @@ depth. Either may be a moderngl texture or a raw GL texture id from a PyOpenGL h
 
 Only the passes a configuration needs run: no pre-pass for linear depth with normals, a
 pre-pass for hardware depth or missing normals, one AO pass (+ a denoise pass for GTAO), and
-the network's own passes for deepao. ``passes_last_frame`` counts what ran.
+the network's own passes for deepao; ``resolution=0.5`` adds a 2×2 downsample before and a
+depth-aware upsample after the AO (which then runs on a quarter of the pixels).
+``passes_last_frame`` counts what ran.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -84,6 +87,7 @@ class AOSettings:
     backend: str = "auto"               # deepao: auto | compute | fragment
     fp16: bool = False
     fused: bool = True                  # deepao: False runs the unfused reference chain
+    resolution: float = 1.0             # 1.0, or 0.5: AO at half size, depth-aware upsampled
     depth_mode: str = "linear"          # linear | hardware
     reversed_z: bool = False
     flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
@@ -114,13 +118,22 @@ class AmbientOcclusion:
 
     # ------------------------------------------------------------------ settings
     def configure(self, **changes) -> None:
-        """Change settings; only what depends on a changed setting is rebuilt."""
-        s = self.settings
-        for k, v in changes.items():
-            if not hasattr(s, k):
+        """Change settings; only what depends on a changed setting is rebuilt. A rejected
+        change leaves every setting as it was."""
+        for k in changes:
+            if k not in AOSettings.__dataclass_fields__:
                 raise InputError(f"unknown AO setting {k!r}; expected one of "
                                  f"{', '.join(AOSettings.__dataclass_fields__)}")
-            setattr(s, k, v)
+        s = dataclasses.replace(self.settings, **changes)
+        self._validate(s)
+        if s.method == "deepao" and ("backend" in changes or "fp16" in changes
+                                     or "fused" in changes or "method" in changes
+                                     or self._neural is None):
+            self._build_neural(s)       # may raise (e.g. compute on GL < 4.3): nothing applied
+        self.settings = s
+
+    @staticmethod
+    def _validate(s: AOSettings) -> None:
         if s.method not in METHODS:
             raise InputError(f"method={s.method!r}: expected one of {', '.join(METHODS)}")
         if not (isinstance(s.radius, (int, float)) and math.isfinite(s.radius) and s.radius > 0):
@@ -128,25 +141,23 @@ class AmbientOcclusion:
         if s.method != "deepao" and s.preset not in PRESETS[s.method]:
             raise InputError(f"preset={s.preset!r}: expected one of "
                              f"{', '.join(PRESETS[s.method])}")
+        if s.resolution not in (1.0, 0.5):
+            raise InputError(f"resolution={s.resolution!r}: expected 1.0 (full) or 0.5 (half)")
         if s.depth_mode not in ("linear", "hardware"):
             raise InputError(f"depth_mode={s.depth_mode!r}: expected 'linear' or 'hardware'")
-        if s.method == "deepao" and ("backend" in changes or "fp16" in changes
-                                     or "fused" in changes or "method" in changes
-                                     or self._neural is None):
-            self._build_neural()
 
-    def _build_neural(self):
+    def _build_neural(self, s: AOSettings):
         from .inference.runtime import NeuralAO
         from .tools import load_frozen, pick_backend
         from deepao.model_export.format import FrozenModel
 
-        if self._neural is not None:
-            self._neural.release()
         frozen = self._model_arg if isinstance(self._model_arg, FrozenModel) else \
             load_frozen(self._model_arg)
-        backend = pick_backend(self.ctx, self.settings.backend)
-        self._neural = NeuralAO(self.ctx, frozen, backend, fused=self.settings.fused,
-                                fp16=self.settings.fp16)
+        backend = pick_backend(self.ctx, s.backend)
+        neural = NeuralAO(self.ctx, frozen, backend, fused=s.fused, fp16=s.fp16)
+        if self._neural is not None:
+            self._neural.release()
+        self._neural = neural
 
     def _calibrated(self, key):
         s = self.settings
@@ -235,6 +246,13 @@ class AmbientOcclusion:
             depth = dtex
             if need_normals:
                 normal = ntex
+        # ---- half resolution: nearest-geometry 2×2 downsample (aspect and FOV unchanged)
+        if s.resolution != 1.0:         # (normals exist here: reconstructed above if absent)
+            full_depth = depth
+            depth, normal = self._downsample(depth, normal)
+            w, h = depth.size
+            common = dict(common, u_size=(w, h))
+            passes += 1
         # ---- AO
         if s.method == "deepao":
             out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y)
@@ -242,7 +260,42 @@ class AmbientOcclusion:
         else:
             out, n = self._classical(depth, normal, camera, common)
             passes += n
+        if s.resolution != 1.0:
+            out = self._upsample(out, depth, full_depth)
+            passes += 1
         self.passes_last_frame = passes
+        return out
+
+    def _downsample(self, depth, normal):
+        w, h = depth.size
+        size = ((w + 1) // 2, (h + 1) // 2)
+        prog, vao = self._program("ao_downsample.glsl", {})
+        dtex, _ = self._target("half_depth", size, 1)
+        ntex, _ = self._target("half_normal", size, 4)
+        key = ("half_fbo", dtex.glo, ntex.glo)
+        if key not in self._targets:
+            self._targets[key] = (None, self.ctx.framebuffer([dtex, ntex]))
+        fbo = self._targets[key][1]
+        depth.use(0)
+        normal.use(1)
+        self._set(prog, {"u_depth": 0, "u_normal": 1, "u_src_size": (w, h)})
+        fbo.use()
+        fbo.viewport = (0, 0) + size
+        vao.render(moderngl.TRIANGLES, vertices=3)
+        return dtex, ntex
+
+    def _upsample(self, ao_lo, depth_lo, depth):
+        w, h = depth.size
+        prog, vao = self._program("ao_upsample.glsl", {})
+        out, fbo = self._target("ao_full", (w, h))
+        ao_lo.use(0)
+        depth_lo.use(1)
+        depth.use(2)
+        self._set(prog, {"u_ao": 0, "u_depth_lo": 1, "u_depth": 2, "u_lo_size": depth_lo.size,
+                         "u_sharpness": self.settings.denoise_sharpness})
+        fbo.use()
+        fbo.viewport = (0, 0, w, h)
+        vao.render(moderngl.TRIANGLES, vertices=3)
         return out
 
     def _set(self, prog, values):

@@ -133,6 +133,10 @@ def test_bad_settings_and_inputs(egl_ctx, view):
     ao = AmbientOcclusion(egl_ctx, "gtao", radius=0.5)
     with pytest.raises(InputError, match="unknown AO setting 'quality'"):
         ao.configure(quality=3)
+    before = ao.settings
+    with pytest.raises(InputError, match="preset='ultra'"):
+        ao.configure(radius=2.0, preset="ultra")          # rejected as a whole
+    assert ao.settings == before and ao.settings.radius == 0.5
     with pytest.raises(InputError, match="camera is 10x10"):
         ao.render_arrays(gb.depth, gb.normal, cam.resized(10, 10))
     with pytest.raises(InputError, match="raw GL texture id"):
@@ -149,3 +153,39 @@ def test_ao_cli(tmp_path, scene_and_camera):
                      "--rays", "16", "--out", str(tmp_path / method)]) == 0
         a = exr.read_ao(tmp_path / method / "ao.exr", shape=(20, 24))
         assert a.min() < 1 and (tmp_path / method / "depth.exr").is_file()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_half_resolution(egl_ctx, view, method, frozen):
+    """resolution=0.5: two more passes, sky stays 1, close to full resolution on a real view,
+    any size (odd, 1×1), and the same in GL layout."""
+    _, cam, gb = view
+    ao = make(egl_ctx, method, frozen)
+    full = ao.render_arrays(gb.depth, gb.normal, cam)
+    n_full = ao.passes_last_frame
+    ao.configure(resolution=0.5)
+    half = ao.render_arrays(gb.depth, gb.normal, cam)
+    assert ao.passes_last_frame == n_full + 2
+    assert np.all(np.isfinite(half)) and half.min() >= 0 and half.max() <= 1
+    assert np.all(half[gb.depth == 0] == 1)
+    geo = gb.depth > 0
+    assert np.abs(half - full)[geo].mean() < 0.05, np.abs(half - full)[geo].mean()
+    assert not np.array_equal(half, full)
+    h, w = gb.depth.shape
+    dt = egl_ctx.texture((w, h), 1, np.ascontiguousarray(gb.depth[::-1]).tobytes(), dtype="f4")
+    nt = egl_ctx.texture((w, h), 3, np.ascontiguousarray(gb.normal[::-1]).tobytes(), dtype="f4")
+    ao.configure(flip_y=True)
+    bottom_up = np.frombuffer(ao.render(dt, nt, cam).read(), np.float32).reshape(h, w)
+    dt.release()
+    nt.release()
+    # even sizes: the same 2×2 blocks in either row order
+    np.testing.assert_allclose(bottom_up[::-1], half, atol=2e-5)
+    ao.configure(flip_y=False)
+    for hh, ww in ((1, 1), (7, 5)):
+        c = Camera(eye=(0, 0, 0), target=(0, 0, -1), width=ww, height=hh)
+        a = ao.render_arrays(np.full((hh, ww), 2.0, np.float32),
+                             np.tile(np.float32([0, 0, 1]), (hh, ww, 1)), c)
+        assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1, (hh, ww)
+    with pytest.raises(InputError, match="resolution"):
+        ao.configure(resolution=0.25)
+    ao.release()

@@ -157,7 +157,7 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
     methods = {v["method"] for v in rep["points"].values()}
     assert {"deepao", "gtao", "hbao", "ssao", "crytek", "raytrace"} <= methods
     settings = {v["setting"] for v in rep["points"].values() if v["method"] == "deepao"}
-    assert "compute fp32 unfused" in settings
+    assert {"compute fp32 unfused", "compute fp32 half-res"} <= settings
     assert any("widths 2-4" in s for s in settings), settings
     for v in rep["points"].values():
         assert all(math.isfinite(v[k]) for k in ("ssim", "rmse", "mae", "psnr", "ms"))

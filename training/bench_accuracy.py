@@ -29,13 +29,16 @@ def _points(quick: bool, variants=()):
     pts = [("deepao", {"backend": "compute"}, "compute fp32"),
            ("deepao", {"backend": "compute", "fp16": True}, "compute fp16"),
            ("deepao", {"backend": "compute", "fused": False}, "compute fp32 unfused"),
-           ("deepao", {"backend": "fragment"}, "fragment fp32")]
+           ("deepao", {"backend": "fragment"}, "fragment fp32"),
+           ("deepao", {"backend": "compute", "resolution": 0.5}, "compute fp32 half-res")]
     for path in variants:       # width variants: other trained configs, same settings
         pts.append(("deepao", {"backend": "compute", "model": str(path)},
                     f"compute fp32 {_variant_name(path)}"))
     for m in ("gtao", "hbao", "ssao", "crytek"):
         for preset in (("medium",) if quick else ("low", "medium", "high")):
             pts.append((m, {"preset": preset}, preset))
+    if not quick:
+        pts.append(("gtao", {"preset": "medium", "resolution": 0.5}, "medium half-res"))
     return pts
 
 
