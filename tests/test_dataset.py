@@ -117,3 +117,11 @@ def test_preview(tiny_built):
     png, stats = preview(tiny_built)
     assert png.is_file() and stats["train"]["pairs"] == 32 and stats["val"]["pairs"] == 16
     assert abs(sum(stats["train"]["ao_histogram_10_bins"]) - 1) < 1e-3
+
+
+def test_preview_picks_distinct_pairs():
+    from deepao.training.preview import pick_pairs
+    m = {"pairs": [{"split": "test", "rotation": 0, "scene": "s", "path": f"p{i}"}
+                   for i in range(12)]}
+    got = [p["path"] for p in pick_pairs(m, "test", 8)]
+    assert len(got) == len(set(got)) == 8 and got[:4] == ["p0", "p3", "p6", "p9"]

@@ -19,11 +19,17 @@ def pick_pairs(manifest: dict, split: str, n: int) -> list:
     by_scene = {}
     for p in pairs:
         by_scene.setdefault(p["scene"], []).append(p)
+    # per scene: every (len/4)-th pair first (one per camera path), then the rest; no repeats
+    orders = {}
+    for s, v in by_scene.items():
+        step = max(1, len(v) // 4)
+        first = list(range(0, len(v), step))
+        orders[s] = first + [i for i in range(len(v)) if i not in set(first)]
     out, k = [], 0
     while len(out) < n and any(k < len(v) for v in by_scene.values()):
-        for v in by_scene.values():
+        for s, v in by_scene.items():
             if k < len(v) and len(out) < n:
-                out.append(v[k * max(1, len(v) // 4) % len(v)] if k else v[0])
+                out.append(v[orders[s][k]])
         k += 1
     return out
 
@@ -52,9 +58,11 @@ def split_stats(folder: Path, manifest: dict, split: str, max_pairs: int = 400) 
 def preview(folder, out=None, columns: int = 8) -> tuple[Path, dict]:
     folder = Path(folder)
     manifest = load_manifest(folder)
+    splits = [s for s in ("train", "val", "test") if any(p["split"] == s
+                                                         for p in manifest["pairs"])]
     cols = []
-    for split in ("train", "val"):
-        cols += pick_pairs(manifest, split, columns if split == "train" else max(2, columns // 4))
+    for split in splits:
+        cols += pick_pairs(manifest, split, columns if split != "val" else max(2, columns // 4))
     tiles = []
     for p in cols:
         d = exr.read_depth(folder / p["path"] / "depth.exr")
@@ -67,6 +75,6 @@ def preview(folder, out=None, columns: int = 8) -> tuple[Path, dict]:
     sheet = np.concatenate([x for t in tiles for x in (t, gap)][:-1], axis=1)
     out = Path(out) if out else folder / "preview.png"
     images.write_png(out, sheet)
-    stats = {s: split_stats(folder, manifest, s) for s in ("train", "val")}
+    stats = {s: split_stats(folder, manifest, s) for s in splits}
     (folder / "stats.json").write_text(json.dumps(stats, indent=1))
     return out, stats
