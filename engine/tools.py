@@ -136,8 +136,11 @@ def format_results(results: dict) -> str:
     for k, r in results.items():
         if k.startswith("_"):
             continue
+        if "ssim" not in r:     # the reference itself
+            lines.append(f"| {k} ({r.get('note', 'reference')}) | {r['ms']:.1f} | | reference | |")
+            continue
         lines.append(f"| {k} | {r['ms']:.1f} | {r.get('passes', '')} | "
-                     f"{r.get('ssim', float('nan')):.4f} | {r.get('rmse', float('nan')):.4f} |")
+                     f"{r['ssim']:.4f} | {r['rmse']:.4f} |")
     return "\n".join(lines)
 
 

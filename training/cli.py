@@ -47,7 +47,8 @@ def register(sub) -> None:
                                    "GT-vs-GT ceiling; writes OUT/eval.json and OUT/eval.png.")
     e.add_argument("--model", default=None, help="model file (default: the shipped model)")
     e.add_argument("--data", required=True, help="dataset folder")
-    e.add_argument("--split", default="val", choices=("val", "train"))
+    e.add_argument("--split", default="val", choices=("val", "test", "train"),
+                   help="val: validation scenes; test: a generalisation set (recipe sponza)")
     e.add_argument("--out", default=None, help="report folder (default: DATA/eval)")
     e.add_argument("--ceiling-pairs", type=int, default=8,
                    help="views re-rendered for the GT-vs-GT ceiling (0 = skip)")

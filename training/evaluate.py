@@ -57,8 +57,8 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
              assets=None, progress=True) -> dict:
     data = Path(data)
     manifest = load_manifest(data)
-    if split not in ("train", "val"):
-        raise InputError(f"--split {split!r}: expected train or val")
+    if split not in ("train", "val", "test"):
+        raise InputError(f"--split {split!r}: expected train, val or test")
     ps = PairSet(data, split, rotations=(0, 90, 180, 270), progress=progress)
     rows = []
     preds = []
