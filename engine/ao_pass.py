@@ -47,6 +47,7 @@ PRESETS = {
              "high": {"SLICES": 8, "STEPS": 12}},
 }
 CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
+FLOAT_DTYPES = ("f2", "f4")
 
 
 @functools.lru_cache(maxsize=1)
@@ -215,6 +216,24 @@ class AmbientOcclusion:
         if depth.components != 1 and s.depth_mode == "linear":
             raise InputError(f"depth texture has {depth.components} components; expected a "
                              "single-channel linear depth (R32F) or depth_mode='hardware'")
+        # integer and 8-bit normalised textures would be read as wrong numbers, silently
+        dd = getattr(depth, "dtype", "f4")
+        if s.depth_mode == "linear" and dd not in FLOAT_DTYPES:
+            raise InputError(f"depth texture has dtype {dd!r}; linear view depth must be a float "
+                             "texture (R32F or R16F), or pass the depth buffer with "
+                             "depth_mode='hardware'")
+        if s.depth_mode == "hardware" and dd not in FLOAT_DTYPES + ("nu2", "nu4"):
+            raise InputError(f"depth texture has dtype {dd!r}; a hardware depth buffer is a depth "
+                             "texture (float or normalised 16/24/32-bit)")
+        if normal is not None:
+            nd = getattr(normal, "dtype", "f4")
+            if nd not in FLOAT_DTYPES + ("ni1", "ni2"):
+                raise InputError(f"normal texture has dtype {nd!r}; expected signed view-space "
+                                 "normals in a float (RGB(A)16F/32F) or signed-normalised texture "
+                                 "(an RGBA8 texture holding n*0.5+0.5 must be decoded first)")
+            if normal.components < 3:
+                raise InputError(f"normal texture has {normal.components} components; expected "
+                                 "3 or 4 (view-space x, y, z)")
         passes = 0
         tan_half = math.tan(math.radians(camera.fov_y) / 2)
         common = {"u_size": (w, h), "u_tan_half_fov": tan_half, "u_aspect": w / h,

@@ -141,6 +141,21 @@ def test_bad_settings_and_inputs(egl_ctx, view):
         ao.render_arrays(gb.depth, gb.normal, cam.resized(10, 10))
     with pytest.raises(InputError, match="raw GL texture id"):
         ao.render(5, None, cam)
+    h, w = gb.depth.shape
+    d8 = egl_ctx.texture((w, h), 1, dtype="f1")
+    n8 = egl_ctx.texture((w, h), 4, dtype="f1")
+    n2 = egl_ctx.texture((w, h), 2, dtype="f4")
+    df = egl_ctx.texture((w, h), 1, dtype="f4")
+    try:
+        with pytest.raises(InputError, match="depth texture has dtype 'f1'"):
+            ao.render(d8, None, cam)
+        with pytest.raises(InputError, match="normal texture has dtype 'f1'.*decoded"):
+            ao.render(df, n8, cam)
+        with pytest.raises(InputError, match="normal texture has 2 components"):
+            ao.render(df, n2, cam)
+    finally:
+        for t in (d8, n8, n2, df):
+            t.release()
     ao.release()
 
 

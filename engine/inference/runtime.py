@@ -152,6 +152,12 @@ class NeuralAO:
         if tuple(normal_tex.size) != (w, h):
             raise InputError(f"normal texture is {normal_tex.size[0]}x{normal_tex.size[1]}, "
                              f"depth texture {w}x{h}: they must match")
+        for what, tex, ok in (("depth", depth_tex, ("f2", "f4")),
+                              ("normal", normal_tex, ("f2", "f4", "ni1", "ni2"))):
+            dt = getattr(tex, "dtype", "f4")
+            if dt not in ok:
+                raise InputError(f"{what} texture has dtype {dt!r}; expected one of "
+                                 f"{', '.join(ok)} (linear view depth, signed view-space normals)")
         make_current(ctx)
         if self._size != (w, h):
             self._allocate(w, h)
