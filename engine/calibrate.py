@@ -1,7 +1,8 @@
 """Calibrate the classical baselines against the ray-traced ground truth (as XeGTAO tuned
 against its reference): for every method *and every preset*, a coarse grid over
 (radius_scale, power) and then a finer grid around its best point, on training pairs spread
-evenly over the training scenes, maximising mean SSIM − mean RMSE. Writes
+evenly over the training scenes, maximising mean SSIM − mean RMSE. The power is floored at
+0.25 (see ``POWERS``); ``at_grid_edge`` marks optima on the grid's border. Writes
 ``engine/calibration.json`` (atomically). Run it with ``deepao calibrate --data DIR``."""
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from .context import create_context
 from .errors import InputError
 
 RADIUS_SCALES = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0)
+# Powers below 1/4 flatten any AO towards 1: SSIM then rewards switching a method off (we
+# measured Crytek running to 0.085 when allowed), so the power is floored at the grid's start.
 POWERS = (0.25, 0.35, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 REFINE = (0.85, 1.0, 1.15)      # second stage: these factors around the coarse optimum
 
@@ -105,7 +108,7 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
             for fr, fp in itertools.product(REFINE, REFINE):
                 if fr == fp == 1.0:
                     continue
-                cand = score(ao, round(rs0 * fr, 4), round(pw0 * fp, 4))
+                cand = score(ao, round(rs0 * fr, 4), round(max(POWERS[0], pw0 * fp), 4))
                 best = cand if cand[0] > best[0] else best
                 bar.update()
             ao.release()
