@@ -175,17 +175,28 @@ class AmbientOcclusion:
             self._programs[key] = (prog, self.ctx.vertex_array(prog, []))
         return self._programs[key]
 
-    def _target(self, key, size, components=1):
-        t = self._targets.get(key)
-        if t is None or t[0].size != size:
-            if t is not None:
-                release_framebuffers(self.ctx, t[1], t[0])
-            tex = self.ctx.texture(size, components, dtype="f4")
-            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            fbo = self.ctx.framebuffer([tex])
-            t = (tex, fbo)
-            self._targets[key] = t
-        return t
+    def _target(self, key, size, *components):
+        """Float textures (``components`` channels each; default one R32F) and one framebuffer
+        over them, kept under ``key`` and reallocated when the size changes."""
+        texs, fbo = self._targets.get(key, ((), None))
+        if not texs or texs[0].size != size:
+            if fbo is not None:
+                release_framebuffers(self.ctx, fbo, *texs)
+            texs = []
+            for c in components or (1,):
+                tex = self.ctx.texture(size, c, dtype="f4")
+                tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+                texs.append(tex)
+            fbo = self.ctx.framebuffer(texs)
+            self._targets[key] = (texs, fbo)
+        return texs, fbo
+
+    @staticmethod
+    def _draw(vao, fbo, size):
+        """One full-screen pass into ``fbo``."""
+        fbo.use()
+        fbo.viewport = (0, 0) + tuple(size)
+        vao.render(moderngl.TRIANGLES, vertices=3)
 
     def _wrap(self, tex, what, components):
         if tex is None:
@@ -250,17 +261,10 @@ class AmbientOcclusion:
             if need_normals:
                 defines["RECONSTRUCT_NORMALS"] = True
             prog, vao = self._program("depth_prepass.glsl", defines)
-            dtex, _ = self._target("lin_depth", (w, h), 1)
-            ntex, _ = self._target("rec_normal", (w, h), 4)
-            key = ("prepass_fbo", dtex.glo, ntex.glo)
-            if key not in self._targets:
-                self._targets[key] = (None, ctx.framebuffer([dtex, ntex]))
-            fbo = self._targets[key][1]
+            (dtex, ntex), fbo = self._target("prepass", (w, h), 1, 4)
             depth.use(0)
             self._set(prog, dict(common, u_depth=0, u_near=camera.near, u_far=camera.far))
-            fbo.use()
-            fbo.viewport = (0, 0, w, h)
-            vao.render(moderngl.TRIANGLES, vertices=3)
+            self._draw(vao, fbo, (w, h))
             passes += 1
             depth = dtex
             if need_normals:
@@ -289,32 +293,24 @@ class AmbientOcclusion:
         w, h = depth.size
         size = ((w + 1) // 2, (h + 1) // 2)
         prog, vao = self._program("ao_downsample.glsl", {})
-        dtex, _ = self._target("half_depth", size, 1)
-        ntex, _ = self._target("half_normal", size, 4)
-        key = ("half_fbo", dtex.glo, ntex.glo)
-        if key not in self._targets:
-            self._targets[key] = (None, self.ctx.framebuffer([dtex, ntex]))
-        fbo = self._targets[key][1]
+        (dtex, ntex), fbo = self._target("half", size, 1, 4)
         depth.use(0)
         normal.use(1)
         self._set(prog, {"u_depth": 0, "u_normal": 1, "u_src_size": (w, h)})
-        fbo.use()
-        fbo.viewport = (0, 0) + size
-        vao.render(moderngl.TRIANGLES, vertices=3)
+        self._draw(vao, fbo, size)
         return dtex, ntex
 
     def _upsample(self, ao_lo, depth_lo, depth):
         w, h = depth.size
         prog, vao = self._program("ao_upsample.glsl", {})
-        out, fbo = self._target("ao_full", (w, h))
+        (out,), fbo = self._target("ao_full", (w, h))
         ao_lo.use(0)
         depth_lo.use(1)
         depth.use(2)
+        # the upsample's depth similarity uses the same sharpness as the GTAO denoise
         self._set(prog, {"u_ao": 0, "u_depth_lo": 1, "u_depth": 2, "u_lo_size": depth_lo.size,
                          "u_sharpness": self.settings.denoise_sharpness})
-        fbo.use()
-        fbo.viewport = (0, 0, w, h)
-        vao.render(moderngl.TRIANGLES, vertices=3)
+        self._draw(vao, fbo, (w, h))
         return out
 
     def _set(self, prog, values):
@@ -327,7 +323,7 @@ class AmbientOcclusion:
         w, h = depth.size
         defines = dict(PRESETS[s.method][s.preset])
         prog, vao = self._program(f"ao_{s.method}.glsl", defines)
-        raw, fbo = self._target("ao_raw", (w, h))
+        (raw,), fbo = self._target("ao_raw", (w, h))
         depth.use(0)
         normal.use(1)
         values = dict(common, u_depth=0, u_normal=1,
@@ -337,20 +333,16 @@ class AmbientOcclusion:
         self._set(prog, values)
         if "SAMPLES" in defines and "u_kernel" in prog:
             prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao").tobytes())
-        fbo.use()
-        fbo.viewport = (0, 0, w, h)
-        vao.render(moderngl.TRIANGLES, vertices=3)
+        self._draw(vao, fbo, (w, h))
         if s.method != "gtao" or not s.denoise:
             return raw, 1
         dprog, dvao = self._program("ao_denoise.glsl", {})
-        out, dfbo = self._target("ao_denoised", (w, h))
+        (out,), dfbo = self._target("ao_denoised", (w, h))
         raw.use(0)
         depth.use(1)
         self._set(dprog, {"u_ao": 0, "u_depth": 1, "u_size": (w, h),
                           "u_sharpness": s.denoise_sharpness})
-        dfbo.use()
-        dfbo.viewport = (0, 0, w, h)
-        dvao.render(moderngl.TRIANGLES, vertices=3)
+        self._draw(dvao, dfbo, (w, h))
         return out, 2
 
     def render_arrays(self, depth: np.ndarray, normal: np.ndarray | None, camera: Camera):
@@ -376,11 +368,10 @@ class AmbientOcclusion:
 
     def release(self) -> None:
         make_current(self.ctx)
-        fbos = [t[1] for t in self._targets.values()]
-        texs = [t[0] for t in self._targets.values() if t[0] is not None]
-        release_framebuffers(self.ctx, *fbos)
-        for t in texs:
-            t.release()
+        release_framebuffers(self.ctx, *(fbo for _, fbo in self._targets.values()))
+        for texs, _ in self._targets.values():
+            for t in texs:
+                t.release()
         self._targets = {}
         for prog, vao in self._programs.values():
             vao.release()

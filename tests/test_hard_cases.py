@@ -132,6 +132,9 @@ def test_no_gl_object_leak_over_many_frames(ctx, model, rng, monkeypatch):
     counter = GLObjectCounter(ctx, monkeypatch)
     ao = AmbientOcclusion(ctx, "deepao", radius=0.5, model=model[1])
     g = AmbientOcclusion(ctx, "gtao", radius=0.5)
+    # no normals + half resolution: the reconstruction pre-pass and the 2×2 downsample
+    # render into multi-target framebuffers, which a resize must replace, not add to
+    r = AmbientOcclusion(ctx, "hbao", radius=0.5, resolution=0.5)
     sizes = [(16, 12), (9, 7), (20, 20)]
     data = {s: nasty(rng, s[1], s[0]) for s in sizes}
     cam = {s: Camera(eye=(0, 0, 0), target=(0, 0, -1), width=s[0], height=s[1]) for s in sizes}
@@ -140,6 +143,7 @@ def test_no_gl_object_leak_over_many_frames(ctx, model, rng, monkeypatch):
         for s in sizes:
             ao.render_arrays(*data[s], cam[s])
             g.render_arrays(*data[s], cam[s])
+            r.render_arrays(data[s][0], None, cam[s])
     live0, rss0 = counter.live, rss_mib()
     for i in range(1000):
         s = sizes[(i // 50) % len(sizes)]
@@ -147,10 +151,12 @@ def test_no_gl_object_leak_over_many_frames(ctx, model, rng, monkeypatch):
             g.configure(preset=("low", "medium", "high")[(i // 100) % 3])
         ao.render_arrays(*data[s], cam[s])
         g.render_arrays(*data[s], cam[s])
+        r.render_arrays(data[s][0], None, cam[s])
     assert counter.live <= live0 + 4, (live0, counter.live)   # + this frame's resize targets
     assert rss_mib() - rss0 < 64
     ao.release()
     g.release()
+    r.release()
     # what stays: the per-context program cache and the 1×1 "parking" framebuffer (+ its
     # renderbuffer) that release_framebuffers keeps per context
     from deepao.engine import shader_source
