@@ -20,6 +20,15 @@ import numpy as np
 from .context import create_context, info, make_current
 
 
+def gl_timer_ms(gl_ms: float | None, wall_ms: float) -> float | None:
+    """The GL_TIME_ELAPSED reading, or None where the query saw under 1% of the wall time:
+    llvmpipe runs compute dispatches outside its timer queries (they read ~1 ns), and a timer
+    that saw nothing measured nothing."""
+    if gl_ms is None or gl_ms < 0.01 * wall_ms:
+        return None
+    return gl_ms
+
+
 def network_flops(frozen, width: int, height: int) -> float:
     """Multiply-adds × 2 of the convolutions at this resolution (padded sizes)."""
     g = frozen.graph
@@ -114,10 +123,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 ctx.finish()
                 wall_ms.append((time.perf_counter() - t0) * 1e3)
                 gl_ms.append(q.elapsed / 1e6)
-            # llvmpipe's GL_TIME_ELAPSED does not cover compute dispatches (reads ~1 ns): a
-            # timer that saw under 1% of the wall time measured nothing; report none
-            gl = float(np.median(gl_ms))
-            gl = gl if gl >= 0.01 * float(np.median(wall_ms)) else None
+            gl = gl_timer_ms(float(np.median(gl_ms)), float(np.median(wall_ms)))
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
                          "height": h, "gl_ms": gl,
                          "wall_ms": float(np.median(wall_ms)), "passes": nao.n_passes,

@@ -32,8 +32,8 @@ def _points(quick: bool, variants=()):
            ("deepao", {"backend": "fragment"}, "fragment fp32"),
            ("deepao", {"backend": "compute", "resolution": 0.5}, "compute fp32 half-res")]
     for path in variants:       # width variants: other trained configs, same settings
-        pts.append(("deepao", {"backend": "compute", "model": str(path)},
-                    f"compute fp32 {_variant_name(path)}"))
+        frozen, label = _variant(path)
+        pts.append(("deepao", {"backend": "compute", "model": frozen}, f"compute fp32 {label}"))
     for m in ("gtao", "hbao", "ssao", "crytek"):
         for preset in (("medium",) if quick else ("low", "medium", "high")):
             pts.append((m, {"preset": preset}, preset))
@@ -42,26 +42,17 @@ def _points(quick: bool, variants=()):
     return pts
 
 
-def _variant_name(path) -> str:
-    """'widths 4-8-16-32 up 32-16-8-4, 33,941 params' for a model file."""
+def _variant(path):
+    """The frozen model of a variant file (loaded once) and its label, e.g.
+    '[widths 4-8-16-32 up 32-16-8-4, 33,941 params]'; the count follows from the config."""
     from deepao.engine.tools import load_frozen
-    cfg = load_frozen(path).meta.get("config", {})
-    up = cfg.get("up_widths")
-    name = "widths " + "-".join(str(w) for w in cfg.get("widths", []))
-    if up:
-        name += " up " + "-".join(str(w) for w in up)
-    n = _n_params(path)
-    return f"[{name}{f', {n:,} params' if n else ''}]"
-
-
-def _n_params(path):
-    try:
-        from .model import load_model
-        from deepao.model_export.export import resolve_model_file
-        return load_model(resolve_model_file(path)).n_parameters() \
-            if not str(path).endswith(".deepao") else None
-    except Exception:   # noqa: BLE001 - only a label
-        return None
+    from .model import DeepAO, UNetConfig
+    frozen = load_frozen(path)
+    cfg = UNetConfig.from_dict(frozen.meta["config"])
+    name = "widths " + "-".join(str(w) for w in cfg.widths)
+    if cfg.up_widths:
+        name += " up " + "-".join(str(w) for w in cfg.up_widths)
+    return frozen, f"[{name}, {DeepAO(cfg).n_parameters():,} params]"
 
 
 def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8, 32, 128, 1024),
@@ -97,10 +88,9 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     def record(name, setting, aos, ms, gl_ms=None):
         rows = [image_metrics(a, v[3]) for a, v in zip(aos, views)]
         r = {k: float(np.mean([x[k] for x in rows])) for k in ("ssim", "rmse", "mae", "psnr")}
-        # llvmpipe runs compute dispatches outside GL timer queries (they read ~1 ns): a
-        # timer that saw (almost) none of the wall time measured nothing, so report none
-        unmeasured = gl_ms is not None and gl_ms < 0.01 * ms
-        r.update(method=name, setting=setting, ms=ms, gl_ms=None if unmeasured else gl_ms,
+        from deepao.engine.bench import gl_timer_ms
+        unmeasured = gl_ms is not None and gl_timer_ms(gl_ms, ms) is None
+        r.update(method=name, setting=setting, ms=ms, gl_ms=gl_timer_ms(gl_ms, ms),
                  gl_timer_saw_no_work=unmeasured, temporal=_temporal(views, aos))
         results[f"{name} {setting}"] = r
         preds[f"{name} {setting}"] = aos
