@@ -32,7 +32,7 @@ from pathlib import Path
 import moderngl
 import numpy as np
 
-from . import shader_source
+from . import shader_source, textures
 from .camera import Camera
 from .context import make_current, release_framebuffers
 from .errors import InputError
@@ -47,7 +47,6 @@ PRESETS = {
              "high": {"SLICES": 8, "STEPS": 12}},
 }
 CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
-FLOAT_DTYPES = ("f2", "f4")
 
 
 @functools.lru_cache(maxsize=1)
@@ -227,21 +226,14 @@ class AmbientOcclusion:
         if depth.components != 1 and s.depth_mode == "linear":
             raise InputError(f"depth texture has {depth.components} components; expected a "
                              "single-channel linear depth (R32F) or depth_mode='hardware'")
-        # integer and 8-bit normalised textures would be read as wrong numbers, silently
-        dd = getattr(depth, "dtype", "f4")
-        if s.depth_mode == "linear" and dd not in FLOAT_DTYPES:
-            raise InputError(f"depth texture has dtype {dd!r}; linear view depth must be a float "
-                             "texture (R32F or R16F), or pass the depth buffer with "
-                             "depth_mode='hardware'")
-        if s.depth_mode == "hardware" and dd not in FLOAT_DTYPES + ("nu2", "nu4"):
-            raise InputError(f"depth texture has dtype {dd!r}; a hardware depth buffer is a depth "
-                             "texture (float or normalised 16/24/32-bit)")
+        if s.depth_mode == "linear":
+            textures.check_dtype(depth, "depth", textures.LINEAR_DEPTH_DTYPES,
+                                 textures.LINEAR_DEPTH_HINT)
+        else:
+            textures.check_dtype(depth, "depth", textures.HARDWARE_DEPTH_DTYPES,
+                                 textures.HARDWARE_DEPTH_HINT)
         if normal is not None:
-            nd = getattr(normal, "dtype", "f4")
-            if nd not in FLOAT_DTYPES + ("ni1", "ni2"):
-                raise InputError(f"normal texture has dtype {nd!r}; expected signed view-space "
-                                 "normals in a float (RGB(A)16F/32F) or signed-normalised texture "
-                                 "(an RGBA8 texture holding n*0.5+0.5 must be decoded first)")
+            textures.check_dtype(normal, "normal", textures.NORMAL_DTYPES, textures.NORMAL_HINT)
             if normal.components < 3:
                 raise InputError(f"normal texture has {normal.components} components; expected "
                                  "3 or 4 (view-space x, y, z)")

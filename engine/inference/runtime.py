@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import moderngl
 
-from deepao.engine.context import release_framebuffers
-from deepao.engine.context import make_current
+from deepao.engine import textures
+from deepao.engine.context import make_current, release_framebuffers
 from deepao.engine.errors import InputError
 
 from . import plan as planner
@@ -152,12 +152,9 @@ class NeuralAO:
         if tuple(normal_tex.size) != (w, h):
             raise InputError(f"normal texture is {normal_tex.size[0]}x{normal_tex.size[1]}, "
                              f"depth texture {w}x{h}: they must match")
-        for what, tex, ok in (("depth", depth_tex, ("f2", "f4")),
-                              ("normal", normal_tex, ("f2", "f4", "ni1", "ni2"))):
-            dt = getattr(tex, "dtype", "f4")
-            if dt not in ok:
-                raise InputError(f"{what} texture has dtype {dt!r}; expected one of "
-                                 f"{', '.join(ok)} (linear view depth, signed view-space normals)")
+        textures.check_dtype(depth_tex, "depth", textures.LINEAR_DEPTH_DTYPES,
+                             textures.LINEAR_DEPTH_HINT)
+        textures.check_dtype(normal_tex, "normal", textures.NORMAL_DTYPES, textures.NORMAL_HINT)
         make_current(ctx)
         if self._size != (w, h):
             self._allocate(w, h)
