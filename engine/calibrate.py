@@ -105,12 +105,13 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
                 best = cand if best is None or cand[0] > best[0] else best
                 bar.update()
             _, rs0, pw0, *_ = best
-            for fr, fp in itertools.product(REFINE, REFINE):
-                if fr == fp == 1.0:
-                    continue
-                cand = score(ao, round(rs0 * fr, 4), round(max(POWERS[0], pw0 * fp), 4))
+            # around the optimum; at the power floor the clamped candidates coincide: score once
+            fine = {(round(rs0 * fr, 4), round(max(POWERS[0], pw0 * fp), 4))
+                    for fr, fp in itertools.product(REFINE, REFINE)} - {(rs0, pw0)}
+            for rs, pw in sorted(fine):
+                cand = score(ao, rs, pw)
                 best = cand if cand[0] > best[0] else best
-                bar.update()
+            bar.update(len(REFINE) ** 2 - 1)
             ao.release()
             # the coarse optimum on the grid's border: the true one may lie outside it
             on_edge = rs0 in (RADIUS_SCALES[0], RADIUS_SCALES[-1]) \

@@ -23,8 +23,8 @@ def pick_pairs(manifest: dict, split: str, n: int) -> list:
     orders = {}
     for s, v in by_scene.items():
         step = max(1, len(v) // 4)
-        first = list(range(0, len(v), step))
-        orders[s] = first + [i for i in range(len(v)) if i not in set(first)]
+        first = range(0, len(v), step)
+        orders[s] = list(first) + [i for i in range(len(v)) if i % step]
     out, k = [], 0
     while len(out) < n and any(k < len(v) for v in by_scene.values()):
         for s, v in by_scene.items():
