@@ -39,8 +39,11 @@ def _add_gt(sub):
 
 def _add_demo(sub):
     p = sub.add_parser("demo", help="the main job on a built-in default",
-                       description="Render the built-in procedural room (or --scene) and write its "
-                                   "G-buffer and ray-traced ground-truth AO as EXR and PNG.")
+                       description="Render the built-in procedural room (or --scene): its "
+                                   "G-buffer, ray-traced AO and the AO of every method (DeepAO, "
+                                   "GTAO, HBAO, SSAO, Crytek) side by side in OUT/demo.png, "
+                                   "shaded_*.png, EXRs and demo.json (times, SSIM/RMSE vs the "
+                                   "ray tracer); --window flies through it instead.")
     p.add_argument("--scene", default=None, help="scene file; default: built-in procedural room")
     p.add_argument("--out", default="deepao_demo", help="output folder (default deepao_demo)")
     p.add_argument("--size", type=int, default=512, help="image width and height (default 512)")
