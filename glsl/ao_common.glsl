@@ -46,19 +46,15 @@ vec2 project(vec3 p) {
 vec3 normal_at(ivec2 t, vec3 p) {
     vec3 n = texelFetch(u_normal, t, 0).xyz;
     float l = dot(n, n);
-    if (!(l > 1e-24) || isinf(l)) {
+    if (l > 1e-24 && !isinf(l)) {
+        n *= inversesqrt(l);
+    } else {
         // No usable normal: reconstruct from depth derivatives of the neighbours.
-        // The edges are normalised first: at millimetre scale their cross product is ~1e-24
-        // long, so any absolute threshold on it would break scale invariance.
         vec3 px = view_pos(vec2(t + ivec2(1, 0)), depth_at(t + ivec2(1, 0))) - p;
         vec3 py = view_pos(vec2(t + ivec2(0, 1)), depth_at(t + ivec2(0, 1))) - p;
-        float lx = dot(px, px), ly = dot(py, py);
-        if (!(lx > 0.0 && ly > 0.0) || isinf(lx) || isinf(ly)) return vec3(0.0, 0.0, 1.0);
-        n = cross(px * inversesqrt(lx), py * inversesqrt(ly));
-        l = dot(n, n);
-        if (!(l > 1e-12)) return vec3(0.0, 0.0, 1.0);
+        n = normal_of_edges(px, py);
+        if (n == vec3(0.0)) return vec3(0.0, 0.0, 1.0);
     }
-    n *= inversesqrt(l);
     return dot(n, p) > 0.0 ? -n : n;
 }
 

@@ -54,15 +54,8 @@ void main() {
             bool use_a = da > 0.0 && (db == 0.0 || abs(da - d) <= abs(db - d));
             best[axis] = use_a ? pa : pb;
         }
-        // normalised edges: no absolute length threshold (scale invariance), and no
-        // normalize(0) = NaN where both neighbours of an axis are sky
-        float la = dot(best[0], best[0]), lb = dot(best[1], best[1]);
-        if (la > 0.0 && lb > 0.0 && !isinf(la) && !isinf(lb)) {
-            vec3 c = cross(best[0] * inversesqrt(la), best[1] * inversesqrt(lb));
-            float lc = dot(c, c);
-            n = lc > 1e-12 ? c * inversesqrt(lc) : vec3(0.0);
-            if (dot(n, p) > 0.0) n = -n;
-        }
+        n = normal_of_edges(best[0], best[1]);
+        if (dot(n, p) > 0.0) n = -n;
     }
 #endif
     o_normal = vec4(n, 1.0);
