@@ -7,6 +7,7 @@ import argparse
 import sys
 
 from deepao.engine.errors import DeepAOError, InputError
+from deepao.training.recipes import SPLITS   # plain data, no torch
 
 
 def _add_gbuffer(sub):
@@ -171,7 +172,7 @@ def _add_bench(sub):
                                     "against the ray-traced GT; writes report.md, pareto.png, "
                                     "ratios.json, accuracy.json and grid.png to OUT.")
     a.add_argument("--data", required=True, help="dataset folder")
-    a.add_argument("--split", default="val", choices=("val", "test", "train"),
+    a.add_argument("--split", default="val", choices=SPLITS,
                    help="val: the validation scenes; test: a generalisation set such as the "
                         "`sponza` recipe")
     a.add_argument("--out", required=True, help="report folder")

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine import exr, images
+from deepao.engine.bench import gl_timer_ms
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
@@ -88,7 +89,6 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     def record(name, setting, aos, ms, gl_ms=None):
         rows = [image_metrics(a, v[3]) for a, v in zip(aos, views)]
         r = {k: float(np.mean([x[k] for x in rows])) for k in ("ssim", "rmse", "mae", "psnr")}
-        from deepao.engine.bench import gl_timer_ms
         unmeasured = gl_ms is not None and gl_timer_ms(gl_ms, ms) is None
         r.update(method=name, setting=setting, ms=ms, gl_ms=gl_timer_ms(gl_ms, ms),
                  gl_timer_saw_no_work=unmeasured, temporal=_temporal(views, aos))

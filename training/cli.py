@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from .recipes import SPLITS
+
 
 def register(sub) -> None:
     ds = sub.add_parser("dataset", help="build and inspect datasets",
@@ -47,7 +49,7 @@ def register(sub) -> None:
                                    "GT-vs-GT ceiling; writes OUT/eval.json and OUT/eval.png.")
     e.add_argument("--model", default=None, help="model file (default: the shipped model)")
     e.add_argument("--data", required=True, help="dataset folder")
-    e.add_argument("--split", default="val", choices=("val", "test", "train"),
+    e.add_argument("--split", default="val", choices=SPLITS,
                    help="val: validation scenes; test: a generalisation set (recipe sponza)")
     e.add_argument("--out", default=None, help="report folder (default: DATA/eval)")
     e.add_argument("--ceiling-pairs", type=int, default=8,

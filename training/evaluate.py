@@ -19,6 +19,7 @@ from deepao.engine.errors import InputError
 from .data import PairSet
 from .dataset import build_scene, load_manifest
 from .metrics import image_metrics
+from .recipes import SPLITS
 from .recipes import Recipe
 
 
@@ -57,8 +58,8 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
              assets=None, progress=True) -> dict:
     data = Path(data)
     manifest = load_manifest(data)
-    if split not in ("train", "val", "test"):
-        raise InputError(f"--split {split!r}: expected train, val or test")
+    if split not in SPLITS:
+        raise InputError(f"--split {split!r}: expected one of {', '.join(SPLITS)}")
     ps = PairSet(data, split, rotations=(0, 90, 180, 270), progress=progress)
     rows = []
     preds = []

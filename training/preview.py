@@ -11,6 +11,7 @@ import numpy as np
 from deepao.engine import exr, images
 
 from .dataset import load_manifest
+from .recipes import SPLITS
 
 
 def pick_pairs(manifest: dict, split: str, n: int) -> list:
@@ -58,7 +59,7 @@ def split_stats(folder: Path, manifest: dict, split: str, max_pairs: int = 400) 
 def preview(folder, out=None, columns: int = 8) -> tuple[Path, dict]:
     folder = Path(folder)
     manifest = load_manifest(folder)
-    splits = [s for s in ("train", "val", "test") if any(p["split"] == s
+    splits = [s for s in SPLITS if any(p["split"] == s
                                                          for p in manifest["pairs"])]
     cols = []
     for split in splits:
