@@ -59,7 +59,11 @@ def calibration() -> dict:
     return {}
 
 
-def _kernel(n: int, hemisphere: bool, seed: int = 7) -> np.ndarray:
+@functools.lru_cache(maxsize=None)
+def _kernel(n: int, hemisphere: bool, seed: int = 7) -> bytes:
+    """SSAO/Crytek sample kernel (``vec3[n]``, packed): points in the unit ball (upper half for
+    the hemisphere), scaled towards the centre by 0.1 + 0.9 (i/n)². Made once per shape, not
+    per frame."""
     rng = np.random.default_rng(seed)
     pts = []
     while len(pts) < n:
@@ -68,8 +72,8 @@ def _kernel(n: int, hemisphere: bool, seed: int = 7) -> np.ndarray:
             p[2] = abs(p[2])
         if 0.05 < np.linalg.norm(p) <= 1.0:
             s = len(pts) / n
-            pts.append(p / np.linalg.norm(p) * (0.1 + 0.9 * s * s) * np.linalg.norm(p))
-    return np.asarray(pts, np.float32)
+            pts.append(p * (0.1 + 0.9 * s * s))
+    return np.asarray(pts, np.float32).tobytes()
 
 
 @dataclass
@@ -324,7 +328,7 @@ class AmbientOcclusion:
                       u_angle_bias=s.angle_bias)
         self._set(prog, values)
         if "SAMPLES" in defines and "u_kernel" in prog:
-            prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao").tobytes())
+            prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao"))
         self._draw(vao, fbo, (w, h))
         if s.method != "gtao" or not s.denoise:
             return raw, 1
