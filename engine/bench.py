@@ -88,8 +88,36 @@ def bench_gt(scene_path=None, size=512, rays=256, repeats=1) -> dict:
 RESOLUTIONS = [(512, 512), (1280, 720), (1920, 1080)]
 
 
+def _torch_runner(model_path, depth, normal):
+    """A callable running the torch model on the bench's input, or None without torch."""
+    try:
+        import torch
+
+        from deepao.model_export.export import resolve_model_file
+        from deepao.training.infer import shipped_model_path
+        from deepao.training.model import load_model
+    except ImportError:
+        return None
+    model = load_model(resolve_model_file(model_path) if model_path and
+                       not str(model_path).endswith(".deepao") else shipped_model_path())
+    d = torch.from_numpy(depth)[None, None]
+    n = torch.from_numpy(normal.transpose(2, 0, 1).copy())[None]
+    r = torch.tensor([1.0])
+
+    def run():
+        with torch.no_grad():
+            model(d, n, r)
+    return run
+
+
 def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=5,
                     torch_too=True, variants=None, out=None) -> dict:
+    """Time every backend variant and torch on the CPU, per resolution.
+
+    After warm-up, each repeat runs torch once and then every GL variant once (interleaved,
+    so a machine that slows down or speeds up during the run affects all of them alike); the
+    table reports medians over the repeats and the ratios come from those medians.
+    """
     from .inference.runtime import NeuralAO
     from .tools import load_frozen
 
@@ -109,55 +137,47 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
         flops = network_flops(frozen, w, h)
-        for backend, fused, fp16 in variants:
-            nao = NeuralAO(ctx, frozen, backend, fused, fp16)
-            for _ in range(warmup):
+        naos = [NeuralAO(ctx, frozen, backend, fused, fp16) for backend, fused, fp16 in variants]
+        run_torch = _torch_runner(model_path, depth, normal) if torch_too else None
+        for _ in range(warmup):
+            if run_torch:
+                run_torch()
+            for nao in naos:
                 nao.run(dt, nt, 1.0)
             ctx.finish()
-            gl_ms, wall_ms = [], []
-            for _ in range(repeats):
+        gl_ms = [[] for _ in naos]
+        wall_ms = [[] for _ in naos]
+        torch_ms = []
+        for _ in range(repeats):
+            if run_torch:
+                t0 = time.perf_counter()
+                run_torch()
+                torch_ms.append((time.perf_counter() - t0) * 1e3)
+            for k, nao in enumerate(naos):
                 q = ctx.query(time=True)
                 t0 = time.perf_counter()
                 with q:
                     nao.run(dt, nt, 1.0)
                 ctx.finish()
-                wall_ms.append((time.perf_counter() - t0) * 1e3)
-                gl_ms.append(q.elapsed / 1e6)
-            gl = gl_timer_ms(float(np.median(gl_ms)), float(np.median(wall_ms)))
+                wall_ms[k].append((time.perf_counter() - t0) * 1e3)
+                gl_ms[k].append(q.elapsed / 1e6)
+        for k, ((backend, fused, fp16), nao) in enumerate(zip(variants, naos)):
+            wall = float(np.median(wall_ms[k]))
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
-                         "height": h, "gl_ms": gl,
-                         "wall_ms": float(np.median(wall_ms)), "passes": nao.n_passes,
+                         "height": h, "gl_ms": gl_timer_ms(float(np.median(gl_ms[k])), wall),
+                         "wall_ms": wall, "wall_ms_min": float(np.min(wall_ms[k])),
+                         "passes": nao.n_passes,
                          "intermediate_mib": nao.intermediate_bytes() / 2 ** 20,
-                         "gflops": flops / (np.median(wall_ms) / 1e3) / 1e9})
+                         "gflops": flops / (wall / 1e3) / 1e9})
             nao.release()
-        if torch_too:
-            try:
-                import torch
-
-                from deepao.model_export.export import resolve_model_file
-                from deepao.training.infer import shipped_model_path
-                from deepao.training.model import load_model
-                model = load_model(resolve_model_file(model_path) if model_path and
-                                   not str(model_path).endswith(".deepao")
-                                   else shipped_model_path())
-                d = torch.from_numpy(depth)[None, None]
-                n = torch.from_numpy(normal.transpose(2, 0, 1).copy())[None]
-                r = torch.tensor([1.0])
-                with torch.no_grad():
-                    for _ in range(warmup):
-                        model(d, n, r)
-                    ts = []
-                    for _ in range(repeats):
-                        t0 = time.perf_counter()
-                        model(d, n, r)
-                        ts.append((time.perf_counter() - t0) * 1e3)
-                rows.append({"backend": "torch-cpu", "fused": None, "fp16": False, "width": w,
-                             "height": h, "gl_ms": None, "wall_ms": float(np.median(ts)),
-                             "passes": None, "intermediate_mib": None,
-                             "gflops": flops / (np.median(ts) / 1e3) / 1e9,
-                             "torch_threads": torch.get_num_threads()})
-            except ImportError:
-                pass
+        if torch_ms:
+            import torch
+            wall = float(np.median(torch_ms))
+            rows.append({"backend": "torch-cpu", "fused": None, "fp16": False, "width": w,
+                         "height": h, "gl_ms": None, "wall_ms": wall,
+                         "wall_ms_min": float(np.min(torch_ms)), "passes": None,
+                         "intermediate_mib": None, "gflops": flops / (wall / 1e3) / 1e9,
+                         "torch_threads": torch.get_num_threads()})
         dt.release()
         nt.release()
     result = {"renderer": str(info(ctx)), "cpu_peak_gflops": peak, "cpu_peak_estimate": peak_how,
@@ -178,19 +198,20 @@ def format_inference(result: dict) -> str:
     lines = [f"renderer: {result['renderer']}",
              f"CPU nominal peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
              f"({result['cpu_peak_estimate']})", "",
-             "| backend | fused | fp16 | size | GL ms | wall ms | passes | intermediates MiB | "
-             "GFLOP/s |", "|---|---|---|---|---|---|---|---|---|"]
+             "| backend | fused | fp16 | size | GL ms | wall ms (median) | wall ms (min) | passes | "
+             "intermediates MiB | GFLOP/s |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         def f(v, fmt):
             return "" if v is None else format(v, fmt)
         lines.append(f"| {r['backend']} | {'' if r['fused'] is None else r['fused']} | "
                      f"{r['fp16']} | {r['width']}x{r['height']} | {f(r['gl_ms'], '.1f')} | "
-                     f"{r['wall_ms']:.1f} | {f(r['passes'], 'd')} | "
+                     f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} | {f(r['passes'], 'd')} | "
                      f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} |")
     lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up, empty where the query saw "
                  "under 1% of the wall time (llvmpipe runs compute dispatches outside its timer "
                  "queries, and covers them only partly at large sizes: on llvmpipe compare wall "
-                 "times); wall ms: with finish().")
+                 "times); wall ms: with finish(), median and minimum over the repeats, torch and "
+                 "the GL variants interleaved in each repeat; GFLOP/s from the median.")
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
-        lines.append(f"\nfused compute / torch CPU wall time at {k}: {v:.2f}")
+        lines.append(f"\nfused compute / torch CPU median wall time at {k}: {v:.2f}")
     return "\n".join(lines)

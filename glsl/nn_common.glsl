@@ -19,52 +19,29 @@ vec4 fetch_direct(sampler2D t, ivec2 q, ivec2 size) {
     return texelFetch(t, q, 0);
 }
 
-// 2x2 average pooling of the finer tensor `t`, read at coarse position q.
-vec4 pool_at(sampler2D t, ivec2 c);
+// Pooling and upsampling use the texture unit's bilinear filter: intermediate tensors are
+// sampled with LINEAR filtering and CLAMP_TO_EDGE wrapping (texelFetch ignores both). At the
+// centre of a consumer pixel q, uv = (q + 0.5) / size is
+//  * for a 2× finer tensor, the middle of its 2×2 block: the filter averages the four texels
+//    with weights 1/4 — exactly 2×2 average pooling;
+//  * for a 2× coarser tensor, texel coordinate (q + 0.5) / 2 − 0.5: the filter's weights are
+//    PyTorch's bilinear ×2 (align_corners=False) ones, 1/4 and 3/4, and edge clamping is its
+//    border rule.
+// Both weights are exact in the 8-bit sub-texel precision GPUs filter with.
+vec4 sample_at(sampler2D t, ivec2 q, ivec2 size) {
+    return texture(t, (vec2(q) + 0.5) / vec2(size));
+}
 
+// 2x2 average pooling of the finer tensor `t`, read at coarse position q (size: coarse).
 vec4 fetch_pool(sampler2D t, ivec2 q, ivec2 size) {
     if (outside(q, size)) return vec4(0.0);
-    return pool_at(t, q);
+    return sample_at(t, q, size);
 }
 
-// Taps and weights of bilinear x2 upsampling from a coarse tensor of size `src` at fine
-// position q; PyTorch's align_corners=False: s = max((q + 0.5) / 2 - 0.5, 0), edge-clamped.
-void up_taps(ivec2 q, ivec2 src, out ivec2 i0, out ivec2 i1, out vec2 l0, out vec2 l1) {
-    vec2 s = max((vec2(q) + 0.5) * 0.5 - 0.5, vec2(0.0));
-    i0 = ivec2(floor(s));
-    i1 = min(i0 + ivec2(1), src - ivec2(1));
-    l1 = s - vec2(i0);
-    l0 = vec2(1.0) - l1;
-}
-
-// Bilinear x2 upsampling of the coarser tensor `t` (size src), read at fine position q.
-vec4 fetch_up(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
+// Bilinear x2 upsampling of the coarser tensor `t`, read at fine position q (size: fine).
+vec4 fetch_up(sampler2D t, ivec2 q, ivec2 size) {
     if (outside(q, size)) return vec4(0.0);
-    ivec2 i0, i1;
-    vec2 l0, l1;
-    up_taps(q, src, i0, i1, l0, l1);
-    vec4 a = l0.x * texelFetch(t, i0, 0) + l1.x * texelFetch(t, ivec2(i1.x, i0.y), 0);
-    vec4 b = l0.x * texelFetch(t, ivec2(i0.x, i1.y), 0) + l1.x * texelFetch(t, i1, 0);
-    return l0.y * a + l1.y * b;
-}
-
-vec4 pool_at(sampler2D t, ivec2 c) {
-    ivec2 b = 2 * c;
-    vec4 s = texelFetch(t, b, 0) + texelFetch(t, b + ivec2(1, 0), 0);
-    s += texelFetch(t, b + ivec2(0, 1), 0) + texelFetch(t, b + ivec2(1, 1), 0);
-    return s * 0.25;
-}
-
-// Upsampling of a pooled tensor (the U-Net bottleneck), both read here: `t` is the tensor
-// before pooling, `src` the pooled size.
-vec4 fetch_up_pool(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
-    if (outside(q, size)) return vec4(0.0);
-    ivec2 i0, i1;
-    vec2 l0, l1;
-    up_taps(q, src, i0, i1, l0, l1);
-    vec4 a = l0.x * pool_at(t, i0) + l1.x * pool_at(t, ivec2(i1.x, i0.y));
-    vec4 b = l0.x * pool_at(t, ivec2(i0.x, i1.y)) + l1.x * pool_at(t, i1);
-    return l0.y * a + l1.y * b;
+    return sample_at(t, q, size);
 }
 
 #ifdef HAS_INPUT

@@ -1,13 +1,12 @@
 #version 430
-// One generated network pass as a compute shader: one invocation per output pixel.
-// The generator supplies the declarations (textures, sizes, weights, outputs) and the
-// straight-line body (NN_DECLARATIONS / NN_BODY sections). No shared memory and no
+// One generated network pass as a compute shader: one invocation per output pixel or per
+// 2×2 pixel block, in 8×8 work groups. The generator supplies the declarations (textures,
+// sizes, weights, outputs) and the body, bounds checks included. No shared memory and no
 // barrier() is used, so the bounds check may return early.
 layout(local_size_x = 8, local_size_y = 8) in;
 #include "nn_common.glsl"
 //@generated declarations
 void main() {
     ivec2 p = ivec2(gl_GlobalInvocationID.xy);
-    if (outside(p, u_out_size)) return;
 //@generated body
 }

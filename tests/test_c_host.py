@@ -70,10 +70,10 @@ def test_c_host_rejects_bad_input(host, frozen, tmp_path):
             "--normal", str(tmp_path / "n.f32"), "--out", str(tmp_path / "o.f32")]
     r = subprocess.run(base + ["--size", "4", "4"], capture_output=True, text=True)
     assert r.returncode != 0 and "has 40 bytes; --size needs 64" in r.stderr
-    doc = (pack / "pack.json").read_text().replace('"version": 1', '"version": 7')
+    doc = (pack / "pack.json").read_text().replace('"version": 2', '"version": 7')
     (pack / "pack.json").write_text(doc)
     r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
-    assert r.returncode != 0 and "version 1" in r.stderr
+    assert r.returncode != 0 and "version 2" in r.stderr
     r = subprocess.run(base[:1] + [str(tmp_path / "nowhere")] + base[2:] + ["--size", "5", "2"],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "cannot read" in r.stderr

@@ -4,6 +4,8 @@ the absolute OR the relative error is within them and reports the max error and 
 
 import struct
 
+from collections import Counter
+
 import numpy as np
 import pytest
 import torch
@@ -135,6 +137,44 @@ def test_whole_model_matches_torch(egl_ctx, default_model, backend, fused, size,
         nao.release()
 
 
+@pytest.mark.parametrize("backend", ["compute", "fragment"])
+@pytest.mark.parametrize("size", [(17, 9), (64, 64)])
+def test_ubo_weights_match_torch(egl_ctx, default_model, backend, size, rng):
+    """The uniform-block weight path (tap loops, no literals) stays a working option."""
+    m, fm = default_model
+    d, n = gbuffer_like(rng, *size)
+    nao = NeuralAO(egl_ctx, fm, backend, weights="ubo")
+    try:
+        assert all(p.weights for p in nao.pack.passes if p.name.startswith("conv"))
+        assert_close(nao.run_arrays(d, n, 0.7), torch_ao(m, d, n, 0.7), ATOL_MODEL,
+                     what=f"{backend} ubo {size}")
+    finally:
+        nao.release()
+
+
+def test_literal_weights_and_blocks(default_model):
+    """Literal weights parse back to the same float32; the thin full/half-resolution convs run
+    in 2×2 blocks (so the parity tests above exercise blocks at odd sizes), the deep ones not;
+    no literal pass needs a uniform block."""
+    from deepao.engine.inference import codegen
+    from deepao.engine.inference.pack import build_pack
+    vals = np.concatenate([np.random.default_rng(1).normal(size=1000) * 10.0 ** np.arange(-20, 20, 0.04),
+                           [1e-38, -3.4e38, 2.0 ** -126, 1.0, -0.0]]).astype(np.float32)
+    for v in vals:
+        assert np.float32(codegen._lit(v)) == v, (v, codegen._lit(v))
+    with pytest.raises(ValueError, match="non-finite"):
+        codegen._lit(np.inf)
+    _, fm = default_model
+    pk = build_pack(fm, "compute")
+    blocks = {p.name: (p.block, p.dispatch) for p in pk.passes}
+    assert blocks["conv_down0_conv"] == (2, 0) and blocks["conv_up3_conv"] == (2, "image")
+    assert all(b == 1 for b, lvl in blocks.values() if lvl == fm.graph.levels - 1), blocks
+    assert all(p.weights is None for p in pk.passes) and pk.blob == b""
+    assert all(p.block == 1 for p in build_pack(fm, "fragment").passes)
+    with pytest.raises(ValueError, match="block"):
+        codegen.generate(plan.fused_plan(fm)[0], fm, "fragment", block=2)
+
+
 def test_osmesa_compute_matches_torch(ctx, default_model, rng):
     m, fm = default_model
     if ctx.version_code < 430:
@@ -178,7 +218,12 @@ def test_fragment_splits_under_small_limits(egl_ctx, default_model, rng):
 def test_fused_plan_dispatch_count(default_model):
     _, fm = default_model
     p = plan.fused_plan(fm)
-    assert len(p) == 2 * fm.graph.levels  # one conv pass per conv; head fused; ≤ 3 per level
+    # one pass per conv (head fused) + the bottleneck's pooling; at most 3 per level
+    assert len(p) == 2 * fm.graph.levels + 1
+    copies = [q for q in p if q.conv is None]
+    assert len(copies) == 1 and copies[0].level == fm.graph.levels
+    per_level = Counter(q.level for q in p)
+    assert max(per_level.values()) <= 3, per_level
     assert p[-1].output == "ao" and p[-1].head is not None
 
 

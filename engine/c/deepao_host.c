@@ -122,13 +122,18 @@ typedef struct { char name[128]; GLuint tex; int level; GLenum fmt; } texture;
 static texture textures[MAX_TEX];
 static int n_textures = 0;
 
-static GLuint make_tex(int w, int h, GLenum internal, GLenum format, const void *data) {
+/* Intermediate tensors are sampled through the bilinear filter (pooling and upsampling,
+ * pack version 2): LINEAR filtering and CLAMP_TO_EDGE. Inputs and the output use NEAREST. */
+static GLuint make_tex(int w, int h, GLenum internal, GLenum format, const void *data,
+                       GLint filter) {
     GLuint t;
     GL(glGenTextures(1, &t));
     GL(glBindTexture(GL_TEXTURE_2D, t));
     GL(glTexImage2D(GL_TEXTURE_2D, 0, (GLint)internal, w, h, 0, format, GL_FLOAT, data));
-    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST));
-    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST));
+    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, filter));
+    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, filter));
+    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE));
+    GL(glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE));
     return t;
 }
 
@@ -186,8 +191,8 @@ int main(int argc, char **argv) {
     char err[256];
     jval *doc = json_parse(text, err, sizeof err);
     if (!doc) die("%s: %s", path, err);
-    if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") || jnum(doc, "version", "the pack") != 1)
-        die("%s: not a deepao-pack version 1 (format/version)", path);
+    if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") || jnum(doc, "version", "the pack") != 2)
+        die("%s: not a deepao-pack version 2 (format/version)", path);
     const char *target = jstr(doc, "target", "the pack");
     int compute = !strcmp(target, "compute");
     if (!compute && strcmp(target, "fragment")) die("%s: unknown target '%s'", path, target);
@@ -209,11 +214,11 @@ int main(int argc, char **argv) {
     float *depth = read_floats(depth_path, (size_t)w * h, "depth");
     float *normal = read_floats(normal_path, (size_t)w * h * 3, "normal");
     snprintf(textures[0].name, 128, "input:depth");
-    textures[0].tex = make_tex(w, h, GL_R32F, GL_RED, depth);
+    textures[0].tex = make_tex(w, h, GL_R32F, GL_RED, depth, GL_NEAREST);
     snprintf(textures[1].name, 128, "input:normal");
-    textures[1].tex = make_tex(w, h, GL_RGB32F, GL_RGB, normal);
+    textures[1].tex = make_tex(w, h, GL_RGB32F, GL_RGB, normal, GL_NEAREST);
     snprintf(textures[2].name, 128, "ao");
-    textures[2].tex = make_tex(w, h, GL_R32F, GL_RED, NULL);
+    textures[2].tex = make_tex(w, h, GL_R32F, GL_RED, NULL, GL_NEAREST);
     textures[2].fmt = GL_R32F;
     n_textures = 3;
     jval *tj = json_get(doc, "textures");
@@ -224,7 +229,7 @@ int main(int argc, char **argv) {
         x->level = (int)jnum(t, "level", t->key);
         int f16 = !strcmp(jstr(t, "format", t->key), "rgba16f");
         x->fmt = f16 ? GL_RGBA16F : GL_RGBA32F;
-        x->tex = make_tex(pw >> x->level, ph >> x->level, x->fmt, GL_RGBA, NULL);
+        x->tex = make_tex(pw >> x->level, ph >> x->level, x->fmt, GL_RGBA, NULL, GL_LINEAR);
     }
 
     /* passes */
@@ -310,7 +315,9 @@ int main(int argc, char **argv) {
                 texture *t = find_tex(json_at(outs, o)->str);
                 GL(glBindImageTexture((GLuint)o, t->tex, 0, GL_FALSE, 0, GL_WRITE_ONLY, t->fmt));
             }
-            GL(glDispatchCompute((GLuint)(ow + 7) / 8, (GLuint)(oh + 7) / 8, 1));
+            int side = 8 * (int)jnum(p, "block", name);  /* pixels per work group side */
+            GL(glDispatchCompute((GLuint)((ow + side - 1) / side),
+                                 (GLuint)((oh + side - 1) / side), 1));
             GL(glMemoryBarrier(GL_ALL_BARRIER_BITS));
         } else {
             GLuint fbo;

@@ -2,15 +2,19 @@
 
 The scaffolding lives in ``glsl/nn_compute.glsl`` / ``glsl/nn_fragment.glsl`` (with the fetch
 helpers of ``glsl/nn_common.glsl``); this module writes only what depends on the graph: the
-declarations of the pass's textures, sizes, weight block and outputs, and its straight-line
-body, in which every weight is a constant index into the pass's uniform block (mat4 per
-(tap, out-group, in-group), so ``acc += W[k] * x``). Nothing here touches GL: the source can
-be generated and inspected with no device (set ``DEEPAO_DUMP_SHADERS=DIR`` to dump it).
+declarations of the pass's textures, sizes, weights and outputs, and its body. Weights are one
+mat4 per (tap, out-group, in-group), columns = input channels: by default written into the code
+as literals (``acc += vec4(w…) * x.x; …``, all-zero columns — padding lanes — left out, taps
+unrolled), or (``weights="ubo"``) indexed in the pass's uniform block in a tap loop
+(``acc += W[t * stride + k] * x``). Nothing here touches GL: the source can be generated and
+inspected with no device (set ``DEEPAO_DUMP_SHADERS=DIR`` to dump it).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from deepao.engine import shader_source
 from deepao.model_export.format import FrozenModel
@@ -31,18 +35,97 @@ class PassProgram:
     dispatch_level: int
     crop: bool
     has_input: bool
+    block: int = 1                   # output pixels per invocation side (compute)
     defines: dict = field(default_factory=dict)
+
+
+def weight_mat4(model: FrozenModel, op, tap: int, out_group: int, in_group: int) -> np.ndarray:
+    """The 4 columns (one vec4 of 4 outputs per input channel) of one packed weight mat4."""
+    g = model.graph
+    og, ig = g.tensor(op.output).groups, g.input_groups(op)
+    k = ((tap * og + out_group) * ig + in_group) * 4
+    return model.conv_block(op)[k:k + 4]
+
+
+def bias_vec4(model: FrozenModel, op, out_group: int) -> np.ndarray:
+    g = model.graph
+    taps = 9 if op.kind == "conv3x3" else 1
+    og, ig = g.tensor(op.output).groups, g.input_groups(op)
+    return model.conv_block(op)[taps * og * ig * 4 + out_group]
 
 
 def _size_uniform(level) -> str:
     return f"u_size_{level}"
 
 
-def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False) -> PassProgram:
+# Compute passes run in 8×8 work groups; with ``block`` = 2 every invocation computes a 2×2
+# block of output pixels, so a work group covers 16×16 pixels (pack.json's ``block``).
+GROUP = 8
+WEIGHTS = ("literal", "ubo")
+BLOCK_MAX_MAT4 = 36
+
+
+def choose_block(p: Pass, target: str, weights: str) -> int:
+    """Pixels per invocation side for pass ``p``: 2 for a compute 3×3 conv whose weights are
+    literals and that multiplies at most ``BLOCK_MAX_MAT4`` mat4s per pixel (the thin
+    full- and half-resolution convs: their time goes to texel fetches, and a 2×2 block reads
+    a 4×4 patch per input group — 4 fetches per pixel instead of 9), else 1."""
+    if target != "compute" or weights != "literal" or p.conv is None \
+            or p.conv.kind != "conv3x3":
+        return 1
+    n_in = len(p.in_groups) if p.in_groups is not None else sum(s.groups for s in p.sources)
+    return 2 if 9 * n_in * len(p.out_groups) <= BLOCK_MAX_MAT4 else 1
+
+
+def _lit(v) -> str:
+    """A float32 as a GLSL literal that parses back to the same float32."""
+    f = np.float32(v)
+    if not np.isfinite(f):
+        raise ValueError(f"non-finite weight {f} cannot be a GLSL literal")
+    return np.format_float_scientific(f, unique=True, trim="-") if f != 0 else "0.0"
+
+
+def _vec4(row) -> str:
+    return f"vec4({', '.join(_lit(v) for v in row)})"
+
+
+def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
+             weights: str = "literal", block: int | None = None) -> PassProgram:
+    """GLSL for pass ``p``.
+
+    ``weights="literal"`` writes every weight into the code as a constant and unrolls the 9
+    taps (llvmpipe runs this ~3× faster than indexing a uniform block: LLVM folds the
+    constants into its multiply-adds); ``"ubo"`` indexes the pass's uniform block in a tap
+    loop. ``block`` (default :func:`choose_block`) is the side of the pixel block one compute
+    invocation computes.
+    """
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
+    if weights not in WEIGHTS:
+        raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
+    if block is None:
+        block = choose_block(p, target, weights)
+    if block not in (1, 2) or (block > 1 and (target != "compute" or weights != "literal")):
+        raise ValueError(f"block={block}: 2×2 blocks need a compute target and literal weights")
     decl, body = [], []
     samplers, outputs, mat4s, biases = [], [], [], []
+    ops = {op.output: op for op in model.graph.ops}
+
+    def mac(acc, x, key, indent):
+        """``acc += W · x`` for the mat4 ``key`` = (op output, tap, out group, in group)."""
+        if weights == "ubo":
+            mat4s.append(key)
+            return [f"{indent}{acc} += W[{len(mat4s) - 1}] * {x};"]
+        cols = weight_mat4(model, ops[key[0]], *key[1:])
+        return [f"{indent}{acc} += {_vec4(c)} * {x}.{'xyzw'[i]};"
+                for i, c in enumerate(cols) if np.any(c != 0)]
+
+    def bias(key):
+        if weights == "ubo":
+            biases.append(key)
+            return f"B[{len(biases) - 1}]"
+        return _vec4(bias_vec4(model, ops[key[0]], key[1]))
+
     levels = {"u_out_size": p.level if not p.crop else "image"}
     has_input = any(s.kind == "input" for s in p.sources) or p.mask
     # ---- sources: one fetch function per used input group
@@ -62,15 +145,9 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False) -> Pa
                     if (tex, s.tensor, k) not in samplers:
                         samplers.append((tex, s.tensor, k))
                         decl.append(f"uniform sampler2D {tex};")
-                    if s.kind == "direct":
-                        body_f = f"return fetch_direct({tex}, q, {size_u});"
-                    elif s.kind == "pool":
-                        body_f = f"return fetch_pool({tex}, q, {size_u});"
-                    else:
-                        src_u = _size_uniform(s.level + 1)
-                        levels[src_u] = s.level + 1
-                        fn = "fetch_up" if s.kind == "upsample" else "fetch_up_pool"
-                        body_f = f"return {fn}({tex}, q, {size_u}, {src_u});"
+                    fn = {"direct": "fetch_direct", "pool": "fetch_pool",
+                          "upsample": "fetch_up"}[s.kind]
+                    body_f = f"return {fn}({tex}, q, {size_u});"
                 decl.append(f"vec4 {fname}(ivec2 q) {{ {body_f} }}")
                 fetchers.append((gi, fname))
             gi += 1
@@ -78,79 +155,127 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False) -> Pa
         samplers = [("u_depth", "", "depth"), ("u_normal", "", "normal")] + samplers
     for u in sorted(levels):
         decl.insert(0, f"uniform ivec2 {u};")
-    # ---- accumulate
     outs = p.out_groups
-    if p.conv is not None:
+    taps = [(0, 0)] if p.conv is None or p.conv.kind == "conv1x1" else \
+        [(t % 3 - 1, t // 3 - 1) for t in range(9)]
+    partial_tex = {}
+    if p.partial_in:
         for o in outs:
-            if p.bias:
-                body.append(f"    vec4 acc{o} = B[{len(biases)}];")
-                biases.append((p.conv.output, o))
-            else:
-                body.append(f"    vec4 acc{o} = vec4(0.0);")
-            if p.partial_in:
-                tex = f"t_{p.partial_in}_{o}"
-                samplers.append((tex, p.partial_in, o))
-                decl.append(f"uniform sampler2D {tex};")
-                body.append(f"    acc{o} += texelFetch({tex}, p, 0);")
-        body.append("    vec4 x;")
-        if p.conv.kind == "conv1x1":
-            for gi, fname in fetchers:
-                body.append(f"    x = {fname}(p);")
-                for o in outs:
-                    body.append(f"    acc{o} += W[{len(mat4s)}] * x;")
-                    mat4s.append((p.conv.output, 0, o, gi))
+            tex = f"t_{p.partial_in}_{o}"
+            samplers.append((tex, p.partial_in, o))
+            decl.append(f"uniform sampler2D {tex};")
+            partial_tex[o] = tex
+
+    # ---- prologue: the block's input patch (block > 1), read once for its pixels
+    if target == "compute":
+        if block == 1:
+            body.append("    if (outside(p, u_out_size)) return;")
         else:
-            # A loop over the 9 taps keeps the shader small: unrolled straight-line code made
-            # llvmpipe's LLVM compile for minutes and ran no faster. Weights are indexed as
-            # t * stride + constant.
-            stride = len(fetchers) * len(outs)
-            body.append("    for (int t = 0; t < 9; ++t) {")
-            body.append("        ivec2 q = p + ivec2(t - 3 * (t / 3) - 1, t / 3 - 1);")
-            k = 0
+            body.append(f"    ivec2 p0 = p * {block};")
+            body.append("    if (outside(p0, u_out_size)) return;")
+            lo = min(dy for dx, dy in taps)
+            hi = max(dy for dx, dy in taps) + block - 1
             for gi, fname in fetchers:
-                body.append(f"        x = {fname}(q);")
-                for o in outs:
-                    body.append(f"        acc{o} += W[t * {stride} + {k}] * x;")
-                    k += 1
-            body.append("    }")
-            for t in range(9):
+                for r in range(lo, hi + 1):
+                    for c in range(lo, hi + 1):
+                        body.append(f"    vec4 x{gi}_{r - lo}_{c - lo} = "
+                                    f"{fname}(p0 + ivec2({c}, {r}));")
+
+    def pixel(bx, by, ind):
+        """The body for output pixel ``p`` (= p0 + (bx, by) in a block)."""
+        b = []
+        if p.conv is not None:
+            for o in outs:
+                b.append(f"{ind}vec4 acc{o} = {bias((p.conv.output, o)) if p.bias else 'vec4(0.0)'};")
+                if p.partial_in:
+                    b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
+            if weights == "ubo" and len(taps) == 9:
+                # a loop over the 9 taps keeps the shader small; weights are indexed as
+                # t * stride + constant
+                stride = len(fetchers) * len(outs)
+                b.append(f"{ind}for (int t = 0; t < 9; ++t) {{")
+                b.append(f"{ind}    ivec2 q = p + ivec2(t - 3 * (t / 3) - 1, t / 3 - 1);")
+                k = 0
                 for gi, fname in fetchers:
+                    b.append(f"{ind}    x = {fname}(q);")
                     for o in outs:
-                        mat4s.append((p.conv.output, t, o, gi))
-    else:
-        if len(fetchers) != len(outs):
-            raise ValueError(f"pass {p.name}: copy pass with {len(fetchers)} inputs, "
-                             f"{len(outs)} outputs")
-        for (gi, fname), o in zip(fetchers, outs):
-            body.append(f"    vec4 acc{o} = {fname}(p);")
-    if p.act is not None:
-        for o in outs:
-            body.append(f"    acc{o} = mix({float(p.act)!r} * acc{o}, acc{o}, "
-                        f"vec4(greaterThanEqual(acc{o}, vec4(0.0))));")
-    result = None
-    if p.head is not None:
-        body.append(f"    vec4 h = B[{len(biases)}];")
-        biases.append((p.head.output, 0))
-        for o in outs:
-            body.append(f"    h += W[{len(mat4s)}] * acc{o};")
-            mat4s.append((p.head.output, 0, 0, o))
-        result = "h.x"
-        if p.squash == "sigmoid":
-            body.append("    float ao = 1.0 / (1.0 + exp(-h.x));")
-            result = "ao"
+                        b.append(f"{ind}    acc{o} += W[t * {stride} + {k}] * x;")
+                        k += 1
+                b.append(f"{ind}}}")
+                for t in range(9):
+                    for gi, fname in fetchers:
+                        for o in outs:
+                            mat4s.append((p.conv.output, t, o, gi))
+            else:
+                for t, (dx, dy) in enumerate(taps):
+                    for gi, fname in fetchers:
+                        if block == 1:
+                            b.append(f"{ind}x = {fname}(p + ivec2({dx}, {dy}));")
+                            x = "x"
+                        else:
+                            lo = min(d for _, d in taps)
+                            x = f"x{gi}_{by + dy - lo}_{bx + dx - lo}"
+                        for o in outs:
+                            b.extend(mac(f"acc{o}", x, (p.conv.output, t, o, gi), ind))
+        else:
+            if len(fetchers) != len(outs):
+                raise ValueError(f"pass {p.name}: copy pass with {len(fetchers)} inputs, "
+                                 f"{len(outs)} outputs")
+            for (gi, fname), o in zip(fetchers, outs):
+                b.append(f"{ind}vec4 acc{o} = {fname}(p);")
+        if p.act is not None:
+            for o in outs:
+                b.append(f"{ind}acc{o} = mix({float(p.act)!r} * acc{o}, acc{o}, "
+                         f"vec4(greaterThanEqual(acc{o}, vec4(0.0))));")
+        result = None
+        if p.head is not None:
+            b.append(f"{ind}vec4 h = {bias((p.head.output, 0))};")
+            for o in outs:
+                b.extend(mac("h", f"acc{o}", (p.head.output, 0, 0, o), ind))
+            result = "h.x"
+            if p.squash == "sigmoid":
+                b.append(f"{ind}float ao = 1.0 / (1.0 + exp(-h.x));")
+                result = "ao"
+            elif p.squash == "clamp01":
+                b.append(f"{ind}float ao = clamp(h.x, 0.0, 1.0);")
+                result = "ao"
+        elif p.squash == "sigmoid":
+            for o in outs:
+                b.append(f"{ind}acc{o} = vec4(1.0) / (vec4(1.0) + exp(-acc{o}));")
         elif p.squash == "clamp01":
-            body.append("    float ao = clamp(h.x, 0.0, 1.0);")
-            result = "ao"
-    elif p.squash == "sigmoid":
-        for o in outs:
-            body.append(f"    acc{o} = vec4(1.0) / (vec4(1.0) + exp(-acc{o}));")
-    elif p.squash == "clamp01":
-        for o in outs:
-            body.append(f"    acc{o} = clamp(acc{o}, 0.0, 1.0);")
-    if p.mask:
-        v = result or f"acc{outs[0]}.x"
-        body.append(f"    float ao_out = valid_depth(p) ? {v} : 1.0;")
-        result = "ao_out"
+            for o in outs:
+                b.append(f"{ind}acc{o} = clamp(acc{o}, 0.0, 1.0);")
+        if p.mask:
+            v = result or f"acc{outs[0]}.x"
+            b.append(f"{ind}float ao_out = valid_depth(p) ? {v} : 1.0;")
+            result = "ao_out"
+        # ---- stores
+        if p.output == "ao":
+            if target == "compute":
+                # the result goes to the host's layout (u_flip_y), like the inputs came from it
+                b.append(f"{ind}imageStore(o_0, host_texel(p), vec4({result}, 0.0, 0.0, 1.0));")
+            else:
+                b.append(f"{ind}o_0 = vec4({result}, 0.0, 0.0, 1.0);")
+        else:
+            for k, o in enumerate(outs):
+                v = f"fp16_saturate(acc{o})" if fp16 else f"acc{o}"
+                b.append(f"{ind}imageStore(o_{k}, p, {v});" if target == "compute" else
+                         f"{ind}o_{k} = {v};")
+        return b
+
+    if block == 1:
+        if p.conv is not None:
+            body.append("    vec4 x;")
+        if target == "fragment" and p.output == "ao":
+            body.append("    p = host_texel(p);  // this fragment is a host-layout pixel")
+        body.extend(pixel(0, 0, "    "))
+    else:
+        for by in range(block):
+            for bx in range(block):
+                body.append(f"    {{ ivec2 p = p0 + ivec2({bx}, {by});")
+                body.append("    if (!outside(p, u_out_size)) {")
+                body.extend(pixel(bx, by, "        "))
+                body.append("    } }")
     # ---- weights block
     if mat4s or biases:
         decl.append("layout(std140) uniform Weights {")
@@ -163,24 +288,13 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False) -> Pa
     fmt = "rgba16f" if fp16 else "rgba32f"
     if p.output == "ao":
         outputs.append(("ao", 0))
-        if target == "compute":
-            # the result goes to the host's layout (u_flip_y), like the inputs came from it
-            decl.append("layout(r32f, binding = 0) writeonly uniform image2D o_0;")
-            body.append(f"    imageStore(o_0, host_texel(p), vec4({result}, 0.0, 0.0, 1.0));")
-        else:
-            body.insert(0, "    p = host_texel(p);  // this fragment is a host-layout pixel")
-            decl.append("out vec4 o_0;")
-            body.append(f"    o_0 = vec4({result}, 0.0, 0.0, 1.0);")
+        decl.append("layout(r32f, binding = 0) writeonly uniform image2D o_0;"
+                    if target == "compute" else "out vec4 o_0;")
     else:
         for k, o in enumerate(outs):
             outputs.append((p.output, o))
-            v = f"fp16_saturate(acc{o})" if fp16 else f"acc{o}"
-            if target == "compute":
-                decl.append(f"layout({fmt}, binding = {k}) writeonly uniform image2D o_{k};")
-                body.append(f"    imageStore(o_{k}, p, {v});")
-            else:
-                decl.append(f"out vec4 o_{k};")
-                body.append(f"    o_{k} = {v};")
+            decl.append(f"layout({fmt}, binding = {k}) writeonly uniform image2D o_{k};"
+                        if target == "compute" else f"out vec4 o_{k};")
     defines = {}
     if has_input:
         norm = model.graph.norm
@@ -197,5 +311,5 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False) -> Pa
         src = (shader_source.load_source(template, "VERTEX_SHADER", defines, text=text),
                shader_source.load_source(template, "FRAGMENT_SHADER", defines, text=text))
     return PassProgram(name, target, src, samplers, outputs, mat4s, biases, levels, p.level,
-                       p.crop, has_input, defines)
+                       p.crop, has_input, block, defines)
 

@@ -13,8 +13,12 @@ exactly this description, in memory or loaded from a folder.
 pack.json fields per pass: ``name``, ``shaders`` ({"compute": file} or {"vertex", "fragment"}),
 ``samplers`` ([uniform, texture] in unit order), ``outputs`` (textures in image-binding /
 draw-buffer order), ``sizes`` ({uniform: level or "image"}), ``weights`` ([offset, bytes] or
-null; bind at uniform block binding 0), ``dispatch`` (level or "image"; compute local size
-8×8, fragment: one full-screen triangle into that size). Inputs also need ``u_image_size``
+null: the weights are literals in the code; else bind at uniform block binding 0),
+``dispatch`` (level or "image": the size W×H to cover), ``block`` (compute: each invocation of
+the 8×8 local size computes a block×block pixel block, so dispatch ⌈W / (8·block)⌉ ×
+⌈H / (8·block)⌉ groups; fragment: one full-screen triangle into W×H, block 1).
+Intermediate textures must be sampled with LINEAR filtering and CLAMP_TO_EDGE wrapping:
+pooling and upsampling read through the bilinear filter. Inputs also need ``u_image_size``
 (W, H), ``u_radius`` (R) and ``u_flip_y`` (1 when row 0 is the bottom) where present.
 """
 
@@ -33,7 +37,7 @@ from deepao.model_export.format import FrozenModel
 
 from . import codegen, plan as planner
 
-PACK_VERSION = 1
+PACK_VERSION = 2
 ALIGN = 256
 
 
@@ -47,6 +51,7 @@ class PackPass:
     weights: list | None          # [offset, nbytes]
     dispatch: object              # level | "image"
     has_input: bool
+    block: int = 1                # compute: output pixels per invocation side
 
 
 @dataclass
@@ -65,30 +70,23 @@ def _tex(tensor, grp):
 
 
 def _gather(model: FrozenModel, prog) -> np.ndarray | None:
-    g = model.graph
-    ops = {op.output: op for op in g.ops}
-    rows = []
-    for name, t, o, i in prog.mat4s:
-        op = ops[name]
-        og, ig = g.tensor(op.output).groups, g.input_groups(op)
-        k = ((t * og + o) * ig + i) * 4
-        rows.append(model.conv_block(op)[k:k + 4])
-    for name, o in prog.biases:
-        op = ops[name]
-        taps = 9 if op.kind == "conv3x3" else 1
-        og, ig = g.tensor(op.output).groups, g.input_groups(op)
-        rows.append(model.conv_block(op)[taps * og * ig * 4 + o][None])
+    ops = {op.output: op for op in model.graph.ops}
+    rows = [codegen.weight_mat4(model, ops[name], t, o, i) for name, t, o, i in prog.mat4s]
+    rows += [codegen.bias_vec4(model, ops[name], o)[None] for name, o in prog.biases]
     return np.concatenate(rows).astype("<f4") if rows else None
 
 
 def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool = False,
-               limits: planner.Limits | None = None) -> Pack:
+               limits: planner.Limits | None = None, weights: str = "literal") -> Pack:
+    """Plan, split and generate every pass; ``weights``: ``"literal"`` (in the shader code,
+    the fast default) or ``"ubo"`` (uniform blocks from ``weights.bin``)."""
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
-    passes = planner.split(passes, model.graph, limits or planner.Limits())
+    limits = limits or planner.Limits()
+    passes = planner.split(passes, model.graph, limits)
     fmt = "rgba16f" if fp16 else "rgba32f"
     textures, out, blob = {}, [], bytearray()
     for p in passes:
-        prog = codegen.generate(p, model, target, fp16)
+        prog = codegen.generate(p, model, target, fp16, weights)
         w = _gather(model, prog)
         wr = None
         if w is not None:
@@ -108,7 +106,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         shaders = {"compute": prog.source.text} if target == "compute" else \
             {"vertex": prog.source[0].text, "fragment": prog.source[1].text}
         out.append(PackPass(p.name, shaders, samplers, outputs, dict(prog.levels), wr,
-                            "image" if p.crop else p.level, prog.has_input))
+                            "image" if p.crop else p.level, prog.has_input, prog.block))
     return Pack(target, fp16, model.graph.multiple, dict(model.graph.norm), textures, out,
                 bytes(blob))
 
@@ -182,7 +180,7 @@ def load_pack(folder) -> Pack:
             raise InputError(f"{f}: pass {d['name']} weights lie outside weights.bin")
         passes.append(PackPass(d["name"], shaders, [list(s) for s in d["samplers"]],
                                d["outputs"], d["sizes"], d["weights"], d["dispatch"],
-                               d["has_input"]))
+                               d["has_input"], d["block"]))
     pack = Pack(doc["target"], doc["fp16"], doc["multiple"], doc["norm"], doc["textures"],
                 passes, blob)
     if _checksum(pack) != doc["checksum"]:

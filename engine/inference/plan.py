@@ -5,11 +5,14 @@ Rules (fused plan):
 * a conv's input parts are read inside the conv pass: the ``input`` features are computed from
   the depth/normal textures, an ``avgpool2`` part averages four texels of the finer tensor, an
   ``upsample2`` part interpolates the coarser tensor, a ``concat`` is just its parts;
+* a pooled tensor that is upsampled with no conv between (the U-Net bottleneck) is
+  materialised by a small copy pass at its level;
 * a ``leaky_relu`` whose only producer is a conv is applied in that conv's pass;
 * ``conv1x1`` → ``sigmoid``/``clamp01`` → ``output`` after a conv pass is fused into it, which
   then writes the final AO at image size.
 
-So only conv outputs are materialised: one pass per conv, i.e. two per U-Net level.
+So only conv outputs (and the bottleneck) are materialised: one pass per conv, i.e. two per
+U-Net level, plus the bottleneck's pooling.
 The unfused plan runs one pass per op (conv, activation, pool, upsample, head, sigmoid, mask).
 
 Splitting: a pass is split when it would write more output groups than ``max_outputs``
@@ -27,7 +30,7 @@ from deepao.model_export.graph import Graph
 
 @dataclass
 class Source:
-    kind: str           # "input" | "direct" | "pool" | "upsample" | "up_pool"
+    kind: str           # "input" | "direct" | "pool" | "upsample"
     tensor: str         # materialised tensor read ("" for input)
     groups: int
     level: int          # level of the value *as consumed*
@@ -91,11 +94,6 @@ def _source_of(graph: Graph, name: str, materialised: set) -> Source:
         return Source("pool", op.inputs[0], t.groups, t.level)
     if op.kind == "upsample2" and op.inputs[0] in materialised:
         return Source("upsample", op.inputs[0], t.groups, t.level)
-    if op.kind == "upsample2":
-        inner = graph.producer(op.inputs[0])
-        if inner.kind == "avgpool2" and inner.inputs[0] in materialised:
-            # the bottleneck: upsample of a pooled tensor, both read inside the consumer
-            return Source("up_pool", inner.inputs[0], t.groups, t.level)
     raise ValueError(f"tensor {name!r} ({op.kind}) is neither materialised nor fusable")
 
 
@@ -108,7 +106,16 @@ def fused_plan(model: FrozenModel) -> list:
     i = 0
     while i < len(ops):
         op = ops[i]
-        if op.kind in ("conv3x3", "conv1x1") and op.output not in fused_into:
+        if op.kind == "avgpool2" and any(c.kind == "upsample2" for c in g.consumers(op.output)):
+            # the bottleneck (a pooled tensor that is upsampled, no conv between): one small
+            # copy pass materialises it, so the consumer's taps read one filtered sample per
+            # group instead of interpolating four pooled ones
+            t = g.tensor(op.output)
+            passes.append(Pass(f"pool_{op.output}", t.level,
+                               [Source("pool", op.inputs[0], t.groups, t.level)], op.output,
+                               list(range(t.groups))))
+            materialised.add(op.output)
+        elif op.kind in ("conv3x3", "conv1x1") and op.output not in fused_into:
             srcs = [_source_of(g, p, materialised) for inp in op.inputs for p in g.parts(inp)]
             out_name, act = op.output, None
             cons = g.consumers(op.output)
@@ -195,8 +202,10 @@ def split(passes: list, graph: Graph, limits: Limits) -> list:
         og_chunks = [p.out_groups[i:i + limits.max_outputs]
                      for i in range(0, len(p.out_groups), limits.max_outputs)]
         for oc in og_chunks:
+            # a copy pass reads exactly the groups it writes
             q = Pass(p.name + (f"_o{oc[0]}" if len(og_chunks) > 1 else ""), p.level, p.sources,
-                     p.output, oc, p.conv, None, None, p.bias, p.act, p.squash)
+                     p.output, oc, p.conv, None if p.conv is not None else oc, None, p.bias,
+                     p.act, p.squash)
             if p.conv is None or (q.textures <= limits.max_textures
                                   and _mat4s(q, graph) <= max_mat4):
                 out.append(q)

@@ -22,7 +22,7 @@ from deepao.engine import textures
 from deepao.engine.context import make_current, release_framebuffers
 from deepao.engine.errors import InputError
 
-from . import plan as planner
+from . import codegen, plan as planner
 
 
 def _limits(ctx, target) -> planner.Limits:
@@ -48,10 +48,13 @@ class NeuralAO:
         fused: fused plan (default) or the unfused reference chain.
         fp16: store intermediate tensors as RGBA16F (opt-in).
         limits: override the context's limits (tests use this to force splitting).
+        weights: ``"literal"`` (default: weights as constants in the generated code, ~3× faster
+            on llvmpipe) or ``"ubo"`` (uniform blocks indexed by the code).
     """
 
     def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
-                 fp16: bool = False, limits: planner.Limits | None = None):
+                 fp16: bool = False, limits: planner.Limits | None = None,
+                 weights: str = "literal"):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
@@ -72,7 +75,10 @@ class NeuralAO:
             self.passes = None
         else:
             self.limits = limits or _limits(ctx, backend)
-            self.pack = build_pack(model, backend, fused, fp16, self.limits)
+            if weights not in codegen.WEIGHTS:
+                raise InputError(f"weights={weights!r}: expected one of "
+                                 f"{', '.join(codegen.WEIGHTS)}")
+            self.pack = build_pack(model, backend, fused, fp16, self.limits, weights)
             passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
             self.passes = planner.split(passes, model.graph, self.limits)
         self._gl = []
@@ -123,7 +129,9 @@ class NeuralAO:
         for name, spec in self.pack.textures.items():
             dtype = "f2" if spec["format"] == "rgba16f" else "f4"
             tex = ctx.texture(self._level_size(spec["level"]), 4, dtype=dtype)
-            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            # pooling and upsampling read through the bilinear filter (nn_common.glsl)
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
             self._tensors[name] = tex
         self._out = ctx.texture((w, h), 1, dtype="f4")
         self._out.filter = (moderngl.NEAREST, moderngl.NEAREST)
@@ -178,7 +186,8 @@ class NeuralAO:
                 for b, tname in enumerate(p.outputs):
                     (self._out if tname == "ao" else self._tensors[tname]).bind_to_image(
                         b, read=False, write=True)
-                shader.run((ow + 7) // 8, (oh + 7) // 8, 1)
+                side = 8 * p.block
+                shader.run((ow + side - 1) // side, (oh + side - 1) // side, 1)
                 # Between passes the next one fetches what this one stored; after the last,
                 # the host may sample, attach or read back the result.
                 ctx.memory_barrier(moderngl.ALL_BARRIER_BITS if k == n - 1 else
