@@ -154,8 +154,8 @@ def test_ubo_weights_match_torch(egl_ctx, default_model, backend, size, rng):
 
 def test_literal_weights_and_blocks(default_model):
     """Literal weights parse back to the same float32; the thin full/half-resolution convs run
-    in 2×2 blocks (so the parity tests above exercise blocks at odd sizes), the deep ones not;
-    no literal pass needs a uniform block."""
+    in 4×4 blocks, level 2 in 2×2 ones (so the parity tests above exercise blocks at odd
+    sizes), the deepest level in none; no literal pass needs a uniform block."""
     from deepao.engine.inference import codegen
     from deepao.engine.inference.pack import build_pack
     vals = np.concatenate([np.random.default_rng(1).normal(size=1000) * 10.0 ** np.arange(-20, 20, 0.04),
@@ -167,12 +167,15 @@ def test_literal_weights_and_blocks(default_model):
     _, fm = default_model
     pk = build_pack(fm, "compute")
     blocks = {p.name: (p.block, p.dispatch) for p in pk.passes}
-    assert blocks["conv_down0_conv"] == (2, 0) and blocks["conv_up3_conv"] == (2, "image")
+    assert blocks["conv_down0_conv"] == (4, 0) and blocks["conv_up3_conv"] == (4, "image")
+    assert blocks["conv_down2_conv"] == (2, 2)
     assert all(b == 1 for b, lvl in blocks.values() if lvl == fm.graph.levels - 1), blocks
     assert all(p.weights is None for p in pk.passes) and pk.blob == b""
     assert all(p.block == 1 for p in build_pack(fm, "fragment").passes)
     with pytest.raises(ValueError, match="block"):
         codegen.generate(plan.fused_plan(fm)[0], fm, "fragment", block=2)
+    with pytest.raises(ValueError, match="block"):
+        codegen.generate(plan.fused_plan(fm)[0], fm, "compute", block=3)
 
 
 def test_osmesa_compute_matches_torch(ctx, default_model, rng):

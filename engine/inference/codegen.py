@@ -4,8 +4,8 @@ The scaffolding lives in ``glsl/nn_compute.glsl`` / ``glsl/nn_fragment.glsl`` (w
 helpers of ``glsl/nn_common.glsl``); this module writes only what depends on the graph: the
 declarations of the pass's textures, sizes, weights and outputs, and its body. Weights are one
 mat4 per (tap, out-group, in-group), columns = input channels: by default written into the code
-as literals (``acc += vec4(w…) * x.x; …``, all-zero columns — padding lanes — left out, taps
-unrolled), or (``weights="ubo"``) indexed in the pass's uniform block in a tap loop
+as literals (``acc += vec4(w…) * x.x; …``; zero weights — padding lanes — left out by writing
+only the nonzero rows, ``acc.xy += vec2(…) * x.x``; taps unrolled), or (``weights="ubo"``) indexed in the pass's uniform block in a tap loop
 (``acc += W[t * stride + k] * x``). Nothing here touches GL: the source can be generated and
 inspected with no device (set ``DEEPAO_DUMP_SHADERS=DIR`` to dump it).
 """
@@ -58,23 +58,34 @@ def _size_uniform(level) -> str:
     return f"u_size_{level}"
 
 
-# Compute passes run in 8×8 work groups; with ``block`` = 2 every invocation computes a 2×2
-# block of output pixels, so a work group covers 16×16 pixels (pack.json's ``block``).
+# Compute passes run in 8×8 work groups; with ``block`` = b > 1 every invocation computes a
+# b×b block of output pixels, so a work group covers 8b×8b pixels (pack.json's ``block``).
 GROUP = 8
 WEIGHTS = ("literal", "ubo")
-BLOCK_MAX_MAT4 = 36
+# (most mat4s per pixel, block side): thin passes get the biggest blocks
+BLOCK_RULES = ((36, 4), (144, 2))
+BLOCKS = (1, 2, 4)
 
 
 def choose_block(p: Pass, target: str, weights: str) -> int:
-    """Pixels per invocation side for pass ``p``: 2 for a compute 3×3 conv whose weights are
-    literals and that multiplies at most ``BLOCK_MAX_MAT4`` mat4s per pixel (the thin
-    full- and half-resolution convs: their time goes to texel fetches, and a 2×2 block reads
-    a 4×4 patch per input group — 4 fetches per pixel instead of 9), else 1."""
+    """Pixels per invocation side for pass ``p`` (:data:`BLOCK_RULES`).
+
+    A compute 3×3 conv with literal weights that multiplies few mat4s per pixel (the thin
+    full- and half-resolution convs) spends its time on texel fetches and image stores, not on
+    multiply-adds: a b×b block reads one (b + 2)² patch per input group — 2.25 fetches per
+    pixel for b = 4 instead of 9 — and llvmpipe runs the fewer, longer invocations faster
+    (measured at 512²: blocks 4/2 by these rules ~20% faster than 2×2 blocks everywhere,
+    ~40% faster than none). Wide deep convs keep one pixel per invocation: their code grows
+    with b² and their pixels are few."""
     if target != "compute" or weights != "literal" or p.conv is None \
             or p.conv.kind != "conv3x3":
         return 1
     n_in = len(p.in_groups) if p.in_groups is not None else sum(s.groups for s in p.sources)
-    return 2 if 9 * n_in * len(p.out_groups) <= BLOCK_MAX_MAT4 else 1
+    m = 9 * n_in * len(p.out_groups)
+    for most, b in BLOCK_RULES:
+        if m <= most:
+            return b
+    return 1
 
 
 def _lit(v) -> str:
@@ -97,7 +108,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     taps (llvmpipe runs this ~3× faster than indexing a uniform block: LLVM folds the
     constants into its multiply-adds); ``"ubo"`` indexes the pass's uniform block in a tap
     loop. ``block`` (default :func:`choose_block`) is the side of the pixel block one compute
-    invocation computes.
+    invocation computes: it reads the block's input patch once and then runs every pixel's
+    body from it.
     """
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
@@ -105,8 +117,9 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
     if block is None:
         block = choose_block(p, target, weights)
-    if block not in (1, 2) or (block > 1 and (target != "compute" or weights != "literal")):
-        raise ValueError(f"block={block}: 2×2 blocks need a compute target and literal weights")
+    if block not in BLOCKS or (block > 1 and (target != "compute" or weights != "literal")):
+        raise ValueError(f"block={block}: expected one of {BLOCKS}; blocks > 1 need a compute "
+                         "target and literal weights")
     decl, body = [], []
     samplers, outputs, mat4s, biases = [], [], [], []
     ops = {op.output: op for op in model.graph.ops}
@@ -116,9 +129,17 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         if weights == "ubo":
             mat4s.append(key)
             return [f"{indent}{acc} += W[{len(mat4s) - 1}] * {x};"]
-        cols = weight_mat4(model, ops[key[0]], *key[1:])
-        return [f"{indent}{acc} += {_vec4(c)} * {x}.{'xyzw'[i]};"
-                for i, c in enumerate(cols) if np.any(c != 0)]
+        lines = []
+        for i, c in enumerate(weight_mat4(model, ops[key[0]], *key[1:])):
+            rows = [r for r in range(4) if c[r] != 0]    # padding lanes are exact zeros
+            if len(rows) == 4:
+                lines.append(f"{indent}{acc} += {_vec4(c)} * {x}.{'xyzw'[i]};")
+            elif rows:
+                vals = ", ".join(_lit(c[r]) for r in rows)
+                w = vals if len(rows) == 1 else f"vec{len(rows)}({vals})"
+                lines.append(f"{indent}{acc}.{''.join('xyzw'[r] for r in rows)} += "
+                             f"{w} * {x}.{'xyzw'[i]};")
+        return lines
 
     def bias(key):
         if weights == "ubo":
