@@ -106,13 +106,17 @@ def _add_pack(sub):
     p.add_argument("--target", default="compute", choices=("compute", "fragment"))
     p.add_argument("--fp16", action="store_true", help="RGBA16F intermediates")
     p.add_argument("--unfused", action="store_true", help="one pass per op (debugging)")
+    p.add_argument("--weights", default="literal", choices=("literal", "ubo"),
+                   help="literal: weights as constants in the shader code (default, faster; "
+                        "weights.bin stays empty); ubo: uniform blocks read from weights.bin")
     p.set_defaults(func=_cmd_pack)
 
 
 def _cmd_pack(args):
     from deepao.engine.inference.pack import build_pack, save_pack
     from deepao.engine.tools import load_frozen
-    pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16)
+    pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
+                      weights=args.weights)
     f = save_pack(pack, args.out)
     print(f"wrote {f}: {len(pack.passes)} {args.target} passes, {len(pack.blob)} weight bytes")
 

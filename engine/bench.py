@@ -86,6 +86,9 @@ def bench_gt(scene_path=None, size=512, rays=256, repeats=1) -> dict:
 
 
 RESOLUTIONS = [(512, 512), (1280, 720), (1920, 1080)]
+# pause after torch's timed runs: its OpenMP workers keep spinning for a while after an op
+# and slowed whatever GL variant ran next by ~10% on the 2-core machine
+SETTLE_S = 0.2
 
 
 def _torch_runner(model_path, depth, normal):
@@ -115,7 +118,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     """Time every backend variant and torch on the CPU, per resolution.
 
     After warm-up, each repeat runs torch once and then every GL variant once (interleaved,
-    so a machine that slows down or speeds up during the run affects all of them alike); the
+    so a machine that slows down or speeds up during the run affects all of them alike); each
+    timed run follows an untimed one of the same method, and torch's a ``SETTLE_S`` pause. The
     table reports medians over the repeats and the ratios come from those medians.
     """
     from .inference.runtime import NeuralAO
@@ -149,11 +153,17 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         wall_ms = [[] for _ in naos]
         torch_ms = []
         for _ in range(repeats):
+            # each timed run right after an untimed one of the same method: thread pools
+            # (torch's OpenMP workers, llvmpipe's rasteriser threads) are awake for it
             if run_torch:
+                run_torch()
                 t0 = time.perf_counter()
                 run_torch()
                 torch_ms.append((time.perf_counter() - t0) * 1e3)
+                time.sleep(SETTLE_S)
             for k, nao in enumerate(naos):
+                nao.run(dt, nt, 1.0)
+                ctx.finish()
                 q = ctx.query(time=True)
                 t0 = time.perf_counter()
                 with q:
@@ -208,9 +218,8 @@ def format_inference(result: dict) -> str:
                      f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} | {f(r['passes'], 'd')} | "
                      f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} |")
     lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up, empty where the query saw "
-                 "under 1% of the wall time (llvmpipe runs compute dispatches outside its timer "
-                 "queries, and covers them only partly at large sizes: on llvmpipe compare wall "
-                 "times); wall ms: with finish(), median and minimum over the repeats, torch and "
+                 "under 1% of the wall time (llvmpipe's timer query covers compute dispatches only "
+                 "partly, or not at all: on llvmpipe compare wall times); wall ms: with finish(), median and minimum over the repeats, torch and "
                  "the GL variants interleaved in each repeat; GFLOP/s from the median.")
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
         lines.append(f"\nfused compute / torch CPU median wall time at {k}: {v:.2f}")

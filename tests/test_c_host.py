@@ -38,8 +38,9 @@ def frozen():
     return freeze(DeepAO().eval())
 
 
-@pytest.mark.parametrize("target", ["compute", "fragment"])
-def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target):
+@pytest.mark.parametrize("target,weights", [("compute", "literal"), ("fragment", "literal"),
+                                            ("compute", "ubo")])
+def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights):
     scene = generate(SceneSpec("room", 8))
     lo, hi = scene.bounds()
     cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
@@ -48,7 +49,7 @@ def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target):
     gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
     gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
     pack = tmp_path / "pack"
-    save_pack(build_pack(frozen, target), pack)
+    save_pack(build_pack(frozen, target, weights=weights), pack)
     r = subprocess.run([str(host), str(pack), "--size", "131", "77", "--radius", "0.5",
                         "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
                         "--out", str(tmp_path / "ao.f32")], capture_output=True, text=True,
