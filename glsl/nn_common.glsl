@@ -44,6 +44,29 @@ vec4 fetch_up(sampler2D t, ivec2 q, ivec2 size) {
     return sample_at(t, q, size);
 }
 
+// Taps and weights of bilinear x2 upsampling from a coarse tensor of size `src` at fine
+// position q; PyTorch's align_corners=False: s = max((q + 0.5) / 2 - 0.5, 0), edge-clamped.
+void up_taps(ivec2 q, ivec2 src, out ivec2 i0, out ivec2 i1, out vec2 l0, out vec2 l1) {
+    vec2 s = max((vec2(q) + 0.5) * 0.5 - 0.5, vec2(0.0));
+    i0 = ivec2(floor(s));
+    i1 = min(i0 + ivec2(1), src - ivec2(1));
+    l1 = s - vec2(i0);
+    l0 = vec2(1.0) - l1;
+}
+
+// Upsampling of a pooled tensor (the U-Net bottleneck), both read here: `t` is the tensor
+// before pooling (2× finer than `src`, the pooled size): four filtered pooling samples,
+// interpolated here.
+vec4 fetch_up_pool(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
+    if (outside(q, size)) return vec4(0.0);
+    ivec2 i0, i1;
+    vec2 l0, l1;
+    up_taps(q, src, i0, i1, l0, l1);
+    vec4 a = l0.x * sample_at(t, i0, src) + l1.x * sample_at(t, ivec2(i1.x, i0.y), src);
+    vec4 b = l0.x * sample_at(t, ivec2(i0.x, i1.y), src) + l1.x * sample_at(t, i1, src);
+    return l0.y * a + l1.y * b;
+}
+
 #ifdef HAS_INPUT
 uniform sampler2D u_depth;      // linear view depth, 0 = background
 uniform sampler2D u_normal;     // view-space normal in .xyz

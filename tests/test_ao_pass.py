@@ -100,7 +100,7 @@ def test_pass_counts_follow_inputs(egl_ctx, view, frozen):
     ao.release()
     d = make(egl_ctx, "deepao", frozen)
     d.render_arrays(gb.depth, gb.normal, cam)
-    assert d.passes_last_frame == 9           # the fused network: 2 per level + bottleneck pool
+    assert d.passes_last_frame == 8           # the fused network: 2 passes per level
     d.release()
 
 

@@ -221,10 +221,9 @@ def test_fragment_splits_under_small_limits(egl_ctx, default_model, rng):
 def test_fused_plan_dispatch_count(default_model):
     _, fm = default_model
     p = plan.fused_plan(fm)
-    # one pass per conv (head fused) + the bottleneck's pooling; at most 3 per level
-    assert len(p) == 2 * fm.graph.levels + 1
-    copies = [q for q in p if q.conv is None]
-    assert len(copies) == 1 and copies[0].level == fm.graph.levels
+    # one pass per conv (head fused, pooling and upsampling read inside); at most 3 per level
+    assert len(p) == 2 * fm.graph.levels and all(q.conv is not None for q in p)
+    assert any(s.kind == "up_pool" for q in p for s in q.sources)
     per_level = Counter(q.level for q in p)
     assert max(per_level.values()) <= 3, per_level
     assert p[-1].output == "ao" and p[-1].head is not None

@@ -11,7 +11,7 @@ CASES = [
     ({"ao": {"method": "gtao", "radius": 0.5}, "composite": {}}, 4),      # AO + denoise
     ({"ao": {"method": "gtao", "radius": 0.5, "denoise": False}}, 2),
     ({"ao": {"method": "hbao", "radius": 0.5}, "blur": {}, "debug": ["ao", "depth"]}, 3),
-    ({"ao": {"method": "deepao", "radius": 0.5}, "composite": {"multibounce": True}}, 11),
+    ({"ao": {"method": "deepao", "radius": 0.5}, "composite": {"multibounce": True}}, 10),
 ]
 
 

@@ -166,9 +166,14 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                     if (tex, s.tensor, k) not in samplers:
                         samplers.append((tex, s.tensor, k))
                         decl.append(f"uniform sampler2D {tex};")
-                    fn = {"direct": "fetch_direct", "pool": "fetch_pool",
-                          "upsample": "fetch_up"}[s.kind]
-                    body_f = f"return {fn}({tex}, q, {size_u});"
+                    if s.kind == "up_pool":
+                        src_u = _size_uniform(s.level + 1)
+                        levels[src_u] = s.level + 1
+                        body_f = f"return fetch_up_pool({tex}, q, {size_u}, {src_u});"
+                    else:
+                        fn = {"direct": "fetch_direct", "pool": "fetch_pool",
+                              "upsample": "fetch_up"}[s.kind]
+                        body_f = f"return {fn}({tex}, q, {size_u});"
                 decl.append(f"vec4 {fname}(ivec2 q) {{ {body_f} }}")
                 fetchers.append((gi, fname))
             gi += 1

@@ -5,14 +5,12 @@ Rules (fused plan):
 * a conv's input parts are read inside the conv pass: the ``input`` features are computed from
   the depth/normal textures, an ``avgpool2`` part averages four texels of the finer tensor, an
   ``upsample2`` part interpolates the coarser tensor, a ``concat`` is just its parts;
-* a pooled tensor that is upsampled with no conv between (the U-Net bottleneck) is
-  materialised by a small copy pass at its level;
+* the bottleneck's upsample of a pooled tensor reads both inside the consumer;
 * a ``leaky_relu`` whose only producer is a conv is applied in that conv's pass;
 * ``conv1x1`` → ``sigmoid``/``clamp01`` → ``output`` after a conv pass is fused into it, which
   then writes the final AO at image size.
 
-So only conv outputs (and the bottleneck) are materialised: one pass per conv, i.e. two per
-U-Net level, plus the bottleneck's pooling.
+So only conv outputs are materialised: one pass per conv, i.e. two per U-Net level.
 The unfused plan runs one pass per op (conv, activation, pool, upsample, head, sigmoid, mask).
 
 Splitting: a pass is split when it would write more output groups than ``max_outputs``
@@ -30,7 +28,7 @@ from deepao.model_export.graph import Graph
 
 @dataclass
 class Source:
-    kind: str           # "input" | "direct" | "pool" | "upsample"
+    kind: str           # "input" | "direct" | "pool" | "upsample" | "up_pool"
     tensor: str         # materialised tensor read ("" for input)
     groups: int
     level: int          # level of the value *as consumed*
@@ -94,6 +92,11 @@ def _source_of(graph: Graph, name: str, materialised: set) -> Source:
         return Source("pool", op.inputs[0], t.groups, t.level)
     if op.kind == "upsample2" and op.inputs[0] in materialised:
         return Source("upsample", op.inputs[0], t.groups, t.level)
+    if op.kind == "upsample2":
+        inner = graph.producer(op.inputs[0])
+        if inner.kind == "avgpool2" and inner.inputs[0] in materialised:
+            # the bottleneck: upsample of a pooled tensor, both read inside the consumer
+            return Source("up_pool", inner.inputs[0], t.groups, t.level)
     raise ValueError(f"tensor {name!r} ({op.kind}) is neither materialised nor fusable")
 
 
@@ -106,16 +109,7 @@ def fused_plan(model: FrozenModel) -> list:
     i = 0
     while i < len(ops):
         op = ops[i]
-        if op.kind == "avgpool2" and any(c.kind == "upsample2" for c in g.consumers(op.output)):
-            # the bottleneck (a pooled tensor that is upsampled, no conv between): one small
-            # copy pass materialises it, so the consumer's taps read one filtered sample per
-            # group instead of interpolating four pooled ones
-            t = g.tensor(op.output)
-            passes.append(Pass(f"pool_{op.output}", t.level,
-                               [Source("pool", op.inputs[0], t.groups, t.level)], op.output,
-                               list(range(t.groups))))
-            materialised.add(op.output)
-        elif op.kind in ("conv3x3", "conv1x1") and op.output not in fused_into:
+        if op.kind in ("conv3x3", "conv1x1") and op.output not in fused_into:
             srcs = [_source_of(g, p, materialised) for inp in op.inputs for p in g.parts(inp)]
             out_name, act = op.output, None
             cons = g.consumers(op.output)
