@@ -218,9 +218,10 @@ def format_inference(result: dict) -> str:
                      f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} | {f(r['passes'], 'd')} | "
                      f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} |")
     lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up, empty where the query saw "
-                 "under 1% of the wall time (llvmpipe's timer query covers compute dispatches only "
-                 "partly, or not at all: on llvmpipe compare wall times); wall ms: with finish(), median and minimum over the repeats, torch and "
-                 "the GL variants interleaved in each repeat; GFLOP/s from the median.")
+                 "under 1% of the wall time (llvmpipe's timer query covers compute dispatches "
+                 "only partly, or not at all: on llvmpipe compare wall times); wall ms: with "
+                 "finish(), median and minimum over the repeats, torch and the GL variants "
+                 "interleaved in each repeat; GFLOP/s from the median.")
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
         lines.append(f"\nfused compute / torch CPU median wall time at {k}: {v:.2f}")
     return "\n".join(lines)

@@ -158,7 +158,8 @@ def test_literal_weights_and_blocks(default_model):
     sizes), the deepest level in none; no literal pass needs a uniform block."""
     from deepao.engine.inference import codegen
     from deepao.engine.inference.pack import build_pack
-    vals = np.concatenate([np.random.default_rng(1).normal(size=1000) * 10.0 ** np.arange(-20, 20, 0.04),
+    scales = 10.0 ** np.arange(-20, 20, 0.04)
+    vals = np.concatenate([np.random.default_rng(1).normal(size=1000) * scales,
                            [1e-38, -3.4e38, 2.0 ** -126, 1.0, -0.0]]).astype(np.float32)
     for v in vals:
         assert np.float32(codegen._lit(v)) == v, (v, codegen._lit(v))

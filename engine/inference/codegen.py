@@ -5,9 +5,10 @@ helpers of ``glsl/nn_common.glsl``); this module writes only what depends on the
 declarations of the pass's textures, sizes, weights and outputs, and its body. Weights are one
 mat4 per (tap, out-group, in-group), columns = input channels: by default written into the code
 as literals (``acc += vec4(w…) * x.x; …``; zero weights — padding lanes — left out by writing
-only the nonzero rows, ``acc.xy += vec2(…) * x.x``; taps unrolled), or (``weights="ubo"``) indexed in the pass's uniform block in a tap loop
-(``acc += W[t * stride + k] * x``). Nothing here touches GL: the source can be generated and
-inspected with no device (set ``DEEPAO_DUMP_SHADERS=DIR`` to dump it).
+only the nonzero rows, ``acc.xy += vec2(…) * x.x``; taps unrolled), or (``weights="ubo"``)
+indexed in the pass's uniform block in a tap loop (``acc += W[t * stride + k] * x``). Nothing
+here touches GL: the source can be generated and inspected with no device (set
+``DEEPAO_DUMP_SHADERS=DIR`` to dump it).
 """
 
 from __future__ import annotations
@@ -60,7 +61,6 @@ def _size_uniform(level) -> str:
 
 # Compute passes run in 8×8 work groups; with ``block`` = b > 1 every invocation computes a
 # b×b block of output pixels, so a work group covers 8b×8b pixels (pack.json's ``block``).
-GROUP = 8
 WEIGHTS = ("literal", "ubo")
 # (most mat4s per pixel, block side): thin passes get the biggest blocks
 BLOCK_RULES = ((36, 4), (144, 2))
@@ -212,7 +212,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         b = []
         if p.conv is not None:
             for o in outs:
-                b.append(f"{ind}vec4 acc{o} = {bias((p.conv.output, o)) if p.bias else 'vec4(0.0)'};")
+                init = bias((p.conv.output, o)) if p.bias else "vec4(0.0)"
+                b.append(f"{ind}vec4 acc{o} = {init};")
                 if p.partial_in:
                     b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
             if weights == "ubo" and len(taps) == 9:
