@@ -4,11 +4,13 @@ Backends: ``compute`` (GL ≥ 4.3 compute shaders, images written with imageStor
 ``glMemoryBarrier`` between dependent dispatches) and ``fragment`` (GL 3.1 feature set:
 render-to-texture passes with MRT). ``fused=False`` runs the unfused one-pass-per-op chain.
 
-Weights: each pass gets its own uniform buffer holding exactly the ``mat4``s and bias
-``vec4``s its code indexes, gathered from the model's packed blob at load time.
+Weights: by default literals in the generated code (nothing to bind); with ``weights="ubo"``
+each pass gets its own uniform buffer holding exactly the ``mat4``s and bias ``vec4``s its code
+indexes, gathered from the model's packed blob at load time.
 
-Textures of intermediate tensors are allocated per resolution and reused across frames;
-``resize`` happens implicitly when the input size changes. ``release()`` frees everything.
+Textures of intermediate tensors are allocated per resolution and reused across frames, with
+LINEAR filtering (pooling and upsampling read through the bilinear filter); ``resize`` happens
+implicitly when the input size changes. ``release()`` frees everything.
 """
 
 from __future__ import annotations
