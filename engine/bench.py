@@ -22,8 +22,8 @@ from .context import create_context, info, make_current
 
 def gl_timer_ms(gl_ms: float | None, wall_ms: float) -> float | None:
     """The GL_TIME_ELAPSED reading, or None where the query saw under 1% of the wall time:
-    llvmpipe runs compute dispatches outside its timer queries (they read ~1 ns), and a timer
-    that saw nothing measured nothing."""
+    llvmpipe's timer query covers compute dispatches only partly or not at all (it has read
+    ~1 ns for a whole frame), and a timer that saw nothing measured nothing."""
     if gl_ms is None or gl_ms < 0.01 * wall_ms:
         return None
     return gl_ms

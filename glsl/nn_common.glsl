@@ -32,14 +32,9 @@ vec4 sample_at(sampler2D t, ivec2 q, ivec2 size) {
     return texture(t, (vec2(q) + 0.5) / vec2(size));
 }
 
-// 2x2 average pooling of the finer tensor `t`, read at coarse position q (size: coarse).
-vec4 fetch_pool(sampler2D t, ivec2 q, ivec2 size) {
-    if (outside(q, size)) return vec4(0.0);
-    return sample_at(t, q, size);
-}
-
-// Bilinear x2 upsampling of the coarser tensor `t`, read at fine position q (size: fine).
-vec4 fetch_up(sampler2D t, ivec2 q, ivec2 size) {
+// 2x2 average pooling of a finer tensor `t`, or bilinear x2 upsampling of a coarser one, read
+// at the consumer's position q (size: the consumer's input size).
+vec4 fetch_filtered(sampler2D t, ivec2 q, ivec2 size) {
     if (outside(q, size)) return vec4(0.0);
     return sample_at(t, q, size);
 }

@@ -124,22 +124,26 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     samplers, outputs, mat4s, biases = [], [], [], []
     ops = {op.output: op for op in model.graph.ops}
 
+    literal_terms = {}      # mat4 key -> [(lanes written, weight literal, input component)]
+
     def mac(acc, x, key, indent):
         """``acc += W · x`` for the mat4 ``key`` = (op output, tap, out group, in group)."""
         if weights == "ubo":
             mat4s.append(key)
             return [f"{indent}{acc} += W[{len(mat4s) - 1}] * {x};"]
-        lines = []
-        for i, c in enumerate(weight_mat4(model, ops[key[0]], *key[1:])):
-            rows = [r for r in range(4) if c[r] != 0]    # padding lanes are exact zeros
-            if len(rows) == 4:
-                lines.append(f"{indent}{acc} += {_vec4(c)} * {x}.{'xyzw'[i]};")
-            elif rows:
-                vals = ", ".join(_lit(c[r]) for r in rows)
-                w = vals if len(rows) == 1 else f"vec{len(rows)}({vals})"
-                lines.append(f"{indent}{acc}.{''.join('xyzw'[r] for r in rows)} += "
-                             f"{w} * {x}.{'xyzw'[i]};")
-        return lines
+        if key not in literal_terms:    # a block's pixels share their weights
+            terms = []
+            for i, c in enumerate(weight_mat4(model, ops[key[0]], *key[1:])):
+                rows = [r for r in range(4) if c[r] != 0]    # padding lanes are exact zeros
+                if len(rows) == 4:
+                    terms.append(("", _vec4(c), "xyzw"[i]))
+                elif rows:
+                    vals = ", ".join(_lit(c[r]) for r in rows)
+                    w = vals if len(rows) == 1 else f"vec{len(rows)}({vals})"
+                    terms.append(("." + "".join("xyzw"[r] for r in rows), w, "xyzw"[i]))
+            literal_terms[key] = terms
+        return [f"{indent}{acc}{lanes} += {w} * {x}.{comp};"
+                for lanes, w, comp in literal_terms[key]]
 
     def bias(key):
         if weights == "ubo":
@@ -171,8 +175,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                         levels[src_u] = s.level + 1
                         body_f = f"return fetch_up_pool({tex}, q, {size_u}, {src_u});"
                     else:
-                        fn = {"direct": "fetch_direct", "pool": "fetch_pool",
-                              "upsample": "fetch_up"}[s.kind]
+                        fn = "fetch_direct" if s.kind == "direct" else "fetch_filtered"
                         body_f = f"return {fn}({tex}, q, {size_u});"
                 decl.append(f"vec4 {fname}(ivec2 q) {{ {body_f} }}")
                 fetchers.append((gi, fname))
@@ -184,6 +187,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     outs = p.out_groups
     taps = [(0, 0)] if p.conv is None or p.conv.kind == "conv1x1" else \
         [(t % 3 - 1, t // 3 - 1) for t in range(9)]
+    halo = -min(dy for _, dy in taps)     # patch cells left of / above a block's first pixel
     partial_tex = {}
     if p.partial_in:
         for o in outs:
@@ -199,13 +203,12 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         else:
             body.append(f"    ivec2 p0 = p * {block};")
             body.append("    if (outside(p0, u_out_size)) return;")
-            lo = min(dy for dx, dy in taps)
-            hi = max(dy for dx, dy in taps) + block - 1
+            side = block + 2 * halo
             for gi, fname in fetchers:
-                for r in range(lo, hi + 1):
-                    for c in range(lo, hi + 1):
-                        body.append(f"    vec4 x{gi}_{r - lo}_{c - lo} = "
-                                    f"{fname}(p0 + ivec2({c}, {r}));")
+                for r in range(side):
+                    for c in range(side):
+                        body.append(f"    vec4 x{gi}_{r}_{c} = "
+                                    f"{fname}(p0 + ivec2({c - halo}, {r - halo}));")
 
     def pixel(bx, by, ind):
         """The body for output pixel ``p`` (= p0 + (bx, by) in a block)."""
@@ -240,8 +243,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                             b.append(f"{ind}x = {fname}(p + ivec2({dx}, {dy}));")
                             x = "x"
                         else:
-                            lo = min(d for _, d in taps)
-                            x = f"x{gi}_{by + dy - lo}_{bx + dx - lo}"
+                            x = f"x{gi}_{by + dy + halo}_{bx + dx + halo}"
                         for o in outs:
                             b.extend(mac(f"acc{o}", x, (p.conv.output, t, o, gi), ind))
         else:
