@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from deepao.training import dataset as ds
-from deepao.training.data import flip, rot90
+from deepao.training.data import PairSet, flip, rot90
 from deepao.training.metrics import image_metrics, ssim
 from deepao.training.model import DeepAO, UNetConfig, load_model
 from deepao.training.recipes import tiny
@@ -27,6 +27,15 @@ def test_any_size(size):
     d = torch.rand(2, 1, h, w) + 0.5
     y = m(d, torch.randn(2, 3, h, w), torch.ones(2))
     assert y.shape == (2, 1, h, w) and torch.all((y >= 0) & (y <= 1))
+
+
+def test_head_contraction_is_the_1x1_conv():
+    from deepao.training.model import conv1x1
+    torch.manual_seed(0)
+    for c_in, c_out in ((2, 1), (8, 3)):
+        conv = torch.nn.Conv2d(c_in, c_out, 1)
+        x = torch.randn(3, c_in, 9, 7)
+        torch.testing.assert_close(conv1x1(x, conv), conv(x), atol=1e-6, rtol=1e-6)
 
 
 def test_background_is_one_and_nan_sanitised():
@@ -60,6 +69,35 @@ def test_config_variants_need_no_code_change():
     assert "up_widths" not in UNetConfig().to_dict()       # old config files stay identical
     with pytest.raises(ValueError, match="up_widths"):
         UNetConfig(up_widths=(4, 2))
+
+
+def test_crop_candidates_keep_the_most_occluded_window():
+    """Per-pair crops: the kept window is the most occluded of the drawn candidates, and
+    depth, normal and AO are cut from the same window (then flipped/turned together)."""
+    n_pairs, size, crop, k = 6, 40, 16, 5
+    ps = PairSet.__new__(PairSet)
+    yy, xx = np.mgrid[:size, :size]
+    code = (yy * 1000 + xx).astype(np.float64)        # identifies a pixel's position
+    ps.depth = np.stack([code[None] + i * 1e5 for i in range(n_pairs)])
+    ps.normal = np.concatenate([np.zeros((n_pairs, 2, size, size)), ps.depth], 1)
+    ps.ao = 1.0 - ps.depth / 1e7
+    ps.radius = np.ones(n_pairs, np.float32)
+    idx = np.arange(n_pairs)
+    d, n, a, _ = ps.batch(idx, np.random.default_rng(3), crop, candidates=k)
+    d, n, a = d.numpy(), n.numpy(), a.numpy()
+    draw = np.random.default_rng(3)
+    ys = draw.integers(0, size - crop + 1, (n_pairs, k))
+    xs = draw.integers(0, size - crop + 1, (n_pairs, k))
+    for j in range(n_pairs):
+        occ = [(1 - ps.ao[j, 0, y:y + crop, x:x + crop]).sum() for y, x in zip(ys[j], xs[j])]
+        best = int(np.argmax(occ))
+        corner = d[j, 0].min() - j * 1e5                # the window's top-left pixel code
+        assert corner == ys[j, best] * 1000 + xs[j, best]
+        assert np.array_equal(n[j, 2], d[j, 0]) and np.allclose(1 - a[j, 0], d[j, 0] / 1e7)
+    # one candidate: the old behaviour, one window for the whole batch
+    d1, *_ = ps.batch(idx, np.random.default_rng(3), crop)
+    corners = d1.numpy().reshape(n_pairs, -1).min(1) - idx * 1e5
+    assert len(set(corners)) == 1
 
 
 def test_flip_negates_matching_normal_component(rng):
@@ -165,12 +203,22 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
     assert rep["pareto_front"] and json.loads((out / "ratios.json").read_text())
 
 
-def test_numpy_and_torch_ssim_agree(rng):
+@pytest.mark.parametrize("matmul_max_side", [512, 0])    # band-matrix filter / convolutions
+def test_numpy_and_torch_ssim_agree(rng, monkeypatch, matmul_max_side):
     from deepao.engine.metrics import ssim as np_ssim
+    from deepao.training import metrics
+    monkeypatch.setattr(metrics, "MATMUL_MAX_SIDE", matmul_max_side)
     a = rng.random((37, 41))
     b = np.clip(a + rng.normal(0, 0.1, a.shape), 0, 1)
-    t = float(ssim(torch.from_numpy(a)[None, None], torch.from_numpy(b)[None, None])[0])
-    assert abs(np_ssim(a, b) - t) < 1e-10
+    x = torch.from_numpy(a)[None, None].requires_grad_()
+    t = ssim(x, torch.from_numpy(b)[None, None])[0]
+    assert abs(np_ssim(a, b) - float(t.detach())) < 1e-10
+    # the gradient (what training sees) against finite differences
+    (g,) = torch.autograd.grad(t, x)
+    e = np.zeros_like(a)
+    e[18, 20] = 1e-6
+    fd = (np_ssim(a + e, b) - np_ssim(a - e, b)) / 2e-6
+    assert abs(float(g[0, 0, 18, 20]) - fd) < 1e-6 * max(1.0, abs(fd))
 
 
 def test_calibrate_fits_every_preset(tiny_data, tmp_path, capsys):

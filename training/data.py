@@ -59,15 +59,32 @@ class PairSet:
     def __len__(self):
         return len(self.pairs)
 
-    def batch(self, idx, rng: np.random.Generator | None = None, crop: int | None = None):
-        """Tensors for indices ``idx``; with ``rng``: random crop, flips and 90° rotations."""
+    def batch(self, idx, rng: np.random.Generator | None = None, crop: int | None = None,
+              candidates: int = 1):
+        """Tensors for indices ``idx``; with ``rng``: random crop, flips and 90° rotations.
+
+        ``candidates`` = 1: one random crop window for the whole batch. ``candidates`` = k > 1:
+        each pair draws k windows and keeps the one whose ground truth is most occluded
+        (largest sum of 1 − AO), so fewer crops are all open floor and wall."""
         d, n, a = self.depth[idx], self.normal[idx], self.ao[idx]
         if rng is not None:
             if crop and crop < d.shape[-1]:
                 h, w = d.shape[-2:]
-                y = rng.integers(0, h - crop + 1)
-                x = rng.integers(0, w - crop + 1)
-                d, n, a = (t[..., y:y + crop, x:x + crop] for t in (d, n, a))
+                if candidates <= 1:
+                    y = rng.integers(0, h - crop + 1)
+                    x = rng.integers(0, w - crop + 1)
+                    d, n, a = (t[..., y:y + crop, x:x + crop] for t in (d, n, a))
+                else:
+                    ys = rng.integers(0, h - crop + 1, (len(idx), candidates))
+                    xs = rng.integers(0, w - crop + 1, (len(idx), candidates))
+                    win = []
+                    for j in range(len(idx)):
+                        occ = [float((1.0 - a[j, 0, y:y + crop, x:x + crop]).sum())
+                               for y, x in zip(ys[j], xs[j])]
+                        k = int(np.argmax(occ))
+                        win.append((ys[j, k], xs[j, k]))
+                    d, n, a = (np.stack([t[j, :, y:y + crop, x:x + crop]
+                                         for j, (y, x) in enumerate(win)]) for t in (d, n, a))
             if rng.random() < 0.5:
                 d, n, a = flip(d, n, a, horizontal=True)
             if rng.random() < 0.5:

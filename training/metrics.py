@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 
 WIN, SIGMA, C1, C2 = 11, 1.5, 1e-4, 9e-4
+MATMUL_MAX_SIDE = 512
 
 
 def _gauss(dtype=torch.float32, device=None):
@@ -17,7 +18,26 @@ def _gauss(dtype=torch.float32, device=None):
     return (g / g.sum()).to(dtype=dtype, device=device)
 
 
+def _band(n: int, g: torch.Tensor) -> torch.Tensor:
+    """(n, n − WIN + 1) matrix whose column j holds the window at rows j … j + WIN − 1."""
+    m = torch.zeros(n, n - WIN + 1, dtype=g.dtype, device=g.device)
+    idx = torch.arange(n - WIN + 1, device=g.device)
+    for k in range(WIN):
+        m[idx + k, idx] = g[k]
+    return m
+
+
 def _filter(x, g):
+    """Separable "valid" Gaussian filtering of (N,C,H,W) as two matrix products.
+
+    The same sums as a depthwise ``conv2d`` with the 11-tap window (equal to float rounding),
+    but CPU convolution kernels are slow for one channel, above all in the backward pass:
+    as matrix products the training loss (128² crops) costs ~4× less on this machine. The
+    products grow with the image side (a band matrix is dense), so sides above
+    ``MATMUL_MAX_SIDE`` take the convolutions."""
+    h, w = x.shape[-2:]
+    if max(h, w) <= MATMUL_MAX_SIDE:
+        return _band(h, g).t() @ (x @ _band(w, g))
     c = x.shape[1]
     x = F.conv2d(x, g.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
     return F.conv2d(x, g.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)

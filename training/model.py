@@ -101,6 +101,14 @@ def normalise_inputs(depth: torch.Tensor, normal: torch.Tensor, radius: torch.Te
     return torch.cat([d, n], dim=1), mask
 
 
+def conv1x1(x: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
+    """``conv(x)`` for a 1×1 conv, as a channel contraction: the same sums, but CPU conv
+    kernels are slow for a few channels (the head's backward pass took a fifth of a training
+    step)."""
+    w = conv.weight.view(conv.out_channels, conv.in_channels)
+    return torch.einsum("oc,nchw->nohw", w, x) + conv.bias.view(1, -1, 1, 1)
+
+
 class DeepAO(nn.Module):
     def __init__(self, cfg: UNetConfig | None = None):
         super().__init__()
@@ -135,7 +143,7 @@ class DeepAO(nn.Module):
         for conv, bn, skip in zip(self.up, self.bn, reversed(skips)):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = F.leaky_relu(bn(conv(torch.cat([x, skip], dim=1))), s)
-        y = self.head(x)
+        y = conv1x1(x, self.head)
         return torch.sigmoid(y) if self.cfg.output == "sigmoid" else torch.clamp(y, 0.0, 1.0)
 
     def forward(self, depth, normal, radius):

@@ -32,6 +32,7 @@ class TrainConfig:
     batch: int = 16
     epochs: int = 30
     crop: int = 128
+    crop_candidates: int = 1           # > 1: per-pair crops, the most occluded of this many
     l1_weight: float = 0.0
     seed: int = 0
     threads: int | None = None
@@ -130,7 +131,8 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
-    model = DeepAO(UNetConfig.from_dict(config.model))
+    # channels-last activations: ~15% faster CPU convolutions for these few-channel layers
+    model = DeepAO(UNetConfig.from_dict(config.model)).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     rng = np.random.default_rng(config.seed)
     epoch0, steps, best = 0, 0, -1.0
@@ -162,8 +164,9 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
                    disable=not progress, leave=False)
         for s in bar:
             idx = np.sort(order[s * batch:(s + 1) * batch])
-            d, n, a, r = train_set.batch(idx, rng, config.crop)
-            pred = model(d, n, r)
+            d, n, a, r = train_set.batch(idx, rng, config.crop, config.crop_candidates)
+            pred = model(d.contiguous(memory_format=torch.channels_last),
+                         n.contiguous(memory_format=torch.channels_last), r)
             loss = ssim_loss(pred, a, config.l1_weight)
             opt.zero_grad()
             loss.backward()
