@@ -109,14 +109,21 @@ def _add_pack(sub):
     p.add_argument("--weights", default="literal", choices=("literal", "ubo"),
                    help="literal: weights as constants in the shader code (default, faster; "
                         "weights.bin stays empty); ubo: uniform blocks read from weights.bin")
+    p.add_argument("--store", default="image", choices=("image", "buffer"),
+                   help="compute outputs: image (imageStore; default, for GPUs) or buffer "
+                        "(storage buffers the host copies into the textures; faster on "
+                        "llvmpipe)")
     p.set_defaults(func=_cmd_pack)
 
 
 def _cmd_pack(args):
     from deepao.engine.inference.pack import build_pack, save_pack
     from deepao.engine.tools import load_frozen
+    if args.store == "buffer" and args.target != "compute":
+        raise InputError("--store buffer needs --target compute (fragment passes write "
+                         "render targets)")
     pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
-                      weights=args.weights)
+                      weights=args.weights, store=args.store)
     f = save_pack(pack, args.out)
     print(f"wrote {f}: {len(pack.passes)} {args.target} passes, {len(pack.blob)} weight bytes")
 

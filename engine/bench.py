@@ -129,9 +129,11 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     ctx = create_context(require=430)
     make_current(ctx)
     rows = []
-    variants = variants or [("compute", True, False), ("compute", False, False),
-                            ("compute", True, True), ("fragment", True, False),
-                            ("fragment", False, False)]
+    # (backend, fused, fp16, store): the first is the default path (store "auto": storage
+    # buffers on llvmpipe), the second the same with imageStore, side by side
+    variants = variants or [("compute", True, False, "auto"), ("compute", True, False, "image"),
+                            ("compute", False, False, "auto"), ("compute", True, True, "auto"),
+                            ("fragment", True, False, "auto"), ("fragment", False, False, "auto")]
     peak, peak_how = cpu_peak_gflops()
     rng = np.random.default_rng(0)
     for (w, h) in resolutions:
@@ -141,7 +143,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
         flops = network_flops(frozen, w, h)
-        naos = [NeuralAO(ctx, frozen, backend, fused, fp16) for backend, fused, fp16 in variants]
+        naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store)
+                for backend, fused, fp16, store in variants]
         run_torch = _torch_runner(model_path, depth, normal) if torch_too else None
         for _ in range(warmup):
             if run_torch:
@@ -171,9 +174,10 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 ctx.finish()
                 wall_ms[k].append((time.perf_counter() - t0) * 1e3)
                 gl_ms[k].append(q.elapsed / 1e6)
-        for k, ((backend, fused, fp16), nao) in enumerate(zip(variants, naos)):
+        for k, ((backend, fused, fp16, _), nao) in enumerate(zip(variants, naos)):
             wall = float(np.median(wall_ms[k]))
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
+                         "store": nao.pack.store, "default": k == 0,
                          "height": h, "gl_ms": gl_timer_ms(float(np.median(gl_ms[k])), wall),
                          "wall_ms": wall, "wall_ms_min": float(np.min(wall_ms[k])),
                          "passes": nao.n_passes,
@@ -184,6 +188,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
             import torch
             wall = float(np.median(torch_ms))
             rows.append({"backend": "torch-cpu", "fused": None, "fp16": False, "width": w,
+                         "store": None, "default": False,
                          "height": h, "gl_ms": None, "wall_ms": wall,
                          "wall_ms_min": float(np.min(torch_ms)), "passes": None,
                          "intermediate_mib": None, "gflops": flops / (wall / 1e3) / 1e9,
@@ -194,8 +199,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
               "warmup": warmup, "repeats": repeats, "rows": rows}
     for (w, h) in resolutions:
         tr = [r for r in rows if r["backend"] == "torch-cpu" and r["width"] == w]
-        cf = [r for r in rows if r["backend"] == "compute" and r["fused"] and not r["fp16"]
-              and r["width"] == w]
+        cf = [r for r in rows if r["default"] and r["width"] == w]
         if tr and cf:
             result.setdefault("ratios_fused_compute_over_torch", {})[f"{w}x{h}"] = \
                 cf[0]["wall_ms"] / tr[0]["wall_ms"]
@@ -208,20 +212,25 @@ def format_inference(result: dict) -> str:
     lines = [f"renderer: {result['renderer']}",
              f"CPU nominal peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
              f"({result['cpu_peak_estimate']})", "",
-             "| backend | fused | fp16 | size | GL ms | wall ms (median) | wall ms (min) | passes | "
-             "intermediates MiB | GFLOP/s |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| backend | fused | fp16 | store | size | GL ms | wall ms (median) | wall ms (min) | "
+             "passes | intermediates MiB | GFLOP/s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         def f(v, fmt):
             return "" if v is None else format(v, fmt)
         lines.append(f"| {r['backend']} | {'' if r['fused'] is None else r['fused']} | "
-                     f"{r['fp16']} | {r['width']}x{r['height']} | {f(r['gl_ms'], '.1f')} | "
+                     f"{r['fp16']} | {r.get('store') or ''} | {r['width']}x{r['height']} | "
+                     f"{f(r['gl_ms'], '.1f')} | "
                      f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} | {f(r['passes'], 'd')} | "
                      f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} |")
     lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up, empty where the query saw "
                  "under 1% of the wall time (llvmpipe's timer query covers compute dispatches "
                  "only partly, or not at all: on llvmpipe compare wall times); wall ms: with "
                  "finish(), median and minimum over the repeats, torch and the GL variants "
-                 "interleaved in each repeat; GFLOP/s from the median.")
+                 "interleaved in each repeat; GFLOP/s from the median; store: how compute "
+                 "passes write (image = imageStore, buffer = storage buffer copied into the "
+                 "texture; intermediates include those buffers); the first row per size is "
+                 "the default path.")
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
-        lines.append(f"\nfused compute / torch CPU median wall time at {k}: {v:.2f}")
+        lines.append(f"\nfused compute (default path) / torch CPU median wall time at {k}: "
+                     f"{v:.2f}")
     return "\n".join(lines)

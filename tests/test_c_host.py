@@ -38,9 +38,11 @@ def frozen():
     return freeze(DeepAO().eval())
 
 
-@pytest.mark.parametrize("target,weights", [("compute", "literal"), ("fragment", "literal"),
-                                            ("compute", "ubo")])
-def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights):
+@pytest.mark.parametrize("target,weights,store,fp16", [
+    ("compute", "literal", "image", False), ("fragment", "literal", "image", False),
+    ("compute", "ubo", "image", False), ("compute", "literal", "buffer", False),
+    ("compute", "literal", "buffer", True)])
+def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights, store, fp16):
     scene = generate(SceneSpec("room", 8))
     lo, hi = scene.bounds()
     cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
@@ -49,7 +51,7 @@ def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights)
     gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
     gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
     pack = tmp_path / "pack"
-    save_pack(build_pack(frozen, target, weights=weights), pack)
+    save_pack(build_pack(frozen, target, fp16=fp16, weights=weights, store=store), pack)
     r = subprocess.run([str(host), str(pack), "--size", "131", "77", "--radius", "0.5",
                         "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
                         "--out", str(tmp_path / "ao.f32")], capture_output=True, text=True,
@@ -57,6 +59,7 @@ def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights)
     assert r.returncode == 0, r.stderr
     c = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(77, 131)
     nao = NeuralAO(egl_ctx, pack)
+    assert nao.pack.store == store
     py = nao.run_arrays(gb.depth, gb.normal, 0.5)
     nao.release()
     assert np.abs(c - py).max() <= 1e-5
@@ -71,10 +74,13 @@ def test_c_host_rejects_bad_input(host, frozen, tmp_path):
             "--normal", str(tmp_path / "n.f32"), "--out", str(tmp_path / "o.f32")]
     r = subprocess.run(base + ["--size", "4", "4"], capture_output=True, text=True)
     assert r.returncode != 0 and "has 40 bytes; --size needs 64" in r.stderr
-    doc = (pack / "pack.json").read_text().replace('"version": 2', '"version": 7')
-    (pack / "pack.json").write_text(doc)
+    good = (pack / "pack.json").read_text()
+    (pack / "pack.json").write_text(good.replace('"store": "image"', '"store": "texture"'))
     r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
-    assert r.returncode != 0 and "version 2" in r.stderr
+    assert r.returncode != 0 and "unknown store 'texture'" in r.stderr
+    (pack / "pack.json").write_text(good.replace('"version": 3', '"version": 7'))
+    r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
+    assert r.returncode != 0 and "version 3" in r.stderr
     r = subprocess.run(base[:1] + [str(tmp_path / "nowhere")] + base[2:] + ["--size", "5", "2"],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "cannot read" in r.stderr

@@ -61,3 +61,22 @@ def test_demo_small(tmp_path):
     res = json.load(open(tmp_path / "demo" / "demo.json"))["results"]
     assert {"raytrace", "gtao", "hbao", "ssao", "crytek"} <= set(res)
     assert all(0 <= r["ssim"] <= 1 for k, r in res.items() if k not in ("raytrace", "_columns"))
+
+
+def test_bench_inference_small(tmp_path, capsys):
+    """The inference benchmark runs end to end on a tiny image: every variant and torch,
+    the default path first (storage-buffer outputs on llvmpipe) with imageStore beside it."""
+    import json
+    out = tmp_path / "bench.json"
+    assert main(["bench", "inference", "--res", "40x24", "--repeats", "1", "--out",
+                 str(out)]) == 0
+    text = capsys.readouterr().out
+    r = json.loads(out.read_text())
+    assert r["renderer"] in text and "| store |" in text
+    rows = [x for x in r["rows"] if x["width"] == 40]
+    assert rows[0]["default"] and rows[0]["backend"] == "compute" and rows[0]["fused"]
+    assert {x["store"] for x in rows if x["backend"] == "compute"} >= {"image", rows[0]["store"]}
+    torch_row = next(x for x in rows if x["backend"] == "torch-cpu")
+    assert r["ratios_fused_compute_over_torch"]["40x24"] == \
+        pytest.approx(rows[0]["wall_ms"] / torch_row["wall_ms"])
+    assert all(x["wall_ms"] > 0 and x["passes"] for x in rows if x["backend"] != "torch-cpu")

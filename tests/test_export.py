@@ -152,6 +152,51 @@ def test_ubo_weights_match_torch(egl_ctx, default_model, backend, size, rng):
         nao.release()
 
 
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("size", [(1, 1), (17, 9), (40, 24)])
+def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng):
+    """Storage-buffer outputs copied into the textures give the image path's bits (fp32),
+    in both row orders; with fp16 both stay within the fp16 tolerance of the reference that
+    emulates fp16 storage. "auto" takes the buffer path on llvmpipe only."""
+    from deepao.engine.inference.runtime import is_cpu_renderer
+    m, fm = default_model
+    d, n = gbuffer_like(rng, *size)
+    for fp16 in (False, True):
+        a = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="image")
+        b = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="buffer")
+        try:
+            assert (a.pack.store, b.pack.store) == ("image", "buffer")
+            assert "imageStore" not in "".join(p.shaders["compute"] for p in b.pack.passes)
+            for flip in (False, True):
+                dt = egl_ctx.texture(size[::-1], 1, np.ascontiguousarray(d, "f4"), dtype="f4")
+                nt = egl_ctx.texture(size[::-1], 3, np.ascontiguousarray(n, "f4"), dtype="f4")
+                ra = np.frombuffer(a.run(dt, nt, 0.7, flip_y=flip).read(), "f4").copy()
+                rb = np.frombuffer(b.run(dt, nt, 0.7, flip_y=flip).read(), "f4").copy()
+                dt.release()
+                nt.release()
+                if fp16:
+                    stored = {p.output for p in a.passes if p.output != "ao"}
+                    want = ref.run(fm, d[::-1] if flip else d, n[::-1] if flip else n, 0.7,
+                                   fp16_tensors=stored)
+                    want = (want[::-1] if flip else want).ravel()
+                    assert_close(ra, want, 5e-3, what=f"image fp16 flip={flip}")
+                    assert_close(rb, want, 5e-3, what=f"buffer fp16 flip={flip}")
+                else:
+                    assert np.array_equal(ra, rb), f"fused={fused} {size} flip={flip}"
+            assert b.intermediate_bytes() > a.intermediate_bytes()   # staging is counted
+        finally:
+            a.release()
+            b.release()
+    auto = NeuralAO(egl_ctx, fm, "compute")
+    frag = NeuralAO(egl_ctx, fm, "fragment")
+    assert auto.pack.store == ("buffer" if is_cpu_renderer(egl_ctx) else "image")
+    assert frag.pack.store == "image"
+    auto.release()
+    frag.release()
+    with pytest.raises(InputError, match="store='ssbo'"):
+        NeuralAO(egl_ctx, fm, "compute", store="ssbo")
+
+
 def test_literal_weights_and_blocks(default_model):
     """Literal weights parse back to the same float32; the thin full/half-resolution convs run
     in 4×4 blocks, level 2 in 2×2 ones (so the parity tests above exercise blocks at odd
@@ -325,7 +370,9 @@ def test_real_gbuffer_512(egl_ctx, default_model):
 def test_pack_round_trip_runs_the_same(egl_ctx, default_model, tmp_path, target, rng):
     from deepao.engine.inference.pack import build_pack, load_pack, save_pack
     m, fm = default_model
-    save_pack(build_pack(fm, target), tmp_path / "p")
+    store = "buffer" if target == "compute" else "image"
+    save_pack(build_pack(fm, target, store=store), tmp_path / "p")
+    assert load_pack(tmp_path / "p").store == store
     d, n = gbuffer_like(rng, 33, 20)
     a = NeuralAO(egl_ctx, tmp_path / "p")
     b = NeuralAO(egl_ctx, fm, target)

@@ -118,12 +118,13 @@ static void link(GLuint prog, const char *name) {
 }
 
 /* ------------------------------------------------------------------------ textures */
-typedef struct { char name[128]; GLuint tex; int level; GLenum fmt; } texture;
+typedef struct { char name[128]; GLuint tex; int level; GLenum fmt; int w, h; } texture;
 static texture textures[MAX_TEX];
 static int n_textures = 0;
 
 /* Intermediate tensors are sampled through the bilinear filter (pooling and upsampling,
- * pack version 2): LINEAR filtering and CLAMP_TO_EDGE. Inputs and the output use NEAREST. */
+ * pack version 2 and later): LINEAR filtering and CLAMP_TO_EDGE. Inputs and the output use
+ * NEAREST. */
 static GLuint make_tex(int w, int h, GLenum internal, GLenum format, const void *data,
                        GLint filter) {
     GLuint t;
@@ -191,11 +192,19 @@ int main(int argc, char **argv) {
     char err[256];
     jval *doc = json_parse(text, err, sizeof err);
     if (!doc) die("%s: %s", path, err);
-    if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") || jnum(doc, "version", "the pack") != 2)
-        die("%s: not a deepao-pack version 2 (format/version)", path);
+    if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") || jnum(doc, "version", "the pack") != 3)
+        die("%s: not a deepao-pack version 3 (format/version)", path);
     const char *target = jstr(doc, "target", "the pack");
     int compute = !strcmp(target, "compute");
     if (!compute && strcmp(target, "fragment")) die("%s: unknown target '%s'", path, target);
+    /* store "buffer": compute output k goes to the storage buffer at binding k, which is
+     * copied into the output texture after the dispatch (see pack.py) */
+    const char *store = jstr(doc, "store", "the pack");
+    int staged = !strcmp(store, "buffer");
+    if (!staged && strcmp(store, "image")) die("%s: unknown store '%s'", path, store);
+    if (staged && !compute) die("%s: store 'buffer' needs the compute target", path);
+    GLuint staging[8] = {0};
+    GLsizeiptr staging_bytes[8] = {0};
     int multiple = (int)jnum(doc, "multiple", "the pack");
     if (multiple < 1 || multiple > 65536) die("%s: bad 'multiple'", path);
     int pw = w + (multiple - w % multiple) % multiple, ph = h + (multiple - h % multiple) % multiple;
@@ -220,6 +229,8 @@ int main(int argc, char **argv) {
     snprintf(textures[2].name, 128, "ao");
     textures[2].tex = make_tex(w, h, GL_R32F, GL_RED, NULL, GL_NEAREST);
     textures[2].fmt = GL_R32F;
+    textures[2].w = w;
+    textures[2].h = h;
     n_textures = 3;
     jval *tj = json_get(doc, "textures");
     for (jval *t = tj ? tj->child : NULL; t; t = t->next) {
@@ -229,7 +240,9 @@ int main(int argc, char **argv) {
         x->level = (int)jnum(t, "level", t->key);
         int f16 = !strcmp(jstr(t, "format", t->key), "rgba16f");
         x->fmt = f16 ? GL_RGBA16F : GL_RGBA32F;
-        x->tex = make_tex(pw >> x->level, ph >> x->level, x->fmt, GL_RGBA, NULL, GL_LINEAR);
+        x->w = pw >> x->level;
+        x->h = ph >> x->level;
+        x->tex = make_tex(x->w, x->h, x->fmt, GL_RGBA, NULL, GL_LINEAR);
     }
 
     /* passes */
@@ -311,14 +324,38 @@ int main(int argc, char **argv) {
         size_of_level(json_get(p, "dispatch"), pw, ph, w, h, &ow, &oh);
         if (timed) GL(glBeginQuery(GL_TIME_ELAPSED, queries[k]));
         if (compute) {
+            if (staged && n_out > 8) die("pass %s: more than 8 outputs", name);
             for (int o = 0; o < n_out; o++) {
                 texture *t = find_tex(json_at(outs, o)->str);
-                GL(glBindImageTexture((GLuint)o, t->tex, 0, GL_FALSE, 0, GL_WRITE_ONLY, t->fmt));
+                if (!staged) {
+                    GL(glBindImageTexture((GLuint)o, t->tex, 0, GL_FALSE, 0, GL_WRITE_ONLY, t->fmt));
+                    continue;
+                }
+                GLsizeiptr bytes = (GLsizeiptr)t->w * t->h *
+                    (t->fmt == GL_R32F ? 4 : t->fmt == GL_RGBA16F ? 8 : 16);
+                if (bytes > staging_bytes[o]) {     /* grow binding o's staging buffer */
+                    if (staging[o]) GL(glDeleteBuffers(1, &staging[o]));
+                    GL(glGenBuffers(1, &staging[o]));
+                    GL(glBindBuffer(GL_SHADER_STORAGE_BUFFER, staging[o]));
+                    GL(glBufferData(GL_SHADER_STORAGE_BUFFER, bytes, NULL, GL_DYNAMIC_COPY));
+                    staging_bytes[o] = bytes;
+                }
+                GL(glBindBufferBase(GL_SHADER_STORAGE_BUFFER, (GLuint)o, staging[o]));
             }
             int side = 8 * (int)jnum(p, "block", name);  /* pixels per work group side */
             GL(glDispatchCompute((GLuint)((ow + side - 1) / side),
                                  (GLuint)((oh + side - 1) / side), 1));
             GL(glMemoryBarrier(GL_ALL_BARRIER_BITS));
+            for (int o = 0; staged && o < n_out; o++) {   /* copy each buffer into its texture */
+                texture *t = find_tex(json_at(outs, o)->str);
+                GL(glBindBuffer(GL_PIXEL_UNPACK_BUFFER, staging[o]));
+                GL(glBindTexture(GL_TEXTURE_2D, t->tex));
+                GL(glPixelStorei(GL_UNPACK_ALIGNMENT, 1));
+                GL(glTexSubImage2D(GL_TEXTURE_2D, 0, 0, 0, t->w, t->h,
+                                   t->fmt == GL_R32F ? GL_RED : GL_RGBA,
+                                   t->fmt == GL_RGBA16F ? GL_HALF_FLOAT : GL_FLOAT, NULL));
+                GL(glBindBuffer(GL_PIXEL_UNPACK_BUFFER, 0));
+            }
         } else {
             GLuint fbo;
             GLenum bufs[16];

@@ -65,6 +65,7 @@ WEIGHTS = ("literal", "ubo")
 # (most mat4s per pixel, block side): thin passes get the biggest blocks
 BLOCK_RULES = ((36, 4), (144, 2))
 BLOCKS = (1, 2, 4)
+STORES = ("image", "buffer")
 
 
 def choose_block(p: Pass, target: str, weights: str) -> int:
@@ -101,7 +102,8 @@ def _vec4(row) -> str:
 
 
 def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
-             weights: str = "literal", block: int | None = None) -> PassProgram:
+             weights: str = "literal", block: int | None = None,
+             store: str = "image") -> PassProgram:
     """GLSL for pass ``p``.
 
     ``weights="literal"`` writes every weight into the code as a constant and unrolls the 9
@@ -109,10 +111,19 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     constants into its multiply-adds); ``"ubo"`` indexes the pass's uniform block in a tap
     loop. ``block`` (default :func:`choose_block`) is the side of the pixel block one compute
     invocation computes: it reads the block's input patch once and then runs every pixel's
-    body from it.
+    body from it. ``store`` (compute): ``"image"`` writes each output texture with
+    ``imageStore``; ``"buffer"`` writes output binding k to the shader storage buffer at
+    binding k, row-major over the output's texture (``vec4`` per texel; ``float`` for the AO;
+    with fp16 two ``packHalf2x16`` words) — the host then copies it into the texture
+    (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy).
     """
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
+    if p.output == "ao" and not p.crop:
+        raise ValueError(f"pass {p.name}: the AO output is written by a pass over the image size")
+    if store not in STORES or (store == "buffer" and target != "compute"):
+        raise ValueError(f"store={store!r}: expected one of {', '.join(STORES)} "
+                         "('buffer' needs the compute target)")
     if weights not in WEIGHTS:
         raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
     if block is None:
@@ -280,16 +291,27 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
             result = "ao_out"
         # ---- stores
         if p.output == "ao":
-            if target == "compute":
-                # the result goes to the host's layout (u_flip_y), like the inputs came from it
-                b.append(f"{ind}imageStore(o_0, host_texel(p), vec4({result}, 0.0, 0.0, 1.0));")
-            else:
+            if target == "fragment":
                 b.append(f"{ind}o_0 = vec4({result}, 0.0, 0.0, 1.0);")
+            elif store == "buffer":
+                # the result goes to the host's layout (u_flip_y), like the inputs came from it
+                b.append(f"{ind}{{ ivec2 hq = host_texel(p); "
+                         f"o_0[hq.y * u_out_size.x + hq.x] = {result}; }}")
+            else:
+                b.append(f"{ind}imageStore(o_0, host_texel(p), vec4({result}, 0.0, 0.0, 1.0));")
         else:
             for k, o in enumerate(outs):
                 v = f"fp16_saturate(acc{o})" if fp16 else f"acc{o}"
-                b.append(f"{ind}imageStore(o_{k}, p, {v});" if target == "compute" else
-                         f"{ind}o_{k} = {v};")
+                if target == "fragment":
+                    b.append(f"{ind}o_{k} = {v};")
+                elif store == "buffer":
+                    if fp16:
+                        b.append(f"{ind}{{ vec4 v = {v}; o_{k}[p.y * u_out_size.x + p.x] = "
+                                 "uvec2(packHalf2x16(v.xy), packHalf2x16(v.zw)); }")
+                    else:
+                        b.append(f"{ind}o_{k}[p.y * u_out_size.x + p.x] = {v};")
+                else:
+                    b.append(f"{ind}imageStore(o_{k}, p, {v});")
         return b
 
     if block == 1:
@@ -315,15 +337,21 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         decl.append("};")
     # ---- outputs
     fmt = "rgba16f" if fp16 else "rgba32f"
+
+    def out_decl(k, image_fmt, elem):
+        if target == "fragment":
+            return f"out vec4 o_{k};"
+        if store == "buffer":
+            return f"layout(std430, binding = {k}) writeonly buffer Out{k} {{ {elem} o_{k}[]; }};"
+        return f"layout({image_fmt}, binding = {k}) writeonly uniform image2D o_{k};"
+
     if p.output == "ao":
         outputs.append(("ao", 0))
-        decl.append("layout(r32f, binding = 0) writeonly uniform image2D o_0;"
-                    if target == "compute" else "out vec4 o_0;")
+        decl.append(out_decl(0, "r32f", "float"))
     else:
         for k, o in enumerate(outs):
             outputs.append((p.output, o))
-            decl.append(f"layout({fmt}, binding = {k}) writeonly uniform image2D o_{k};"
-                        if target == "compute" else f"out vec4 o_{k};")
+            decl.append(out_decl(k, fmt, "uvec2" if fp16 else "vec4"))
     defines = {}
     if has_input:
         norm = model.graph.norm

@@ -17,6 +17,12 @@ null: the weights are literals in the code; else bind at uniform block binding 0
 ``dispatch`` (level or "image": the size W×H to cover), ``block`` (compute: each invocation of
 the 8×8 local size computes a block×block pixel block, so dispatch ⌈W / (8·block)⌉ ×
 ⌈H / (8·block)⌉ groups; fragment: one full-screen triangle into W×H, block 1).
+Top-level ``store`` says how compute passes write their outputs: ``"image"`` — output k is
+bound as image unit k (``glBindImageTexture``); ``"buffer"`` — output k is a shader storage
+buffer at binding k holding the output texture row-major (RGBA32F: 16 bytes a texel; RGBA16F:
+8; the R32F AO: 4), which the host copies into the texture after the dispatch
+(``glMemoryBarrier(GL_PIXEL_BUFFER_BARRIER_BIT)``, then ``glTexSubImage2D`` from it bound as
+``GL_PIXEL_UNPACK_BUFFER``); llvmpipe runs the whole chain ~25% faster that way.
 Intermediate textures must be sampled with LINEAR filtering and CLAMP_TO_EDGE wrapping:
 pooling and upsampling read through the bilinear filter. Inputs also need ``u_image_size``
 (W, H), ``u_radius`` (R) and ``u_flip_y`` (1 when row 0 is the bottom) where present.
@@ -37,7 +43,7 @@ from deepao.model_export.format import FrozenModel
 
 from . import codegen, plan as planner
 
-PACK_VERSION = 2
+PACK_VERSION = 3
 ALIGN = 256
 
 
@@ -63,6 +69,7 @@ class Pack:
     textures: dict                # name -> {"level": L, "format": "rgba32f"|"rgba16f"}
     passes: list
     blob: bytes = field(repr=False, default=b"")
+    store: str = "image"          # compute outputs: "image" (imageStore) | "buffer" (SSBO + copy)
 
 
 def _tex(tensor, grp):
@@ -77,16 +84,21 @@ def _gather(model: FrozenModel, prog) -> np.ndarray | None:
 
 
 def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool = False,
-               limits: planner.Limits | None = None, weights: str = "literal") -> Pack:
+               limits: planner.Limits | None = None, weights: str = "literal",
+               store: str = "image") -> Pack:
     """Plan, split and generate every pass; ``weights``: ``"literal"`` (in the shader code,
-    the fast default) or ``"ubo"`` (uniform blocks from ``weights.bin``)."""
+    the fast default) or ``"ubo"`` (uniform blocks from ``weights.bin``); ``store`` (compute):
+    ``"image"`` (imageStore) or ``"buffer"`` (storage buffers the host copies into the
+    textures, faster on llvmpipe; see :func:`codegen.generate`)."""
+    if target != "compute":
+        store = "image"     # fragment passes write their render targets
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
     limits = limits or planner.Limits()
     passes = planner.split(passes, model.graph, limits)
     fmt = "rgba16f" if fp16 else "rgba32f"
     textures, out, blob = {}, [], bytearray()
     for p in passes:
-        prog = codegen.generate(p, model, target, fp16, weights)
+        prog = codegen.generate(p, model, target, fp16, weights, store=store)
         w = _gather(model, prog)
         wr = None
         if w is not None:
@@ -108,11 +120,12 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         out.append(PackPass(p.name, shaders, samplers, outputs, dict(prog.levels), wr,
                             "image" if p.crop else p.level, prog.has_input, prog.block))
     return Pack(target, fp16, model.graph.multiple, dict(model.graph.norm), textures, out,
-                bytes(blob))
+                bytes(blob), store)
 
 
 def _checksum(pack: Pack) -> str:
     h = hashlib.sha256(pack.blob)
+    h.update(pack.store.encode())
     for p in pack.passes:
         for stage in sorted(p.shaders):
             h.update(p.shaders[stage].encode())
@@ -135,7 +148,8 @@ def save_pack(pack: Pack, folder) -> Path:
         passes.append(d)
     (folder / "weights.bin").write_bytes(pack.blob)
     doc = {"format": "deepao-pack", "version": PACK_VERSION, "target": pack.target,
-           "fp16": pack.fp16, "multiple": pack.multiple, "norm": pack.norm,
+           "fp16": pack.fp16, "store": pack.store, "multiple": pack.multiple,
+           "norm": pack.norm,
            "inputs": {"depth": "r32f linear view depth, 0 = background",
                       "normal": "rgb(a)32f view-space normal"},
            "output": {"texture": "ao", "format": "r32f", "size": "image"},
@@ -181,8 +195,11 @@ def load_pack(folder) -> Pack:
         passes.append(PackPass(d["name"], shaders, [list(s) for s in d["samplers"]],
                                d["outputs"], d["sizes"], d["weights"], d["dispatch"],
                                d["has_input"], d["block"]))
+    if doc.get("store") not in codegen.STORES:
+        raise InputError(f"{f}: store {doc.get('store')!r}: expected one of "
+                         f"{', '.join(codegen.STORES)}")
     pack = Pack(doc["target"], doc["fp16"], doc["multiple"], doc["norm"], doc["textures"],
-                passes, blob)
+                passes, blob, doc["store"])
     if _checksum(pack) != doc["checksum"]:
         raise InputError(f"{f}: checksum mismatch (edited or corrupt pack)")
     return pack

@@ -1,7 +1,8 @@
 """Runs a frozen model as generated GLSL passes in a moderngl context.
 
-Backends: ``compute`` (GL ≥ 4.3 compute shaders, images written with imageStore, one
-``glMemoryBarrier`` between dependent dispatches) and ``fragment`` (GL 3.1 feature set:
+Backends: ``compute`` (GL ≥ 4.3 compute shaders, one ``glMemoryBarrier`` between dependent
+dispatches; outputs written with imageStore, or — ``store="buffer"``, the default on llvmpipe —
+to storage buffers copied into the textures after each dispatch) and ``fragment`` (GL 3.1 feature set:
 render-to-texture passes with MRT). ``fused=False`` runs the unfused one-pass-per-op chain.
 
 Weights: by default literals in the generated code (nothing to bind); with ``weights="ubo"``
@@ -25,6 +26,12 @@ from deepao.engine.context import make_current, release_framebuffers
 from deepao.engine.errors import InputError
 
 from . import codegen, plan as planner
+
+
+def is_cpu_renderer(ctx) -> bool:
+    """True for Mesa's CPU rasterisers (llvmpipe, softpipe)."""
+    r = str(ctx.info.get("GL_RENDERER", "")).lower()
+    return "llvmpipe" in r or "softpipe" in r
 
 
 def _limits(ctx, target) -> planner.Limits:
@@ -52,17 +59,25 @@ class NeuralAO:
         limits: override the context's limits (tests use this to force splitting).
         weights: ``"literal"`` (default: weights as constants in the generated code, ~3× faster
             on llvmpipe) or ``"ubo"`` (uniform blocks indexed by the code).
+        store: how compute passes write their outputs: ``"image"`` (imageStore), ``"buffer"``
+            (a storage buffer per output binding, copied into the texture after the dispatch:
+            the same bits, ~25% faster on llvmpipe, whose imageStore is slow) or ``"auto"``
+            (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
+            ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
     """
 
     def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
                  fp16: bool = False, limits: planner.Limits | None = None,
-                 weights: str = "literal"):
+                 weights: str = "literal", store: str = "auto"):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
             model = load_pack(model)
         if isinstance(model, Pack):
-            backend, fp16 = model.target, model.fp16
+            backend, fp16, store = model.target, model.fp16, model.store
+        if store not in ("auto",) + codegen.STORES:
+            raise InputError(f"store={store!r}: expected 'auto' or one of "
+                             f"{', '.join(codegen.STORES)}")
         if backend not in ("compute", "fragment"):
             raise InputError(f"backend={backend!r}: expected 'compute' or 'fragment'")
         if backend == "compute" and ctx.version_code < 430:
@@ -71,6 +86,8 @@ class NeuralAO:
                              "backend='fragment' (or 'auto')")
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
+        if store == "auto":
+            store = "buffer" if backend == "compute" and is_cpu_renderer(ctx) else "image"
         self.ctx, self.backend, self.fused, self.fp16 = ctx, backend, fused, fp16
         if isinstance(model, Pack):
             self.pack = model
@@ -80,7 +97,7 @@ class NeuralAO:
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
-            self.pack = build_pack(model, backend, fused, fp16, self.limits, weights)
+            self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store)
             passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
             self.passes = planner.split(passes, model.graph, self.limits)
         self._gl = []
@@ -90,6 +107,7 @@ class NeuralAO:
         self._size = None
         self._tensors = {}
         self._fbos = []
+        self._staging = []
         self._out = None
 
     # ------------------------------------------------------------------ setup
@@ -137,13 +155,25 @@ class NeuralAO:
             self._tensors[name] = tex
         self._out = ctx.texture((w, h), 1, dtype="f4")
         self._out.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        if self.backend == "compute" and self.pack.store == "buffer":
+            # one staging buffer per output binding, as big as the largest output bound there
+            need = {}
+            for p in self.pack.passes:
+                for b, name in enumerate(p.outputs):
+                    need[b] = max(need.get(b, 0), self._texture_bytes(
+                        self._out if name == "ao" else self._tensors[name]))
+            self._staging = [ctx.buffer(reserve=need[b]) for b in sorted(need)]
         if self.backend == "fragment":
             self._fbos = [ctx.framebuffer([self._out if t == "ao" else self._tensors[t]
                                            for t in p.outputs]) for p in self.pack.passes]
 
+    def _texture_bytes(self, t) -> int:
+        return t.width * t.height * t.components * (2 if t.dtype == "f2" else 4)
+
     def intermediate_bytes(self) -> int:
-        bpp = 8 if self.fp16 else 16
-        return sum(t.width * t.height * bpp for t in self._tensors.values())
+        """Bytes of the intermediate tensors' textures plus any staging buffers."""
+        return sum(self._texture_bytes(t) for t in self._tensors.values()) + \
+            sum(b.size for b in self._staging)
 
     @property
     def n_passes(self) -> int:
@@ -185,16 +215,27 @@ class NeuralAO:
                 ubo.bind_to_uniform_block(0)
             ow, oh = (w, h) if p.dispatch == "image" else self._level_size(p.dispatch)
             if self.backend == "compute":
-                for b, tname in enumerate(p.outputs):
-                    (self._out if tname == "ao" else self._tensors[tname]).bind_to_image(
-                        b, read=False, write=True)
+                targets = [self._out if t == "ao" else self._tensors[t] for t in p.outputs]
+                staged = self.pack.store == "buffer"
+                for b, tex in enumerate(targets):
+                    if staged:
+                        self._staging[b].bind_to_storage_buffer(b)
+                    else:
+                        tex.bind_to_image(b, read=False, write=True)
                 side = 8 * p.block
                 shader.run((ow + side - 1) // side, (oh + side - 1) // side, 1)
-                # Between passes the next one fetches what this one stored; after the last,
-                # the host may sample, attach or read back the result.
-                ctx.memory_barrier(moderngl.ALL_BARRIER_BITS if k == n - 1 else
-                                   moderngl.TEXTURE_FETCH_BARRIER_BIT
-                                   | moderngl.SHADER_IMAGE_ACCESS_BARRIER_BIT)
+                if staged:
+                    # the copies read what the dispatch stored; texture uploads are ordered
+                    # before later fetches and host reads
+                    ctx.memory_barrier(moderngl.PIXEL_BUFFER_BARRIER_BIT)
+                    for b, tex in enumerate(targets):
+                        tex.write(self._staging[b])
+                else:
+                    # Between passes the next one fetches what this one stored; after the
+                    # last, the host may sample, attach or read back the result.
+                    ctx.memory_barrier(moderngl.ALL_BARRIER_BITS if k == n - 1 else
+                                       moderngl.TEXTURE_FETCH_BARRIER_BIT
+                                       | moderngl.SHADER_IMAGE_ACCESS_BARRIER_BIT)
             else:
                 fbo = self._fbos[k]
                 fbo.use()
@@ -239,6 +280,9 @@ class NeuralAO:
         if self._out is not None:
             self._out.release()
             self._out = None
+        for b in self._staging:
+            b.release()
+        self._staging = []
         self._size = None
 
     def release(self):
