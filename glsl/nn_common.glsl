@@ -62,6 +62,18 @@ vec4 fetch_up_pool(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
     return l0.y * a + l1.y * b;
 }
 
+// One tap of fetch_up_pool from pooled cells read beforehand: c00 = cell (i0.x, i0.y),
+// c10 = (i1.x, i0.y), c01 = (i0.x, i1.y), c11 = (i1.x, i1.y) of up_taps(q) — the same sums.
+vec4 up_pool_tap(ivec2 q, ivec2 size, ivec2 src, vec4 c00, vec4 c10, vec4 c01, vec4 c11) {
+    if (outside(q, size)) return vec4(0.0);
+    ivec2 i0, i1;
+    vec2 l0, l1;
+    up_taps(q, src, i0, i1, l0, l1);
+    vec4 a = l0.x * c00 + l1.x * c10;
+    vec4 b = l0.x * c01 + l1.x * c11;
+    return l0.y * a + l1.y * b;
+}
+
 #ifdef HAS_INPUT
 uniform sampler2D u_depth;      // linear view depth, 0 = background
 uniform sampler2D u_normal;     // view-space normal in .xyz

@@ -166,6 +166,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     has_input = any(s.kind == "input" for s in p.sources) or p.mask
     # ---- sources: one fetch function per used input group
     fetchers = []   # (global input group index, function name)
+    up_pool = {}    # group index -> (sampler, size uniform, pooled size uniform)
     gi = 0
     for s in p.sources:
         for k in range(s.groups):
@@ -185,6 +186,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                         src_u = _size_uniform(s.level + 1)
                         levels[src_u] = s.level + 1
                         body_f = f"return fetch_up_pool({tex}, q, {size_u}, {src_u});"
+                        up_pool[gi] = (tex, size_u, src_u)
                     else:
                         fn = "fetch_direct" if s.kind == "direct" else "fetch_filtered"
                         body_f = f"return {fn}({tex}, q, {size_u});"
@@ -221,6 +223,40 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                         body.append(f"    vec4 x{gi}_{r}_{c} = "
                                     f"{fname}(p0 + ivec2({c - halo}, {r - halo}));")
 
+    # Upsampled pooled groups in unblocked literal passes: the 3×3 taps of pixel p read only
+    # the 3×3 pooled cells (p >> 1) − 1 … + 1, so those are sampled once (9 filtered reads
+    # instead of 36) and each tap picks its 2×2 of them by p's parity; the interpolation is
+    # fetch_up_pool's, so the result has the same bits.
+    shared_cells, shared_prologue = {}, []
+    if block == 1 and weights == "literal" and len(taps) == 9 and up_pool:
+        shared_prologue.append("    ivec2 pm = p >> 1;")
+        shared_prologue.append("    bvec2 podd = equal(p & ivec2(1), ivec2(1));")
+        for gi, (tex, size_u, src_u) in up_pool.items():
+            for j in range(3):
+                for i in range(3):
+                    shared_prologue.append(f"    vec4 c{gi}_{j}_{i} = sample_at({tex}, clamp(pm + ivec2("
+                                f"{i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1)), {src_u});")
+
+            def tap_expr(dx, dy, gi=gi, size_u=size_u, src_u=src_u):
+                # lower cell of the tap's 2×2 along an axis: tap −1 → cell 0, +1 → cell 1,
+                # the centre tap → 0 for even p, 1 for odd p
+                def cell(ox, oy):
+                    xs = {-1: [0 + ox], 1: [1 + ox], 0: None}[dx]
+                    ys = {-1: [0 + oy], 1: [1 + oy], 0: None}[dy]
+                    xo = (f"{xs[0]}",) if xs else (f"{ox}", f"{ox + 1}")
+                    yo = (f"{ys[0]}",) if ys else (f"{oy}", f"{oy + 1}")
+
+                    def row(y):
+                        if len(xo) == 1:
+                            return f"c{gi}_{y}_{xo[0]}"
+                        return f"(podd.x ? c{gi}_{y}_{xo[1]} : c{gi}_{y}_{xo[0]})"
+                    if len(yo) == 1:
+                        return row(yo[0])
+                    return f"(podd.y ? {row(yo[1])} : {row(yo[0])})"
+                return (f"up_pool_tap(p + ivec2({dx}, {dy}), {size_u}, {src_u}, "
+                        f"{cell(0, 0)}, {cell(1, 0)}, {cell(0, 1)}, {cell(1, 1)})")
+            shared_cells[gi] = tap_expr
+
     def pixel(bx, by, ind):
         """The body for output pixel ``p`` (= p0 + (bx, by) in a block)."""
         b = []
@@ -250,7 +286,10 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
             else:
                 for t, (dx, dy) in enumerate(taps):
                     for gi, fname in fetchers:
-                        if block == 1:
+                        if block == 1 and gi in shared_cells:
+                            b.append(f"{ind}x = {shared_cells[gi](dx, dy)};")
+                            x = "x"
+                        elif block == 1:
                             b.append(f"{ind}x = {fname}(p + ivec2({dx}, {dy}));")
                             x = "x"
                         else:
@@ -319,6 +358,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
             body.append("    vec4 x;")
         if target == "fragment" and p.output == "ao":
             body.append("    p = host_texel(p);  // this fragment is a host-layout pixel")
+        body.extend(shared_prologue)
         body.extend(pixel(0, 0, "    "))
     else:
         for by in range(block):
