@@ -234,27 +234,26 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         for gi, (tex, size_u, src_u) in up_pool.items():
             for j in range(3):
                 for i in range(3):
-                    shared_prologue.append(f"    vec4 c{gi}_{j}_{i} = sample_at({tex}, clamp(pm + ivec2("
-                                f"{i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1)), {src_u});")
+                    shared_prologue.append(
+                        f"    vec4 c{gi}_{j}_{i} = sample_at({tex}, clamp(pm + ivec2({i - 1}, "
+                        f"{j - 1}), ivec2(0), {src_u} - ivec2(1)), {src_u});")
 
             def tap_expr(dx, dy, gi=gi, size_u=size_u, src_u=src_u):
-                # lower cell of the tap's 2×2 along an axis: tap −1 → cell 0, +1 → cell 1,
-                # the centre tap → 0 for even p, 1 for odd p
-                def cell(ox, oy):
-                    xs = {-1: [0 + ox], 1: [1 + ox], 0: None}[dx]
-                    ys = {-1: [0 + oy], 1: [1 + oy], 0: None}[dy]
-                    xo = (f"{xs[0]}",) if xs else (f"{ox}", f"{ox + 1}")
-                    yo = (f"{ys[0]}",) if ys else (f"{oy}", f"{oy + 1}")
+                def lower(d):
+                    # the tap's lower cell along an axis (for even p, for odd p): tap −1 →
+                    # cell 0, tap +1 → cell 1, the centre tap → 0 or 1 by p's parity
+                    return {-1: (0, 0), 0: (0, 1), 1: (1, 1)}[d]
+
+                def corner(ox, oy):
+                    (xe, xo), (ye, yo) = lower(dx), lower(dy)
 
                     def row(y):
-                        if len(xo) == 1:
-                            return f"c{gi}_{y}_{xo[0]}"
-                        return f"(podd.x ? c{gi}_{y}_{xo[1]} : c{gi}_{y}_{xo[0]})"
-                    if len(yo) == 1:
-                        return row(yo[0])
-                    return f"(podd.y ? {row(yo[1])} : {row(yo[0])})"
+                        a, b = f"c{gi}_{y}_{xe + ox}", f"c{gi}_{y}_{xo + ox}"
+                        return a if a == b else f"(podd.x ? {b} : {a})"
+                    r0, r1 = row(ye + oy), row(yo + oy)
+                    return r0 if r0 == r1 else f"(podd.y ? {r1} : {r0})"
                 return (f"up_pool_tap(p + ivec2({dx}, {dy}), {size_u}, {src_u}, "
-                        f"{cell(0, 0)}, {cell(1, 0)}, {cell(0, 1)}, {cell(1, 1)})")
+                        f"{corner(0, 0)}, {corner(1, 0)}, {corner(0, 1)}, {corner(1, 1)})")
             shared_cells[gi] = tap_expr
 
     def pixel(bx, by, ind):
