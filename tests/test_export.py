@@ -373,6 +373,11 @@ def test_pack_round_trip_runs_the_same(egl_ctx, default_model, tmp_path, target,
     store = "buffer" if target == "compute" else "image"
     save_pack(build_pack(fm, target, store=store), tmp_path / "p")
     assert load_pack(tmp_path / "p").store == store
+    doc = (tmp_path / "p" / "pack.json").read_text()
+    (tmp_path / "p" / "pack.json").write_text(doc.replace(f'"store": "{store}"', '"store": "x"'))
+    with pytest.raises(InputError, match="store 'x'"):
+        load_pack(tmp_path / "p")
+    (tmp_path / "p" / "pack.json").write_text(doc)
     d, n = gbuffer_like(rng, 33, 20)
     a = NeuralAO(egl_ctx, tmp_path / "p")
     b = NeuralAO(egl_ctx, fm, target)
