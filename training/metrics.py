@@ -4,6 +4,8 @@ come from :mod:`deepao.engine.metrics`, the same definition in numpy; a test kee
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -18,10 +20,13 @@ def _gauss(dtype=torch.float32, device=None):
     return (g / g.sum()).to(dtype=dtype, device=device)
 
 
-def _band(n: int, g: torch.Tensor) -> torch.Tensor:
-    """(n, n − WIN + 1) matrix whose column j holds the window at rows j … j + WIN − 1."""
-    m = torch.zeros(n, n - WIN + 1, dtype=g.dtype, device=g.device)
-    idx = torch.arange(n - WIN + 1, device=g.device)
+@functools.lru_cache(maxsize=16)
+def _band(n: int, dtype: torch.dtype, device) -> torch.Tensor:
+    """(n, n − WIN + 1) matrix whose column j holds the window at rows j … j + WIN − 1
+    (built once per size: every training step filters the same crop size ten times)."""
+    g = _gauss(dtype, device)
+    m = torch.zeros(n, n - WIN + 1, dtype=dtype, device=device)
+    idx = torch.arange(n - WIN + 1, device=device)
     for k in range(WIN):
         m[idx + k, idx] = g[k]
     return m
@@ -37,7 +42,7 @@ def _filter(x, g):
     ``MATMUL_MAX_SIDE`` take the convolutions."""
     h, w = x.shape[-2:]
     if max(h, w) <= MATMUL_MAX_SIDE:
-        return _band(h, g).t() @ (x @ _band(w, g))
+        return _band(h, x.dtype, x.device).t() @ (x @ _band(w, x.dtype, x.device))
     c = x.shape[1]
     x = F.conv2d(x, g.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
     return F.conv2d(x, g.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)
