@@ -52,26 +52,31 @@ void up_taps(ivec2 q, ivec2 src, out ivec2 i0, out ivec2 i1, out vec2 l0, out ve
 // Upsampling of a pooled tensor (the U-Net bottleneck), both read here: `t` is the tensor
 // before pooling (2× finer than `src`, the pooled size): four filtered pooling samples,
 // interpolated here.
+// The bilinear blend of up_taps' four cells c00 = (i0.x, i0.y), c10 = (i1.x, i0.y),
+// c01 = (i0.x, i1.y), c11 = (i1.x, i1.y).
+vec4 up_blend(vec2 l0, vec2 l1, vec4 c00, vec4 c10, vec4 c01, vec4 c11) {
+    vec4 a = l0.x * c00 + l1.x * c10;
+    vec4 b = l0.x * c01 + l1.x * c11;
+    return l0.y * a + l1.y * b;
+}
+
 vec4 fetch_up_pool(sampler2D t, ivec2 q, ivec2 size, ivec2 src) {
     if (outside(q, size)) return vec4(0.0);
     ivec2 i0, i1;
     vec2 l0, l1;
     up_taps(q, src, i0, i1, l0, l1);
-    vec4 a = l0.x * sample_at(t, i0, src) + l1.x * sample_at(t, ivec2(i1.x, i0.y), src);
-    vec4 b = l0.x * sample_at(t, ivec2(i0.x, i1.y), src) + l1.x * sample_at(t, i1, src);
-    return l0.y * a + l1.y * b;
+    return up_blend(l0, l1, sample_at(t, i0, src), sample_at(t, ivec2(i1.x, i0.y), src),
+                    sample_at(t, ivec2(i0.x, i1.y), src), sample_at(t, i1, src));
 }
 
-// One tap of fetch_up_pool from pooled cells read beforehand: c00 = cell (i0.x, i0.y),
-// c10 = (i1.x, i0.y), c01 = (i0.x, i1.y), c11 = (i1.x, i1.y) of up_taps(q) — the same sums.
+// One tap of fetch_up_pool from pooled cells read beforehand (the cells of up_taps(q), in
+// up_blend's order): the same sums.
 vec4 up_pool_tap(ivec2 q, ivec2 size, ivec2 src, vec4 c00, vec4 c10, vec4 c01, vec4 c11) {
     if (outside(q, size)) return vec4(0.0);
     ivec2 i0, i1;
     vec2 l0, l1;
     up_taps(q, src, i0, i1, l0, l1);
-    vec4 a = l0.x * c00 + l1.x * c10;
-    vec4 b = l0.x * c01 + l1.x * c11;
-    return l0.y * a + l1.y * b;
+    return up_blend(l0, l1, c00, c10, c01, c11);
 }
 
 #ifdef HAS_INPUT

@@ -101,6 +101,24 @@ def _vec4(row) -> str:
     return f"vec4({', '.join(_lit(v) for v in row)})"
 
 
+# The lower pooled cell (for even p, for odd p) of tap d's 2×2 along an axis, among the cells
+# (p >> 1) − 1 … + 1 read as c{gi}_{row}_{col}: tap −1 → cell 0, tap +1 → cell 1, the centre
+# tap → 0 or 1 by p's parity.
+_UP_POOL_LOWER = {-1: (0, 0), 0: (0, 1), 1: (1, 1)}
+
+
+def _up_pool_corner(gi: int, dx: int, dy: int, ox: int, oy: int) -> str:
+    """GLSL for corner (ox, oy) of tap (dx, dy)'s 2×2 pooled cells (a select on ``podd``
+    where the cell depends on the pixel's parity)."""
+    (xe, xo), (ye, yo) = _UP_POOL_LOWER[dx], _UP_POOL_LOWER[dy]
+
+    def row(y):
+        a, b = f"c{gi}_{y}_{xe + ox}", f"c{gi}_{y}_{xo + ox}"
+        return a if a == b else f"(podd.x ? {b} : {a})"
+    r0, r1 = row(ye + oy), row(yo + oy)
+    return r0 if r0 == r1 else f"(podd.y ? {r1} : {r0})"
+
+
 def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
              weights: str = "literal", block: int | None = None,
              store: str = "image") -> PassProgram:
@@ -239,21 +257,9 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                         f"{j - 1}), ivec2(0), {src_u} - ivec2(1)), {src_u});")
 
             def tap_expr(dx, dy, gi=gi, size_u=size_u, src_u=src_u):
-                def lower(d):
-                    # the tap's lower cell along an axis (for even p, for odd p): tap −1 →
-                    # cell 0, tap +1 → cell 1, the centre tap → 0 or 1 by p's parity
-                    return {-1: (0, 0), 0: (0, 1), 1: (1, 1)}[d]
-
-                def corner(ox, oy):
-                    (xe, xo), (ye, yo) = lower(dx), lower(dy)
-
-                    def row(y):
-                        a, b = f"c{gi}_{y}_{xe + ox}", f"c{gi}_{y}_{xo + ox}"
-                        return a if a == b else f"(podd.x ? {b} : {a})"
-                    r0, r1 = row(ye + oy), row(yo + oy)
-                    return r0 if r0 == r1 else f"(podd.y ? {r1} : {r0})"
-                return (f"up_pool_tap(p + ivec2({dx}, {dy}), {size_u}, {src_u}, "
-                        f"{corner(0, 0)}, {corner(1, 0)}, {corner(0, 1)}, {corner(1, 1)})")
+                corners = ", ".join(_up_pool_corner(gi, dx, dy, ox, oy)
+                                    for ox, oy in ((0, 0), (1, 0), (0, 1), (1, 1)))
+                return f"up_pool_tap(p + ivec2({dx}, {dy}), {size_u}, {src_u}, {corners})"
             shared_cells[gi] = tap_expr
 
     def pixel(bx, by, ind):
