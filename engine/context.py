@@ -40,6 +40,12 @@ class ContextInfo:
     def __str__(self) -> str:
         return f"{self.renderer} | GL {self.version} | {self.backend}"
 
+    @property
+    def cpu_rasteriser(self) -> bool:
+        """True for Mesa's CPU rasterisers (llvmpipe, softpipe)."""
+        r = self.renderer.lower()
+        return "llvmpipe" in r or "softpipe" in r
+
 
 def info(ctx: moderngl.Context) -> ContextInfo:
     """GL_RENDERER / GL_VERSION / GL_VENDOR of ``ctx`` and the backend that made it."""

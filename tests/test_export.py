@@ -158,7 +158,7 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
     """Storage-buffer outputs copied into the textures give the image path's bits (fp32),
     in both row orders; with fp16 both stay within the fp16 tolerance of the reference that
     emulates fp16 storage. "auto" takes the buffer path on llvmpipe only."""
-    from deepao.engine.inference.runtime import is_cpu_renderer
+    from deepao.engine.context import info
     m, fm = default_model
     d, n = gbuffer_like(rng, *size)
     for fp16 in (False, True):
@@ -189,7 +189,7 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
             b.release()
     auto = NeuralAO(egl_ctx, fm, "compute")
     frag = NeuralAO(egl_ctx, fm, "fragment")
-    assert auto.pack.store == ("buffer" if is_cpu_renderer(egl_ctx) else "image")
+    assert auto.pack.store == ("buffer" if info(egl_ctx).cpu_rasteriser else "image")
     assert frag.pack.store == "image"
     auto.release()
     frag.release()

@@ -22,16 +22,10 @@ import numpy as np
 import moderngl
 
 from deepao.engine import textures
-from deepao.engine.context import make_current, release_framebuffers
+from deepao.engine.context import info, make_current, release_framebuffers
 from deepao.engine.errors import InputError
 
 from . import codegen, plan as planner
-
-
-def is_cpu_renderer(ctx) -> bool:
-    """True for Mesa's CPU rasterisers (llvmpipe, softpipe)."""
-    r = str(ctx.info.get("GL_RENDERER", "")).lower()
-    return "llvmpipe" in r or "softpipe" in r
 
 
 def _limits(ctx, target) -> planner.Limits:
@@ -87,7 +81,7 @@ class NeuralAO:
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
         if store == "auto":
-            store = "buffer" if backend == "compute" and is_cpu_renderer(ctx) else "image"
+            store = "buffer" if backend == "compute" and info(ctx).cpu_rasteriser else "image"
         self.ctx, self.backend, self.fused, self.fp16 = ctx, backend, fused, fp16
         if isinstance(model, Pack):
             self.pack = model
