@@ -1,9 +1,11 @@
 import csv
+import json
 
 import numpy as np
 import pytest
 import torch
 
+from deepao.engine.errors import InputError
 from deepao.training import dataset as ds
 from deepao.training.data import PairSet, flip, rot90
 from deepao.training.metrics import image_metrics, ssim
@@ -151,6 +153,36 @@ def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
     assert set(r["overall"]) >= {"ssim", "rmse", "mae", "psnr", "gt_vs_gt_ssim"}
     assert all(np.isfinite(v) for v in r["overall"].values())
     assert (tmp_path / "ev" / "eval.png").is_file()
+
+
+def test_lr_schedule_cosine_and_resume(tiny_data, tmp_path):
+    cfg = TrainConfig(epochs=4, batch=4, crop=None, seed=1, lr=1e-3, lr_min=1e-5,
+                      lr_schedule="cosine")
+    assert cfg.lr_at(0) == 1e-3 and abs(cfg.lr_at(4) - 1e-5) < 1e-15
+    assert abs(cfg.lr_at(2) - (1e-5 + (1e-3 - 1e-5) / 2)) < 1e-15
+    assert all(cfg.lr_at(e) > cfg.lr_at(e + 1) for e in range(4))
+    assert TrainConfig(epochs=4).lr_at(3) == 1e-4              # the paper's constant default
+    for bad, msg in (({"lr_schedule": "step"}, "lr_schedule 'step'"),
+                     ({"lr": 1e-4, "lr_min": 1e-3}, "lr_min <= lr")):
+        with pytest.raises(InputError, match=msg):
+            TrainConfig(**bad).checked()
+        f = tmp_path / "bad.json"
+        f.write_text(json.dumps(bad))
+        with pytest.raises(InputError, match="bad.json"):
+            TrainConfig.load(f)
+    # interrupted after 2 of 4 epochs and resumed == uninterrupted, and the optimiser ran
+    # at the scheduled rate of the last epoch
+    run, ref = tmp_path / "run", tmp_path / "ref"
+    train(tiny_data, run, TrainConfig(**{**cfg.__dict__, "max_minutes": 1e-9}), progress=False)
+    assert len(list(csv.DictReader(open(run / "metrics.csv")))) == 1
+    train(tiny_data, run, cfg, resume=True, progress=False)
+    train(tiny_data, ref, cfg, progress=False)
+    a = torch.load(run / "checkpoint.pt", weights_only=False)
+    b = torch.load(ref / "checkpoint.pt", weights_only=False)
+    assert a["epoch"] == b["epoch"] == 4
+    assert a["optimizer"]["param_groups"][0]["lr"] == pytest.approx(cfg.lr_at(3), rel=1e-12)
+    for k in a["model"]:
+        torch.testing.assert_close(a["model"][k], b["model"][k], atol=1e-6, rtol=1e-5)
 
 
 def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -29,6 +30,8 @@ from .model import DeepAO, UNetConfig, save_model
 class TrainConfig:
     model: dict = field(default_factory=lambda: UNetConfig().to_dict())
     lr: float = 1e-4
+    lr_schedule: str = "constant"      # or "cosine": lr → lr_min over `epochs`, set per epoch
+    lr_min: float = 0.0
     batch: int = 16
     epochs: int = 30
     crop: int = 128
@@ -49,7 +52,28 @@ class TrainConfig:
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise InputError(f"--config {p}: unknown field(s) {', '.join(sorted(unknown))}")
-        return cls(**d)
+        return cls(**d).checked(p)
+
+    def checked(self, where="config") -> "TrainConfig":
+        if self.lr_schedule not in SCHEDULES:
+            raise InputError(f"{where}: lr_schedule {self.lr_schedule!r} is not one of "
+                             f"{', '.join(SCHEDULES)}")
+        if not self.lr > 0 or not 0 <= self.lr_min <= self.lr:
+            raise InputError(f"{where}: need lr > 0 and 0 <= lr_min <= lr "
+                             f"(got lr {self.lr}, lr_min {self.lr_min})")
+        return self
+
+    def lr_at(self, epoch: int) -> float:
+        """Learning rate for 0-based ``epoch``: constant, or cosine from ``lr`` at epoch 0 to
+        ``lr_min`` at ``epochs`` (a function of the epoch only, so a resumed run continues the
+        same curve)."""
+        if self.lr_schedule == "constant":
+            return self.lr
+        t = min(epoch / max(1, self.epochs), 1.0)
+        return self.lr_min + (self.lr - self.lr_min) * 0.5 * (1.0 + math.cos(math.pi * t))
+
+
+SCHEDULES = ("constant", "cosine")
 
 
 FIELDS = ["epoch", "steps", "train_loss", "val_ssim", "val_rmse", "val_mae", "val_psnr",
@@ -125,7 +149,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     else:
         if resume and not ckpt_path.is_file():
             raise InputError(f"--resume: {run} holds no run to resume")
-        config = config or TrainConfig()
+        config = (config or TrainConfig()).checked()
         run.mkdir(parents=True, exist_ok=True)
         (run / "config.json").write_text(json.dumps(asdict(config), indent=1))
     if config.threads:
@@ -155,6 +179,8 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     last = {}
     for epoch in range(epoch0, config.epochs):
         model.train()
+        for g in opt.param_groups:
+            g["lr"] = config.lr_at(epoch)
         order = rng.permutation(len(train_set))
         batch = min(config.batch, len(order))
         n_steps = len(order) // batch
