@@ -209,6 +209,17 @@ def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):
     assert "--radius must be > 0" in capsys.readouterr().err
 
 
+def test_bench_accuracy_views_cover_every_scene():
+    from deepao.training.bench_accuracy import spread_over_scenes
+    pairs = [{"scene": s, "camera": c, "frame": f} for s in "ab" for c in range(2)
+             for f in range(3)]
+    got = spread_over_scenes(pairs, 8)
+    assert [(p["scene"], p["camera"], p["frame"]) for p in got] == \
+        [(s, c, f) for s in "ab" for c, f in ((0, 0), (0, 1), (0, 2), (1, 0))]
+    assert {p["scene"] for p in spread_over_scenes(pairs, 1)} == {"a", "b"}
+    assert len(spread_over_scenes(pairs, 100)) == 12
+
+
 def test_bench_accuracy_quick(tiny_data, tmp_path):
     import json
     import math

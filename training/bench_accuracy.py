@@ -56,6 +56,17 @@ def _variant(path):
     return frozen, f"[{name}, {DeepAO(cfg).n_parameters():,} params]"
 
 
+def spread_over_scenes(pairs: list, n: int) -> list:
+    """At most ``n`` pairs, the same number from every scene (at least one each): the first
+    ones of each scene in manifest order, so consecutive frames of a camera path stay together
+    for the temporal figure. (The first ``n`` of the manifest would all be one scene.)"""
+    by_scene: dict = {}
+    for p in pairs:
+        by_scene.setdefault(p["scene"], []).append(p)
+    per = max(1, n // max(1, len(by_scene)))
+    return [p for ps in by_scene.values() for p in ps[:per]]
+
+
 def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8, 32, 128, 1024),
                    max_pairs=None, assets=None, progress=True, variants=()) -> dict:
     from tqdm import tqdm
@@ -68,7 +79,7 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     manifest = load_manifest(data)
     pairs = [p for p in manifest["pairs"] if p["split"] == split and p["rotation"] == 0]
     if max_pairs or quick:
-        pairs = pairs[:max_pairs or 4]
+        pairs = spread_over_scenes(pairs, max_pairs or 4)
     if not pairs:
         raise InputError(f"{data}: no {split} pairs")
     out_dir.mkdir(parents=True, exist_ok=True)
