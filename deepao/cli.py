@@ -189,7 +189,8 @@ def _add_bench(sub):
     a.add_argument("--out", required=True, help="report folder")
     a.add_argument("--model", default=None, help="deepao model (default: the shipped one)")
     a.add_argument("--quick", action="store_true", help="few views and settings (for CI)")
-    a.add_argument("--max-pairs", type=int, default=None, help="at most this many views, the same number from each scene")
+    a.add_argument("--max-pairs", type=int, default=None,
+                   help="at most this many views, the same number from each scene")
     a.add_argument("--variants", nargs="*", default=(),
                    help="more deepao models (other widths): each adds a compute fp32 point")
     a.set_defaults(func=_cmd_bench_accuracy)

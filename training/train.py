@@ -65,8 +65,8 @@ class TrainConfig:
 
     def lr_at(self, epoch: int) -> float:
         """Learning rate for 0-based ``epoch``: constant, or cosine from ``lr`` at epoch 0 to
-        ``lr_min`` at ``epochs`` (a function of the epoch only, so a resumed run continues the
-        same curve)."""
+        ``lr_min`` at ``epochs`` (a function of the epoch and the config only, so a resumed run
+        continues the same curve; resuming with a larger ``epochs`` stretches what is left)."""
         if self.lr_schedule == "constant":
             return self.lr
         t = min(epoch / max(1, self.epochs), 1.0)
