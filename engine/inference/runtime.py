@@ -29,14 +29,14 @@ from . import codegen, plan as planner
 
 
 def _limits(ctx, target) -> planner.Limits:
-    info = ctx.info
-    ubo = int(info.get("GL_MAX_UNIFORM_BLOCK_SIZE") or 16384)
+    gl = ctx.info
+    ubo = int(gl.get("GL_MAX_UNIFORM_BLOCK_SIZE") or 16384)
     if target == "compute":
-        tex = int(info.get("GL_MAX_COMPUTE_TEXTURE_IMAGE_UNITS") or 16)
+        tex = int(gl.get("GL_MAX_COMPUTE_TEXTURE_IMAGE_UNITS") or 16)
         outs = 8  # GL 4.3 guarantees 8 image uniforms per compute shader
     else:
-        tex = int(info.get("GL_MAX_TEXTURE_IMAGE_UNITS") or 16)
-        outs = int(info.get("GL_MAX_DRAW_BUFFERS") or 8)
+        tex = int(gl.get("GL_MAX_TEXTURE_IMAGE_UNITS") or 16)
+        outs = int(gl.get("GL_MAX_DRAW_BUFFERS") or 8)
     return planner.Limits(max_outputs=max(1, outs), max_textures=max(4, tex),
                           max_ubo_bytes=ubo)
 
