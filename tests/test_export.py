@@ -111,7 +111,7 @@ def test_every_intermediate_matches_reference(egl_ctx, default_model, backend, f
     m, fm = default_model
     d, n = gbuffer_like(rng, 21, 35)
     want, env = ref.run(fm, d, n, 0.7, keep=True)
-    nao = NeuralAO(egl_ctx, fm, backend, fused)
+    nao = NeuralAO(egl_ctx, fm, backend, fused, keep_intermediates=True)
     try:
         got = nao.run_arrays(d, n, 0.7)
         for key, tex in nao._tensors.items():
@@ -121,6 +121,82 @@ def test_every_intermediate_matches_reference(egl_ctx, default_model, backend, f
         assert_close(got, want, ATOL_OP, RTOL_OP, "ao")
     finally:
         nao.release()
+
+
+def _check_slots(passes, textures, slots, staged):
+    """No pass writes a texture that a tensor still needed (read by this or a later pass)
+    holds; ``staged``: a pass may write the texture of a tensor that only it still reads."""
+    last = {}
+    for k, p in enumerate(passes):
+        for _, t in p.samplers:
+            last[t] = k
+    written = {}
+    for k, p in enumerate(passes):
+        outs = [t for t in p.outputs if t in textures]
+        assert len({slots[t] for t in outs}) == len(outs), f"pass {k}: outputs share a texture"
+        for t in outs:
+            for u, (kw, _) in written.items():
+                if u != t and slots[u] == slots[t] and u in last:
+                    ok = last[u] < k or (staged and last[u] == k)
+                    assert ok, f"pass {k} writes {t} over {u}, read until pass {last[u]}"
+                    assert (textures[u]["level"], textures[u]["format"]) == \
+                        (textures[t]["level"], textures[t]["format"])
+            written[t] = (k, slots[t])
+
+
+@pytest.mark.parametrize("backend,fused", [("compute", True), ("compute", False),
+                                           ("fragment", True), ("fragment", False)])
+def test_shared_textures_same_bits_less_memory(egl_ctx, default_model, backend, fused, rng):
+    """Tensors share textures by lifetime: the same output bits as one texture per tensor,
+    fewer bytes, and no pass overwrites a tensor a later pass (or, unstaged, it) still reads."""
+    from deepao.engine.inference.runtime import texture_slots
+    m, fm = default_model
+    d, n = gbuffer_like(rng, 37, 45)
+    for store in (("image", "buffer") if backend == "compute" else ("image",)):
+        own = NeuralAO(egl_ctx, fm, backend, fused, store=store, keep_intermediates=True)
+        shared = NeuralAO(egl_ctx, fm, backend, fused, store=store)
+        try:
+            staged = store == "buffer"
+            slots = texture_slots(shared.pack.passes, shared.pack.textures, staged)
+            _check_slots(shared.pack.passes, shared.pack.textures, slots, staged)
+            assert np.array_equal(shared.run_arrays(d, n, 0.7), own.run_arrays(d, n, 0.7)), \
+                f"{backend} fused={fused} store={store}"
+            saves = len(set(slots.values())) < len(slots)
+            # a fused U-Net's skips live until the up path reads them: only staged passes
+            # (or the unfused chain's short-lived tensors) free textures for later ones
+            assert saves or (fused and not staged), f"{backend} fused={fused} {store}"
+            if not saves:
+                assert shared.intermediate_bytes() == own.intermediate_bytes()
+                continue
+            assert shared.intermediate_bytes() < own.intermediate_bytes(), store
+            shared_key = next(t for t in slots if list(slots.values()).count(slots[t]) > 1)
+            with pytest.raises(InputError, match="keep_intermediates=True"):
+                shared.read_tensor(*shared_key.rsplit(":", 1))
+        finally:
+            own.release()
+            shared.release()
+
+
+def test_texture_slots_rules():
+    """The lifetime rule on a hand-made chain: a -> b -> c, with a also read by c's pass."""
+    from types import SimpleNamespace as P
+    from deepao.engine.inference.runtime import texture_slots
+    tex = {t: {"level": 0, "format": "rgba32f"} for t in "abcd"}
+    passes = [P(samplers=[], outputs=["a"]), P(samplers=[("s", "a")], outputs=["b"]),
+              P(samplers=[("s", "b"), ("t", "a")], outputs=["c"]),
+              P(samplers=[("s", "c")], outputs=["d", "ao"])]
+    unstaged = texture_slots(passes, tex, staged=False)
+    staged = texture_slots(passes, tex, staged=True)
+    # unstaged: c may not take a's or b's texture (its pass reads them); d takes a's
+    assert len({unstaged[t] for t in "abc"}) == 3 and unstaged["d"] == unstaged["a"]
+    # staged: c takes a's texture (read only by c's own pass, before the copy writes it)
+    assert staged["c"] == staged["a"] and staged["b"] != staged["a"]
+    for slots, st in ((unstaged, False), (staged, True)):
+        _check_slots(passes, tex, slots, st)
+    # another level or format never shares
+    tex2 = dict(tex, d={"level": 1, "format": "rgba32f"})
+    assert texture_slots(passes, tex2, staged=False)["d"] not in \
+        {unstaged[t] for t in "abc"}
 
 
 @pytest.mark.parametrize("backend,fused", [("compute", True), ("compute", False),
@@ -183,7 +259,10 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
                     assert_close(rb, want, 5e-3, what=f"buffer fp16 flip={flip}")
                 else:
                     assert np.array_equal(ra, rb), f"fused={fused} {size} flip={flip}"
-            assert b.intermediate_bytes() > a.intermediate_bytes()   # staging is counted
+            # staging is counted, each shared texture once
+            unique = {id(t): t for t in b._tensors.values()}.values()
+            assert b._staging and b.intermediate_bytes() == \
+                sum(b._texture_bytes(t) for t in unique) + sum(x.size for x in b._staging)
         finally:
             a.release()
             b.release()

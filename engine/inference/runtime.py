@@ -11,7 +11,9 @@ indexes, gathered from the model's packed blob at load time.
 
 Textures of intermediate tensors are allocated per resolution and reused across frames, with
 LINEAR filtering (pooling and upsampling read through the bilinear filter); ``resize`` happens
-implicitly when the input size changes. ``release()`` frees everything.
+implicitly when the input size changes. A tensor's texture goes to a later tensor of the same
+level and format once its last reader has run (:func:`texture_slots`), so a U-Net's up path
+writes into its dead skips' textures. ``release()`` frees everything.
 """
 
 from __future__ import annotations
@@ -41,6 +43,45 @@ def _limits(ctx, target) -> planner.Limits:
                           max_ubo_bytes=ubo)
 
 
+def texture_slots(passes, textures: dict, staged: bool) -> dict:
+    """Texture sharing by lifetime: ``{tensor: slot}``, tensors with the same slot share one
+    texture. ``passes``: the pack's passes in run order (``samplers``, ``outputs``);
+    ``textures``: ``{tensor: {"level", "format"}}``. A texture is free for a pass's outputs once
+    every reader of its tensor has run before that pass — or, when ``staged`` (compute passes
+    storing into storage buffers copied into the textures after the dispatch), in that same
+    pass, since its reads are over before the copies write. Host inputs never take part.
+    """
+    last = {}
+    for k, p in enumerate(passes):
+        for _, t in p.samplers:
+            if t in textures:
+                last[t] = k
+    slots, owner, free = {}, {}, {}       # tensor -> slot, slot -> tensor, key -> [slot]
+    n_slots = 0
+    for k, p in enumerate(passes):
+        for slot, t in list(owner.items()):
+            if last.get(t, k) < k or (staged and last.get(t, -1) == k
+                                       and t not in p.outputs):
+                key = (textures[t]["level"], textures[t]["format"])
+                free.setdefault(key, []).append(slot)
+                del owner[slot]
+        for t in p.outputs:
+            if t not in textures:          # "ao": the output texture
+                continue
+            key = (textures[t]["level"], textures[t]["format"])
+            pool = free.get(key)
+            if pool:
+                slot = pool.pop(0)
+            else:
+                slot, n_slots = n_slots, n_slots + 1
+            slots[t] = slot
+            if t in last:                  # an output nobody reads keeps nothing alive
+                owner[slot] = t
+            else:
+                free.setdefault(key, []).append(slot)
+    return slots
+
+
 class NeuralAO:
     """DeepAO inference in GLSL, executing a shader pack (see :mod:`.pack`).
 
@@ -58,11 +99,15 @@ class NeuralAO:
             the same bits, ~25% faster on llvmpipe, whose imageStore is slow) or ``"auto"``
             (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
+        keep_intermediates: give every intermediate tensor a texture of its own, so that
+            :meth:`read_tensor` can read any of them after a run (debugging, parity tests);
+            by default tensors share textures by lifetime (:func:`texture_slots`).
     """
 
     def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
                  fp16: bool = False, limits: planner.Limits | None = None,
-                 weights: str = "literal", store: str = "auto"):
+                 weights: str = "literal", store: str = "auto",
+                 keep_intermediates: bool = False):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
@@ -83,6 +128,7 @@ class NeuralAO:
         if store == "auto":
             store = "buffer" if backend == "compute" and info(ctx).cpu_rasteriser else "image"
         self.ctx, self.backend, self.fused, self.fp16 = ctx, backend, fused, fp16
+        self.keep_intermediates = keep_intermediates
         if isinstance(model, Pack):
             self.pack = model
             self.passes = None
@@ -140,13 +186,20 @@ class NeuralAO:
         m = self.pack.multiple
         self._padded = (h + (-h) % m, w + (-w) % m)
         self._size = (w, h)
+        staged = self.backend == "compute" and self.pack.store == "buffer"
+        slots = ({t: k for k, t in enumerate(self.pack.textures)} if self.keep_intermediates
+                 else texture_slots(self.pack.passes, self.pack.textures, staged))
+        by_slot = {}
         for name, spec in self.pack.textures.items():
-            dtype = "f2" if spec["format"] == "rgba16f" else "f4"
-            tex = ctx.texture(self._level_size(spec["level"]), 4, dtype=dtype)
-            # pooling and upsampling read through the bilinear filter (nn_common.glsl)
-            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            tex.repeat_x = tex.repeat_y = False
-            self._tensors[name] = tex
+            slot = slots[name]
+            if slot not in by_slot:
+                dtype = "f2" if spec["format"] == "rgba16f" else "f4"
+                tex = ctx.texture(self._level_size(spec["level"]), 4, dtype=dtype)
+                # pooling and upsampling read through the bilinear filter (nn_common.glsl)
+                tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+                tex.repeat_x = tex.repeat_y = False
+                by_slot[slot] = tex
+            self._tensors[name] = by_slot[slot]
         self._out = ctx.texture((w, h), 1, dtype="f4")
         self._out.filter = (moderngl.NEAREST, moderngl.NEAREST)
         if self.backend == "compute" and self.pack.store == "buffer":
@@ -165,8 +218,10 @@ class NeuralAO:
         return t.width * t.height * t.components * (2 if t.dtype == "f2" else 4)
 
     def intermediate_bytes(self) -> int:
-        """Bytes of the intermediate tensors' textures plus any staging buffers."""
-        return sum(self._texture_bytes(t) for t in self._tensors.values()) + \
+        """Bytes of the intermediate tensors' textures (each shared one once) plus any staging
+        buffers."""
+        unique = {id(t): t for t in self._tensors.values()}
+        return sum(self._texture_bytes(t) for t in unique.values()) + \
             sum(b.size for b in self._staging)
 
     @property
@@ -240,7 +295,15 @@ class NeuralAO:
 
     def read_tensor(self, tensor: str, group: int) -> np.ndarray:
         """An intermediate tensor group as H×W×4 float32 (debugging and parity tests)."""
-        t = self._tensors[f"{tensor}:{group}"]
+        key = f"{tensor}:{group}"
+        if key not in self._tensors:
+            raise InputError(f"no intermediate tensor {key!r} (run the model first; tensors: "
+                             f"{', '.join(self.pack.textures)})")
+        t = self._tensors[key]
+        if not self.keep_intermediates and \
+                sum(u is t for u in self._tensors.values()) > 1:
+            raise InputError(f"{key!r} shares its texture with later tensors, which overwrite "
+                             "it during a run: create NeuralAO(..., keep_intermediates=True)")
         dtype = np.float16 if self.fp16 else np.float32
         return np.frombuffer(t.read(), dtype).astype(np.float32).reshape(t.height, t.width, 4)
 
@@ -268,7 +331,7 @@ class NeuralAO:
         if self._fbos:
             release_framebuffers(self.ctx, *self._fbos)
             self._fbos = []
-        for t in self._tensors.values():
+        for t in {id(t): t for t in self._tensors.values()}.values():
             t.release()
         self._tensors = {}
         if self._out is not None:
