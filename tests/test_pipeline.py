@@ -11,7 +11,8 @@ CASES = [
     ({"ao": {"method": "gtao", "radius": 0.5}, "composite": {}}, 4),      # AO + denoise
     ({"ao": {"method": "gtao", "radius": 0.5, "denoise": False}}, 2),
     ({"ao": {"method": "hbao", "radius": 0.5}, "blur": {}, "debug": ["ao", "depth"]}, 3),
-    ({"ao": {"method": "deepao", "radius": 0.5}, "composite": {"multibounce": True}}, 10),
+    # G-buffer + the shipped net's passes + composite
+    ({"ao": {"method": "deepao", "radius": 0.5}, "composite": {"multibounce": True}}, "2+net"),
 ]
 
 
@@ -24,6 +25,13 @@ def test_passes_match_the_scene_file(egl_ctx, tmp_path, effects, passes):
     f.write_text(json.dumps({"scene": "builtin:room", "effects": effects}))
     p = Pipeline(egl_ctx, load_scene_file(f), size=32)
     out = p.frame()
+    if passes == "2+net":
+        from deepao.engine.inference.runtime import NeuralAO
+        from deepao.engine.tools import load_frozen
+        net = NeuralAO(egl_ctx, load_frozen(None))
+        passes = 2 + net.n_passes
+        net.release()
+        assert passes >= 2 + 2 * 4     # at least 2 per U-Net level
     assert p.passes_last_frame == passes
     assert ("ao" in out) == ("ao" in effects) and ("shaded" in out) == ("composite" in effects)
 
