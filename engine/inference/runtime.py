@@ -302,8 +302,9 @@ class NeuralAO:
         t = self._tensors[key]
         if not self.keep_intermediates and \
                 sum(u is t for u in self._tensors.values()) > 1:
-            raise InputError(f"{key!r} shares its texture with later tensors, which overwrite "
-                             "it during a run: create NeuralAO(..., keep_intermediates=True)")
+            raise InputError(f"{key!r} shares its texture with other tensors (by lifetime), so "
+                             "a run may overwrite it: create NeuralAO(..., "
+                             "keep_intermediates=True) to read intermediates")
         dtype = np.float16 if self.fp16 else np.float32
         return np.frombuffer(t.read(), dtype).astype(np.float32).reshape(t.height, t.width, 4)
 
