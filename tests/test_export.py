@@ -130,18 +130,18 @@ def _check_slots(passes, textures, slots, staged):
     for k, p in enumerate(passes):
         for _, t in p.samplers:
             last[t] = k
-    written = {}
+    written = []
     for k, p in enumerate(passes):
         outs = [t for t in p.outputs if t in textures]
         assert len({slots[t] for t in outs}) == len(outs), f"pass {k}: outputs share a texture"
         for t in outs:
-            for u, (kw, _) in written.items():
+            for u in written:
                 if u != t and slots[u] == slots[t] and u in last:
                     ok = last[u] < k or (staged and last[u] == k)
                     assert ok, f"pass {k} writes {t} over {u}, read until pass {last[u]}"
                     assert (textures[u]["level"], textures[u]["format"]) == \
                         (textures[t]["level"], textures[t]["format"])
-            written[t] = (k, slots[t])
+            written.append(t)
 
 
 @pytest.mark.parametrize("backend,fused", [("compute", True), ("compute", False),

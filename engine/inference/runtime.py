@@ -59,9 +59,8 @@ def texture_slots(passes, textures: dict, staged: bool) -> dict:
     slots, owner, free = {}, {}, {}       # tensor -> slot, slot -> tensor, key -> [slot]
     n_slots = 0
     for k, p in enumerate(passes):
-        for slot, t in list(owner.items()):
-            if last.get(t, k) < k or (staged and last.get(t, -1) == k
-                                       and t not in p.outputs):
+        for slot, t in list(owner.items()):      # owners are read tensors (in ``last``)
+            if last[t] < k or (staged and last[t] == k):
                 key = (textures[t]["level"], textures[t]["format"])
                 free.setdefault(key, []).append(slot)
                 del owner[slot]
@@ -145,7 +144,8 @@ class NeuralAO:
         for p in self.pack.passes:
             self._gl.append(self._compile(p))
         self._size = None
-        self._tensors = {}
+        self._tensors = {}                # tensor -> texture (shared by lifetime)
+        self._textures = []               # the textures, each once
         self._fbos = []
         self._staging = []
         self._out = None
@@ -200,6 +200,7 @@ class NeuralAO:
                 tex.repeat_x = tex.repeat_y = False
                 by_slot[slot] = tex
             self._tensors[name] = by_slot[slot]
+        self._textures = list(by_slot.values())     # each texture once
         self._out = ctx.texture((w, h), 1, dtype="f4")
         self._out.filter = (moderngl.NEAREST, moderngl.NEAREST)
         if self.backend == "compute" and self.pack.store == "buffer":
@@ -220,8 +221,7 @@ class NeuralAO:
     def intermediate_bytes(self) -> int:
         """Bytes of the intermediate tensors' textures (each shared one once) plus any staging
         buffers."""
-        unique = {id(t): t for t in self._tensors.values()}
-        return sum(self._texture_bytes(t) for t in unique.values()) + \
+        return sum(self._texture_bytes(t) for t in self._textures) + \
             sum(b.size for b in self._staging)
 
     @property
@@ -332,9 +332,9 @@ class NeuralAO:
         if self._fbos:
             release_framebuffers(self.ctx, *self._fbos)
             self._fbos = []
-        for t in {id(t): t for t in self._tensors.values()}.values():
+        for t in self._textures:
             t.release()
-        self._tensors = {}
+        self._tensors, self._textures = {}, []
         if self._out is not None:
             self._out.release()
             self._out = None
