@@ -155,6 +155,38 @@ def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
     assert (tmp_path / "ev" / "eval.png").is_file()
 
 
+def test_l2_term_and_fine_tune_from_a_model(tiny_data, tmp_path):
+    from deepao.training.metrics import ssim_loss
+    p, t = torch.rand(2, 1, 24, 24), torch.rand(2, 1, 24, 24)
+    base = 1 - float(ssim(p, t).mean())
+    assert float(ssim_loss(p, t, 0.5, 3.0)) == pytest.approx(
+        base + 0.5 * float((p - t).abs().mean()) + 3.0 * float(((p - t) ** 2).mean()), rel=1e-6)
+    with pytest.raises(InputError, match="l2_weight"):
+        TrainConfig(l2_weight=-1.0).checked()
+    src = tmp_path / "src"
+    train(tiny_data, src, TrainConfig(epochs=1, batch=4, crop=None, seed=5), progress=False)
+    # a fine-tune starts from the init model's weights, not the seed's: at a vanishing lr
+    # its convs stay the init's (another seed's fresh start differs)
+    ft = TrainConfig(epochs=1, batch=4, crop=None, seed=9, lr=1e-12, l2_weight=2.0,
+                     init=str(src / "best.pt"))
+    train(tiny_data, tmp_path / "ft", ft, progress=False)
+    a = load_model(src / "best.pt").state_dict()
+    b = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=False)["model"]
+    fresh = DeepAO(UNetConfig()).state_dict()
+    convs = [k for k in a if k.endswith("weight") and a[k].dim() == 4]
+    assert convs and all(torch.allclose(a[k], b[k], atol=1e-9) for k in convs)
+    assert not any(torch.allclose(fresh[k], b[k]) for k in convs)
+    assert json.loads((tmp_path / "ft" / "config.json").read_text())["init"] == ft.init
+    # a model of another architecture, or no file: a clear error, and no run folder left
+    other = TrainConfig(epochs=1, batch=4, crop=None, init=str(src / "best.pt"),
+                        model=UNetConfig(widths=(4, 8)).to_dict())
+    for cfg, msg in ((other, "differs from the run's"),
+                     (TrainConfig(init=str(tmp_path / "none.pt")), "does not exist")):
+        with pytest.raises(InputError, match=msg):
+            train(tiny_data, tmp_path / "bad", cfg, progress=False)
+        assert not (tmp_path / "bad").exists()
+
+
 def test_lr_schedule_cosine_and_resume(tiny_data, tmp_path):
     cfg = TrainConfig(epochs=4, batch=4, crop=None, seed=1, lr=1e-3, lr_min=1e-5,
                       lr_schedule="cosine")

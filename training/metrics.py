@@ -66,10 +66,13 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return ssim_map(x, y).flatten(1).mean(1)
 
 
-def ssim_loss(pred, target, l1_weight: float = 0.0):
+def ssim_loss(pred, target, l1_weight: float = 0.0, l2_weight: float = 0.0):
+    """1 − SSIM, plus ``l1_weight`` × mean |error| and ``l2_weight`` × mean squared error."""
     loss = 1.0 - ssim(pred, target).mean()
     if l1_weight:
         loss = loss + l1_weight * (pred - target).abs().mean()
+    if l2_weight:
+        loss = loss + l2_weight * (pred - target).square().mean()
     return loss
 
 

@@ -23,7 +23,7 @@ from deepao.engine.errors import InputError
 
 from .data import PairSet
 from .metrics import image_metrics, ssim_loss
-from .model import DeepAO, UNetConfig, save_model
+from .model import DeepAO, UNetConfig, load_model, save_model
 
 
 @dataclass
@@ -37,6 +37,8 @@ class TrainConfig:
     crop: int = 128
     crop_candidates: int = 1           # > 1: per-pair crops, the most occluded of this many
     l1_weight: float = 0.0
+    l2_weight: float = 0.0             # × mean squared error (lowers RMSE; SSIM alone does not)
+    init: str | None = None            # start from this model file's weights (a fine-tune)
     seed: int = 0
     threads: int | None = None
     max_minutes: float | None = None   # stop (resumably) after this much training time
@@ -61,6 +63,9 @@ class TrainConfig:
         if not self.lr > 0 or not 0 <= self.lr_min <= self.lr:
             raise InputError(f"{where}: need lr > 0 and 0 <= lr_min <= lr "
                              f"(got lr {self.lr}, lr_min {self.lr_min})")
+        if self.l1_weight < 0 or self.l2_weight < 0:
+            raise InputError(f"{where}: l1_weight and l2_weight must be >= 0 "
+                             f"(got {self.l1_weight}, {self.l2_weight})")
         return self
 
     def lr_at(self, epoch: int) -> float:
@@ -109,7 +114,7 @@ def plot_curve(csv_path: Path, png_path: Path):
         return
     ep = [int(r["epoch"]) for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
-    ax[0].plot(ep, [float(r["train_loss"]) for r in rows], label="train loss (1−SSIM + L1 term)")
+    ax[0].plot(ep, [float(r["train_loss"]) for r in rows], label="train loss (1−SSIM + L1/L2 terms)")
     ax[0].set_xlabel("epoch"); ax[0].set_ylabel("loss"); ax[0].legend(); ax[0].grid(alpha=.3)
     ax[1].plot(ep, [float(r["val_ssim"]) for r in rows], label="val SSIM", color="C1")
     ax[1].set_xlabel("epoch"); ax[1].set_ylabel("SSIM"); ax[1].legend(); ax[1].grid(alpha=.3)
@@ -123,6 +128,17 @@ def plot_curve(csv_path: Path, png_path: Path):
     os.replace(tmp, png_path)
 
 
+def _init_weights(config: TrainConfig) -> dict:
+    """The state dict of ``config.init`` (a model file of the run's architecture), which the
+    run starts from: a fine-tune. Its optimiser state starts fresh."""
+    src = load_model(config.init)
+    want = UNetConfig.from_dict(config.model).to_dict()
+    if src.cfg.to_dict() != want:
+        raise InputError(f"init {config.init}: its model config {src.cfg.to_dict()} differs "
+                         f"from the run's {want}")
+    return src.state_dict()
+
+
 def train(data, run, config: TrainConfig | None = None, resume: bool = False,
           progress: bool = True) -> dict:
     from tqdm import tqdm
@@ -130,6 +146,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     run = Path(run)
     data = Path(data)
     ckpt_path = run / "checkpoint.pt"
+    init = None
     if run.exists() and (run / "config.json").is_file():
         saved = TrainConfig(**json.loads((run / "config.json").read_text()))
         if not resume:
@@ -150,6 +167,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
         if resume and not ckpt_path.is_file():
             raise InputError(f"--resume: {run} holds no run to resume")
         config = (config or TrainConfig()).checked()
+        init = _init_weights(config) if config.init else None   # checked before any file
         run.mkdir(parents=True, exist_ok=True)
         (run / "config.json").write_text(json.dumps(asdict(config), indent=1))
     if config.threads:
@@ -160,6 +178,8 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     rng = np.random.default_rng(config.seed)
     epoch0, steps, best = 0, 0, -1.0
+    if config.init and not (resume and ckpt_path.is_file()):
+        model.load_state_dict(init if init is not None else _init_weights(config))
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         model.load_state_dict(ck["model"])
@@ -193,7 +213,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             d, n, a, r = train_set.batch(idx, rng, config.crop, config.crop_candidates)
             pred = model(d.contiguous(memory_format=torch.channels_last),
                          n.contiguous(memory_format=torch.channels_last), r)
-            loss = ssim_loss(pred, a, config.l1_weight)
+            loss = ssim_loss(pred, a, config.l1_weight, config.l2_weight)
             opt.zero_grad()
             loss.backward()
             opt.step()
