@@ -88,7 +88,10 @@ def _add_infer(sub):
                         "frozen on the fly); default: the shipped model")
     p.add_argument("--gbuffer", required=True, help="folder with depth.exr and normal.exr")
     p.add_argument("--radius", required=True, type=float, help="world-space AO radius R (> 0)")
-    p.add_argument("--camera", default=None, help="camera JSON (its size must match)")
+    p.add_argument("--camera", default=None,
+                   help="camera JSON (its size must match); its focal length scales the radius "
+                        "the network gets to the model's training images (without it: R as "
+                        "given)")
     p.add_argument("--backend", default="auto", choices=("torch", "compute", "fragment", "auto"),
                    help="torch (CPU reference), compute (GL 4.3), fragment (GL 3.1) or auto: "
                         "compute where GL >= 4.3, else fragment (default)")

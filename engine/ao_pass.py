@@ -18,6 +18,10 @@ pre-pass for hardware depth or missing normals, one AO pass (+ a denoise pass fo
 the network's own passes for deepao; ``resolution=0.5`` adds a 2×2 downsample before and a
 depth-aware upsample after the AO (which then runs on a quarter of the pixels).
 ``passes_last_frame`` counts what ran.
+
+For deepao the network gets the radius scaled for the focal length in pixels of the image it
+runs on relative to its training images' (``footprint_exponent``; :mod:`.footprint`): a model trained at 256² then loses less
+accuracy at 1080p or at half resolution.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from . import shader_source, textures
 from .camera import Camera
 from .context import make_current, release_framebuffers
 from .errors import InputError
+from .footprint import FOOTPRINT_EXPONENT, check_exponent
 
 METHODS = ("deepao", "gtao", "hbao", "ssao", "crytek")
 PRESETS = {
@@ -92,6 +97,7 @@ class AOSettings:
     fp16: bool = False
     fused: bool = True                  # deepao: False runs the unfused reference chain
     resolution: float = 1.0             # 1.0, or 0.5: AO at half size, depth-aware upsampled
+    footprint_exponent: float = FOOTPRINT_EXPONENT  # deepao: R·(f/f_train)^this (0: off)
     depth_mode: str = "linear"          # linear | hardware
     reversed_z: bool = False
     flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
@@ -147,6 +153,7 @@ class AmbientOcclusion:
                              f"{', '.join(PRESETS[s.method])}")
         if s.resolution not in (1.0, 0.5):
             raise InputError(f"resolution={s.resolution!r}: expected 1.0 (full) or 0.5 (half)")
+        check_exponent(s.footprint_exponent)
         if s.depth_mode not in ("linear", "hardware"):
             raise InputError(f"depth_mode={s.depth_mode!r}: expected 'linear' or 'hardware'")
 
@@ -274,7 +281,10 @@ class AmbientOcclusion:
             passes += 1
         # ---- AO
         if s.method == "deepao":
-            out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y)
+            # the focal length of the image the network runs on (half of it at half-res)
+            out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y,
+                                   focal_px=h / (2.0 * tan_half),
+                                   footprint_exponent=s.footprint_exponent)
             passes += self._neural.n_passes
         else:
             out, n = self._classical(depth, normal, camera, common)

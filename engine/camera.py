@@ -132,6 +132,11 @@ class Camera:
 
     # --------------------------------------------------------------------------- matrices
     @property
+    def focal_px(self) -> float:
+        """Vertical focal length in pixels: height / (2 tan(fov_y / 2))."""
+        return self.height / (2.0 * math.tan(math.radians(self.fov_y) / 2.0))
+
+    @property
     def aspect(self) -> float:
         return self.width / self.height
 

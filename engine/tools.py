@@ -16,6 +16,7 @@ from . import exr, images
 from .camera import Camera
 from .context import create_context, info
 from .errors import InputError
+from .footprint import net_radius
 from .groundtruth import GroundTruthRenderer
 from .gbuffer import render_gbuffer
 from .scene import load_scene
@@ -223,11 +224,13 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
     depth, normal = exr.read_gbuffer(gbuffer)
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
+    focal = None
     if camera:
         cam = Camera.load(camera)
         if (cam.height, cam.width) != depth.shape:
             raise InputError(f"--camera {camera}: {cam.width}x{cam.height} does not match the "
                              f"G-buffer's {depth.shape[1]}x{depth.shape[0]}")
+        focal = cam.focal_px
     if backend == "torch":
         if fp16:
             raise InputError("--fp16 applies to the GLSL backends only")
@@ -239,7 +242,8 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
         from deepao.model_export.export import resolve_model_file
         model = load_model(resolve_model_file(model_path) if model_path else
                            shipped_model_path())
-        ao = run_torch(model, depth, normal, radius)
+        ao = run_torch(model, depth, normal, radius, focal)
+        trained = model.train_focal_px
         used = "torch (CPU)"
     else:
         from .inference.runtime import NeuralAO
@@ -248,7 +252,8 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
         ctx = create_context(require=430 if backend == "compute" else 330)
         chosen = pick_backend(ctx, backend)
         nao = NeuralAO(ctx, frozen, chosen, fused=True, fp16=fp16)
-        ao = nao.run_arrays(depth, normal, radius)
+        ao = nao.run_arrays(depth, normal, radius, focal)
+        trained = frozen.train_focal_px
         nao.release()
         used = f"{chosen}{' fp16' if fp16 else ''} on {info(ctx)}"
     out = Path(out)
@@ -258,6 +263,13 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
     images.write_png(out.with_suffix(".png"), ao)
     print(f"wrote {out} and {out.with_suffix('.png')} ({depth.shape[1]}x{depth.shape[0]}, "
           f"backend {used})")
+    if trained and focal is None:
+        print(f"note: no --camera, so the network got R as given; it was trained on images "
+              f"of focal length {trained:.1f} px, and for others the camera lets it scale R "
+              "(see deepao.engine.footprint)")
+    elif trained:
+        print(f"radius for the network: {net_radius(radius, focal, trained):.6g} (R {radius:g}, "
+              f"focal length {focal:.1f} px, trained at {trained:.1f} px)")
 
 
 def ao_command(scene_path, camera_path, radius, method, out, preset="medium", rays=256,

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from deepao.engine.errors import InputError
+from deepao.engine.footprint import train_focal_px
 
 from . import format as fmt
 from .freeze import freeze
@@ -38,7 +39,8 @@ def frozen_from_torch(path) -> fmt.FrozenModel:
         pass
     meta = {"source": p.name, "training": extra.get("train_config"),
             "dataset_recipe": (extra.get("dataset_recipe") or {}).get("name"),
-            "val": extra.get("val"), "epoch": extra.get("epoch")}
+            "val": extra.get("val"), "epoch": extra.get("epoch"),
+            "train_focal_px": train_focal_px(extra.get("dataset_recipe"))}
     return freeze(model, json.loads(json.dumps(meta, default=str)))
 
 

@@ -43,6 +43,13 @@ class FrozenModel:
     weights: np.ndarray     # (N, 4) float32
     meta: dict              # config, training config, recipe, metrics...
 
+    @property
+    def train_focal_px(self) -> float | None:
+        """Focal length in pixels of the training images (None: not recorded); see
+        :mod:`deepao.engine.footprint`."""
+        f = self.meta.get("train_focal_px")
+        return float(f) if isinstance(f, (int, float)) and f > 0 else None
+
     def conv_block(self, op) -> np.ndarray:
         return self.weights[op.weight_offset:op.weight_offset + op.weight_vec4s]
 

@@ -65,6 +65,35 @@ def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights,
     assert np.abs(c - py).max() <= 1e-5
 
 
+def test_c_host_scales_radius_by_focal_length(egl_ctx, host, frozen, tmp_path):
+    assert frozen.train_focal_px, "the shipped model records its training focal length"
+    scene = generate(SceneSpec("room", 8))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=64, height=48, fov_y=40.0, near=0.01, far=100)
+    gb = render_gbuffer(egl_ctx, scene, cam)
+    gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
+    gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
+    pack = tmp_path / "pack"
+    save_pack(build_pack(frozen, "compute"), pack)
+    outs = {}
+    for fov in (None, "40"):
+        r = subprocess.run([str(host), str(pack), "--size", "64", "48", "--radius", "0.5",
+                            "--depth", str(tmp_path / "d.f32"), "--normal",
+                            str(tmp_path / "n.f32"), "--out", str(tmp_path / "ao.f32")]
+                           + (["--fov-y", fov] if fov else []),
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        outs[fov] = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(48, 64)
+    nao = NeuralAO(egl_ctx, pack)
+    scaled = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px)
+    plain = nao.run_arrays(gb.depth, gb.normal, 0.5)
+    nao.release()
+    assert np.abs(outs["40"] - scaled).max() <= 1e-5
+    assert np.abs(outs[None] - plain).max() <= 1e-5
+    assert np.abs(scaled - plain).max() > 1e-3
+
+
 def test_c_host_rejects_bad_input(host, frozen, tmp_path):
     pack = tmp_path / "pack"
     save_pack(build_pack(frozen, "compute"), pack)

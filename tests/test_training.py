@@ -235,6 +235,33 @@ def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):
         outs[backend] = exr.read_ao(out)
     for b in ("compute", "fragment", "auto"):
         assert np.abs(outs[b] - outs["torch"]).max() <= 1e-4, b
+    # the model file records its training focal length; with --camera of another focal
+    # length every backend gives the network R·(f / f_train)^e
+    from deepao.engine.camera import Camera
+    from deepao.engine.footprint import FOOTPRINT_EXPONENT, train_focal_px
+    from deepao.model_export import format as fmt
+    from deepao.training.infer import run_torch
+    f_train = train_focal_px(m["recipe"])
+    assert f_train and fmt.load(tmp_path / "m.deepao").train_focal_px == f_train
+    assert load_model(run / "best.pt").train_focal_px == f_train
+    cam = Camera.of_pair(pair)
+    cam.fov_y /= 2
+    cam.save(tmp_path / "narrow.json")
+    capsys.readouterr()
+    for backend in ("torch", "compute", "fragment"):
+        model = str(run) if backend == "torch" else str(tmp_path / "m.deepao")
+        out = tmp_path / backend / "narrow.exr"
+        assert main(["infer", "--model", model, "--gbuffer", str(tiny_data / pair["path"]),
+                     "--radius", str(pair["radius"]), "--camera", str(tmp_path / "narrow.json"),
+                     "--backend", backend, "--out", str(out)]) == 0
+        assert "radius for the network" in capsys.readouterr().out
+        outs[backend + "_narrow"] = exr.read_ao(out)
+    d, n = exr.read_gbuffer(tiny_data / pair["path"])
+    want = run_torch(load_model(run / "best.pt"), d, n,
+                     pair["radius"] * (cam.focal_px / f_train) ** FOOTPRINT_EXPONENT)
+    for b in ("torch", "compute", "fragment"):
+        assert np.abs(outs[b + "_narrow"] - want).max() <= 1e-4, b
+    assert np.abs(outs["torch_narrow"] - outs["torch"]).max() > 1e-3
     assert main(["infer", "--model", str(tmp_path / "m.deepao"), "--gbuffer",
                  str(tiny_data / pair["path"]), "--radius", "-1", "--out",
                  str(tmp_path / "x.exr")]) == 2

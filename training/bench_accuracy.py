@@ -147,9 +147,10 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
                         shipped_model_path())
         aos, times = [], []
         for p, d, n, gt in views:
-            run_torch(tm, d, n, p["radius"])
+            f = Camera.of_pair(p).focal_px
+            run_torch(tm, d, n, p["radius"], f)
             t0 = time.perf_counter()
-            aos.append(run_torch(tm, d, n, p["radius"]))
+            aos.append(run_torch(tm, d, n, p["radius"], f))
             times.append((time.perf_counter() - t0) * 1e3)
         record("deepao", f"torch CPU ({torch.get_num_threads()} threads)", aos,
                float(np.median(times)))

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from deepao.engine.errors import InputError
+from deepao.engine.footprint import FOOTPRINT_EXPONENT, check_exponent, net_radius
 
 from .model import DeepAO
 
@@ -20,10 +21,16 @@ def shipped_model_path() -> Path:
     return SHIPPED
 
 
-def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: float) -> np.ndarray:
-    """H×W AO from H×W depth and H×W×3 normal."""
+def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: float,
+              focal_px: float | None = None,
+              footprint_exponent: float = FOOTPRINT_EXPONENT) -> np.ndarray:
+    """H×W AO from H×W depth and H×W×3 normal; with ``focal_px`` (the image's focal length in
+    pixels) the radius is scaled for the model's training focal length, as on the GLSL
+    backends (:mod:`deepao.engine.footprint`)."""
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
+    radius = net_radius(radius, focal_px, getattr(model, "train_focal_px", None),
+                        check_exponent(footprint_exponent))
     d = torch.from_numpy(np.ascontiguousarray(depth, np.float32))[None, None]
     n = torch.from_numpy(np.ascontiguousarray(normal.transpose(2, 0, 1), np.float32))[None]
     with torch.no_grad():

@@ -131,6 +131,9 @@ class DeepAO(nn.Module):
         self.head = nn.Conv2d(x_ch, 1, 1)
         # start near typical AO: most pixels are nearly open
         nn.init.constant_(self.head.bias, 2.0 if self.cfg.output == "sigmoid" else 0.9)
+        # focal length in pixels of the training images, set by load_model from the file's
+        # dataset recipe (None: unknown); see deepao.engine.footprint
+        self.train_focal_px: float | None = None
 
     def forward_features(self, x: torch.Tensor) -> torch.Tensor:
         """Network on normalised features whose size is a multiple of ``cfg.multiple``."""
@@ -180,6 +183,7 @@ def load_model(path) -> DeepAO:
     from pathlib import Path
 
     from deepao.engine.errors import InputError
+    from deepao.engine.footprint import train_focal_px
 
     path = Path(path)
     if not path.is_file():
@@ -188,6 +192,7 @@ def load_model(path) -> DeepAO:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         model = DeepAO(UNetConfig.from_dict(blob["config"]))
         model.load_state_dict(blob["model"] if "model" in blob else blob["state_dict"])
+        model.train_focal_px = train_focal_px((blob.get("extra") or {}).get("dataset_recipe"))
     except Exception as exc:  # torch raises many types for damaged files
         raise InputError(f"{path}: not a DeepAO model file ({type(exc).__name__}: {exc})") \
             from None

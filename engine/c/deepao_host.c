@@ -165,10 +165,11 @@ static float *read_floats(const char *path, size_t count, const char *what) {
 int main(int argc, char **argv) {
     const char *pack_dir = NULL, *depth_path = NULL, *normal_path = NULL, *out_path = NULL;
     int w = 0, h = 0, flip_y = 0, timing = 0;
-    double radius = 0;
+    double radius = 0, fov_y = 0;   /* fov_y 0: the network gets R as given */
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--size") && i + 2 < argc) { w = atoi(argv[++i]); h = atoi(argv[++i]); }
         else if (!strcmp(argv[i], "--radius") && i + 1 < argc) radius = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--fov-y") && i + 1 < argc) fov_y = atof(argv[++i]);
         else if (!strcmp(argv[i], "--depth") && i + 1 < argc) depth_path = argv[++i];
         else if (!strcmp(argv[i], "--normal") && i + 1 < argc) normal_path = argv[++i];
         else if (!strcmp(argv[i], "--out") && i + 1 < argc) out_path = argv[++i];
@@ -176,7 +177,9 @@ int main(int argc, char **argv) {
         else if (!strcmp(argv[i], "--time")) timing = 1;
         else if (!strcmp(argv[i], "--help")) {
             printf("usage: deepao_host PACK_DIR --size W H --radius R --depth depth.f32 "
-                   "--normal normal.f32 --out ao.f32 [--flip-y] [--time]\n");
+                   "--normal normal.f32 --out ao.f32 [--fov-y DEG] [--flip-y] [--time]\n"
+                   "  --fov-y: the camera's vertical FOV; with it the network gets R scaled "
+                   "for the image's focal length (pack.json footprint)\n");
             return 0;
         } else if (argv[i][0] != '-' && !pack_dir) pack_dir = argv[i];
         else die("unknown or incomplete argument '%s' (see --help)", argv[i]);
@@ -184,6 +187,7 @@ int main(int argc, char **argv) {
     if (!pack_dir || !depth_path || !normal_path || !out_path || w < 1 || h < 1)
         die("need PACK_DIR, --size W H, --depth, --normal and --out (see --help)");
     if (!(radius > 0) || !isfinite(radius)) die("--radius must be a finite number > 0");
+    if (fov_y != 0 && !(fov_y > 0 && fov_y < 180)) die("--fov-y must be in (0, 180) degrees");
 
     char path[4096];
     snprintf(path, sizeof path, "%s/pack.json", pack_dir);
@@ -194,6 +198,15 @@ int main(int argc, char **argv) {
     if (!doc) die("%s: %s", path, err);
     if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") || jnum(doc, "version", "the pack") != 3)
         die("%s: not a deepao-pack version 3 (format/version)", path);
+    /* footprint (engine/footprint.py): the network gets R·(f / train_focal_px)^exponent,
+     * f = H / (2 tan(fov_y / 2)) the image's focal length in pixels; R where unrecorded */
+    const jval *fp = json_get(doc, "footprint");
+    const jval *f_train = fp ? json_get(fp, "train_focal_px") : NULL;
+    const jval *f_exp = fp ? json_get(fp, "exponent") : NULL;
+    if (fov_y > 0 && f_train && f_train->type == J_NUM && f_exp && f_exp->type == J_NUM) {
+        double f = h / (2.0 * tan(fov_y * 3.14159265358979323846 / 360.0));
+        radius *= pow(f / f_train->num, f_exp->num);
+    }
     const char *target = jstr(doc, "target", "the pack");
     int compute = !strcmp(target, "compute");
     if (!compute && strcmp(target, "fragment")) die("%s: unknown target '%s'", path, target);

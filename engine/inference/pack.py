@@ -25,7 +25,9 @@ buffer at binding k holding the output texture row-major (RGBA32F: 16 bytes a te
 ``GL_PIXEL_UNPACK_BUFFER``); llvmpipe runs the whole chain ~25% faster that way.
 Intermediate textures must be sampled with LINEAR filtering and CLAMP_TO_EDGE wrapping:
 pooling and upsampling read through the bilinear filter. Inputs also need ``u_image_size``
-(W, H), ``u_radius`` (R) and ``u_flip_y`` (1 when row 0 is the bottom) where present.
+(W, H), ``u_radius`` and ``u_flip_y`` (1 when row 0 is the bottom) where present; ``u_radius``
+is the AO radius R scaled for the image's focal length as ``footprint`` says
+(:mod:`deepao.engine.footprint`).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine.errors import InputError
+from deepao.engine.footprint import FOOTPRINT_EXPONENT
 from deepao.model_export.format import FrozenModel
 
 from . import codegen, plan as planner
@@ -70,6 +73,7 @@ class Pack:
     passes: list
     blob: bytes = field(repr=False, default=b"")
     store: str = "image"          # compute outputs: "image" (imageStore) | "buffer" (SSBO + copy)
+    train_focal_px: float | None = None   # training images' focal length (engine.footprint)
 
 
 def _tex(tensor, grp):
@@ -120,7 +124,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         out.append(PackPass(p.name, shaders, samplers, outputs, dict(prog.levels), wr,
                             "image" if p.crop else p.level, prog.has_input, prog.block))
     return Pack(target, fp16, model.graph.multiple, dict(model.graph.norm), textures, out,
-                bytes(blob), store)
+                bytes(blob), store, model.train_focal_px)
 
 
 def _checksum(pack: Pack) -> str:
@@ -156,6 +160,11 @@ def save_pack(pack: Pack, folder) -> Path:
            "textures": pack.textures,
            "weights": {"file": "weights.bin", "bytes": len(pack.blob),
                        "sha256": hashlib.sha256(pack.blob).hexdigest()},
+           "footprint": {"train_focal_px": pack.train_focal_px,
+                         "exponent": FOOTPRINT_EXPONENT,
+                         "rule": "u_radius = R * (f / train_focal_px)^exponent, f = H / "
+                                 "(2 tan(fov_y / 2)) of the image the pack runs on; R as is "
+                                 "when train_focal_px is null"},
            "passes": passes, "checksum": _checksum(pack)}
     tmp = folder / ".pack.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1))
@@ -198,8 +207,12 @@ def load_pack(folder) -> Pack:
     if doc.get("store") not in codegen.STORES:
         raise InputError(f"{f}: store {doc.get('store')!r}: expected one of "
                          f"{', '.join(codegen.STORES)}")
+    focal = (doc.get("footprint") or {}).get("train_focal_px")
+    if focal is not None and not (isinstance(focal, (int, float)) and focal > 0):
+        raise InputError(f"{f}: footprint.train_focal_px must be a number > 0 or null, "
+                         f"got {focal!r}")
     pack = Pack(doc["target"], doc["fp16"], doc["multiple"], doc["norm"], doc["textures"],
-                passes, blob, doc["store"])
+                passes, blob, doc["store"], None if focal is None else float(focal))
     if _checksum(pack) != doc["checksum"]:
         raise InputError(f"{f}: checksum mismatch (edited or corrupt pack)")
     return pack

@@ -26,6 +26,7 @@ import moderngl
 from deepao.engine import textures
 from deepao.engine.context import info, make_current, release_framebuffers
 from deepao.engine.errors import InputError
+from deepao.engine.footprint import FOOTPRINT_EXPONENT, check_exponent, net_radius
 
 from . import codegen, plan as planner
 
@@ -229,14 +230,22 @@ class NeuralAO:
         return len(self.pack.passes)
 
     # ------------------------------------------------------------------- run
-    def run(self, depth_tex, normal_tex, radius: float, flip_y: bool = False):
+    def run(self, depth_tex, normal_tex, radius: float, flip_y: bool = False,
+            focal_px: float | None = None, footprint_exponent: float = FOOTPRINT_EXPONENT):
         """Run on host textures (R32F-like depth, RGB(A) normal); returns the R32F AO texture.
 
-        The result is owned by this object and overwritten by the next call.
+        ``focal_px``: the focal length in pixels of these textures' image
+        (``Camera.focal_px``); with it the network gets R scaled for its training focal length
+        (:func:`~deepao.engine.footprint.net_radius`), without it R as given. The result is
+        owned by this object and overwritten by the next call.
         """
         ctx = self.ctx
         if not radius > 0 or not np.isfinite(radius):
             raise InputError(f"radius must be a finite number > 0, got {radius}")
+        if focal_px is not None and not (np.isfinite(focal_px) and focal_px > 0):
+            raise InputError(f"focal_px must be a finite number > 0 or None, got {focal_px}")
+        radius = net_radius(radius, focal_px, self.pack.train_focal_px,
+                            check_exponent(footprint_exponent))
         w, h = depth_tex.size
         if tuple(normal_tex.size) != (w, h):
             raise InputError(f"normal texture is {normal_tex.size[0]}x{normal_tex.size[1]}, "
@@ -308,7 +317,9 @@ class NeuralAO:
         dtype = np.float16 if self.fp16 else np.float32
         return np.frombuffer(t.read(), dtype).astype(np.float32).reshape(t.height, t.width, 4)
 
-    def run_arrays(self, depth: np.ndarray, normal: np.ndarray, radius: float) -> np.ndarray:
+    def run_arrays(self, depth: np.ndarray, normal: np.ndarray, radius: float,
+                   focal_px: float | None = None,
+                   footprint_exponent: float = FOOTPRINT_EXPONENT) -> np.ndarray:
         """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal, read AO."""
         depth = np.ascontiguousarray(depth, np.float32)
         normal = np.ascontiguousarray(normal, np.float32)
@@ -320,7 +331,8 @@ class NeuralAO:
         dt = self.ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = self.ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
         try:
-            out = self.run(dt, nt, radius)
+            out = self.run(dt, nt, radius, focal_px=focal_px,
+                           footprint_exponent=footprint_exponent)
             ao = np.frombuffer(out.read(), np.float32).reshape(h, w).copy()
         finally:
             dt.release()
