@@ -197,6 +197,24 @@ def _add_bench(sub):
     a.add_argument("--variants", nargs="*", default=(),
                    help="more deepao models (other widths): each adds a compute fp32 point")
     a.set_defaults(func=_cmd_bench_accuracy)
+    f = bsub.add_parser("footprint", help="network accuracy against the image's focal length "
+                        "in pixels, with and without the radius compensation (needs torch)",
+                        description="Re-renders views of a dataset at narrower FOVs (r × the "
+                                    "training focal length in pixels: r = 2 is 512² from a 256² "
+                                    "recipe) and scores the network given R·r^e for several "
+                                    "exponents e, beside GTAO/HBAO medium; writes report.md, "
+                                    "footprint.json and footprint.png to OUT.")
+    f.add_argument("--data", required=True, help="dataset folder")
+    f.add_argument("--split", default="val", choices=SPLITS)
+    f.add_argument("--out", required=True, help="report folder")
+    f.add_argument("--model", default=None, help="PyTorch model (default: the shipped one)")
+    f.add_argument("--views", type=int, default=8, help="views, spread over the scenes")
+    f.add_argument("--rays", type=int, default=4096, help="GT rays per pixel")
+    f.add_argument("--ratios", type=float, nargs="+", default=None,
+                   help="focal length ratios r (default: 1 2 4.2)")
+    f.add_argument("--exponents", type=float, nargs="+", default=None,
+                   help="exponents e (default: 0 0.25 0.5 0.75 1)")
+    f.set_defaults(func=_cmd_bench_footprint)
 
 
 def _parse_res(values):
@@ -232,6 +250,14 @@ def _cmd_bench_accuracy(args):
     from deepao.training.bench_accuracy import bench_accuracy
     bench_accuracy(args.data, args.out, args.split, args.quick, args.model,
                    max_pairs=args.max_pairs, variants=args.variants)
+    print((Path(args.out) / "report.md").read_text())
+
+
+def _cmd_bench_footprint(args):
+    from pathlib import Path
+    from deepao.training.bench_footprint import EXPONENTS, RATIOS, bench_footprint
+    bench_footprint(args.data, args.out, args.split, args.model, args.ratios or RATIOS,
+                    args.exponents or EXPONENTS, args.views, args.rays)
     print((Path(args.out) / "report.md").read_text())
 
 

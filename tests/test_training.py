@@ -268,6 +268,34 @@ def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):
     assert "--radius must be > 0" in capsys.readouterr().err
 
 
+def test_bench_footprint_compensation_report(tiny_data, tmp_path):
+    from deepao.training.bench_footprint import bench_footprint, narrowed
+    from deepao.engine.camera import Camera
+    cam = Camera(fov_y=50.0, width=32, height=24)
+    assert narrowed(cam, 2.0).focal_px == pytest.approx(2 * cam.focal_px, rel=1e-12)
+    run = tmp_path / "run"
+    train(tiny_data, run, TrainConfig(epochs=1, batch=4, crop=None), progress=False)
+    out = tmp_path / "fp"
+    r = bench_footprint(tiny_data, out, model=run / "best.pt", ratios=(1.0, 2.0),
+                        exponents=(0.0, 0.5), views=2, rays=8, progress=False)
+    assert {(t["ratio"], t["method"]) for t in r["rows"]} == {
+        (q, k) for q in (1.0, 2.0) for k in ("deepao e=0", "deepao e=0.5", "gtao medium",
+                                             "hbao medium")}
+    by = {(t["ratio"], t["method"]): t for t in r["rows"]}
+    # at the training focal length the exponent changes nothing; at twice it, it does
+    assert by[1.0, "deepao e=0"]["ssim"] == by[1.0, "deepao e=0.5"]["ssim"]
+    assert by[2.0, "deepao e=0"]["rmse"] != by[2.0, "deepao e=0.5"]["rmse"]
+    assert all(0 <= t["ssim"] <= 1 and t["rmse"] >= 0 for t in r["rows"])
+    for f in ("report.md", "footprint.json", "footprint.png"):
+        assert (out / f).is_file()
+    # a model without a recorded training focal length has nothing to measure
+    from deepao.training.model import save_model
+    save_model(tmp_path / "bare.pt", load_model(run / "best.pt"))
+    with pytest.raises(InputError, match="training focal length is not recorded"):
+        bench_footprint(tiny_data, out, model=tmp_path / "bare.pt", views=1, rays=4,
+                        progress=False)
+
+
 def test_bench_accuracy_views_cover_every_scene():
     from deepao.training.bench_accuracy import spread_over_scenes
     pairs = [{"scene": s, "camera": c, "frame": f} for s in "ab" for c in range(2)
