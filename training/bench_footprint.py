@@ -111,7 +111,7 @@ def bench_footprint(data, out_dir, split="val", model=None, ratios=RATIOS, expon
                         "rmse": min(net, key=lambda t: t["rmse"])["method"]}
     report = {"renderer": str(info(ctx)), "split": split, "views": len(pairs), "rays": rays,
               "size": [pairs[0]["view"]["width"], pairs[0]["view"]["height"]],
-              "model": str(model or shipped_model_path()), "train_focal_px": f_train,
+              "model": str(model) if model else "the shipped model", "train_focal_px": f_train,
               "rows": table, "best_exponent": best}
     _write(Path(out_dir), report)
     return report
