@@ -20,8 +20,8 @@ depth-aware upsample after the AO (which then runs on a quarter of the pixels).
 ``passes_last_frame`` counts what ran.
 
 For deepao the network gets the radius scaled for the focal length in pixels of the image it
-runs on relative to its training images' (``footprint_exponent``; :mod:`.footprint`): a model trained at 256² then loses less
-accuracy at 1080p or at half resolution.
+runs on relative to its training images' (``footprint_exponent``; :mod:`.footprint`): a model
+trained at 256² then loses less accuracy at 1080p or at half resolution.
 """
 
 from __future__ import annotations

@@ -114,7 +114,8 @@ def plot_curve(csv_path: Path, png_path: Path):
         return
     ep = [int(r["epoch"]) for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
-    ax[0].plot(ep, [float(r["train_loss"]) for r in rows], label="train loss (1−SSIM + L1/L2 terms)")
+    ax[0].plot(ep, [float(r["train_loss"]) for r in rows],
+               label="train loss (1−SSIM + L1/L2 terms)")
     ax[0].set_xlabel("epoch"); ax[0].set_ylabel("loss"); ax[0].legend(); ax[0].grid(alpha=.3)
     ax[1].plot(ep, [float(r["val_ssim"]) for r in rows], label="val SSIM", color="C1")
     ax[1].set_xlabel("epoch"); ax[1].set_ylabel("SSIM"); ax[1].legend(); ax[1].grid(alpha=.3)
