@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 from deepao.engine.errors import InputError
-from deepao.engine.footprint import train_focal_px
 
 from . import format as fmt
 from .freeze import freeze
@@ -40,7 +39,7 @@ def frozen_from_torch(path) -> fmt.FrozenModel:
     meta = {"source": p.name, "training": extra.get("train_config"),
             "dataset_recipe": (extra.get("dataset_recipe") or {}).get("name"),
             "val": extra.get("val"), "epoch": extra.get("epoch"),
-            "train_focal_px": train_focal_px(extra.get("dataset_recipe"))}
+            "train_focal_px": model.train_focal_px}
     return freeze(model, json.loads(json.dumps(meta, default=str)))
 
 

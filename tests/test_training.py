@@ -187,6 +187,22 @@ def test_l2_term_and_fine_tune_from_a_model(tiny_data, tmp_path):
         assert not (tmp_path / "bad").exists()
 
 
+def test_footprint_ref_scales_radii_and_is_recorded(tiny_data, tmp_path):
+    from deepao.engine.footprint import FOOTPRINT_EXPONENT, train_focal_px
+    from deepao.model_export.export import frozen_from_torch
+    f = train_focal_px(ds.load_manifest(tiny_data)["recipe"])
+    plain = PairSet(tiny_data, "train", progress=False)
+    half = PairSet(tiny_data, "train", progress=False, footprint_ref_px=f / 2)
+    np.testing.assert_allclose(half.radius, plain.radius * 2 ** FOOTPRINT_EXPONENT, rtol=1e-6)
+    run = tmp_path / "run"
+    train(tiny_data, run, TrainConfig(epochs=1, batch=4, crop=None, footprint_ref_px=f / 2),
+          progress=False)
+    assert load_model(run / "best.pt").train_focal_px == f / 2      # not the recipe's f
+    assert frozen_from_torch(run / "best.pt").train_focal_px == f / 2
+    with pytest.raises(InputError, match="footprint_ref_px"):
+        TrainConfig(footprint_ref_px=0.0).checked()
+
+
 def test_lr_schedule_cosine_and_resume(tiny_data, tmp_path):
     cfg = TrainConfig(epochs=4, batch=4, crop=None, seed=1, lr=1e-3, lr_min=1e-5,
                       lr_schedule="cosine")

@@ -13,6 +13,8 @@ import numpy as np
 import torch
 
 from deepao.engine import exr
+from deepao.engine.camera import Camera
+from deepao.engine.footprint import net_radius
 
 from .dataset import load_manifest
 
@@ -27,10 +29,15 @@ def flip(depth, normal, ao, horizontal: bool):
 
 
 class PairSet:
-    """All pairs of one split in memory: depth (N,1,H,W), normal (N,3,H,W), ao (N,1,H,W), R."""
+    """All pairs of one split in memory: depth (N,1,H,W), normal (N,3,H,W), ao (N,1,H,W), R.
+
+    ``footprint_ref_px``: scale each pair's R by (f / footprint_ref_px)^FOOTPRINT_EXPONENT, f
+    its focal length in pixels, the rule inference applies (:mod:`deepao.engine.footprint`),
+    so a model trained on mixed fields of view (a ``fov_range`` recipe) learns under it.
+    """
 
     def __init__(self, folder, split: str, rotations=(0,), limit: int | None = None,
-                 progress: bool = True):
+                 progress: bool = True, footprint_ref_px: float | None = None):
         from tqdm import tqdm
 
         self.folder = Path(folder)
@@ -48,6 +55,9 @@ class PairSet:
         self.normal = np.zeros((n, 3, h, w), np.float32)
         self.ao = np.zeros((n, 1, h, w), np.float32)
         self.radius = np.array([p["radius"] for p in pairs], np.float32)
+        if footprint_ref_px:
+            self.radius = np.array([net_radius(p["radius"], Camera.of_pair(p).focal_px,
+                                               footprint_ref_px) for p in pairs], np.float32)
         for i, p in enumerate(tqdm(pairs, desc=f"loading {split}", unit="pair",
                                    disable=not progress, leave=False)):
             base = self.folder / p["path"]

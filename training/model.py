@@ -192,7 +192,10 @@ def load_model(path) -> DeepAO:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         model = DeepAO(UNetConfig.from_dict(blob["config"]))
         model.load_state_dict(blob["model"] if "model" in blob else blob["state_dict"])
-        model.train_focal_px = train_focal_px((blob.get("extra") or {}).get("dataset_recipe"))
+        extra = blob.get("extra") or {}
+        f = extra.get("train_focal_px")   # set by a footprint_ref_px run, else the recipe's
+        model.train_focal_px = float(f) if isinstance(f, (int, float)) and f > 0 else \
+            train_focal_px(extra.get("dataset_recipe"))
     except Exception as exc:  # torch raises many types for damaged files
         raise InputError(f"{path}: not a DeepAO model file ({type(exc).__name__}: {exc})") \
             from None

@@ -39,6 +39,9 @@ class TrainConfig:
     l1_weight: float = 0.0
     l2_weight: float = 0.0             # × mean squared error (lowers RMSE; SSIM alone does not)
     init: str | None = None            # start from this model file's weights (a fine-tune)
+    # for mixed-FOV data: scale each pair's R by (f / this)^FOOTPRINT_EXPONENT in training and
+    # validation, and record this as the model's training focal length (engine.footprint)
+    footprint_ref_px: float | None = None
     seed: int = 0
     threads: int | None = None
     max_minutes: float | None = None   # stop (resumably) after this much training time
@@ -63,6 +66,9 @@ class TrainConfig:
         if not self.lr > 0 or not 0 <= self.lr_min <= self.lr:
             raise InputError(f"{where}: need lr > 0 and 0 <= lr_min <= lr "
                              f"(got lr {self.lr}, lr_min {self.lr_min})")
+        if self.footprint_ref_px is not None and not self.footprint_ref_px > 0:
+            raise InputError(f"{where}: footprint_ref_px must be > 0 or null, got "
+                             f"{self.footprint_ref_px}")
         if self.l1_weight < 0 or self.l2_weight < 0:
             raise InputError(f"{where}: l1_weight and l2_weight must be >= 0 "
                              f"(got {self.l1_weight}, {self.l2_weight})")
@@ -188,8 +194,10 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
         rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
         epoch0, steps, best = ck["epoch"], ck["steps"], ck["best_ssim"]
-    train_set = PairSet(data, "train", progress=progress)
-    val_set = PairSet(data, "val", limit=config.val_limit, progress=progress)
+    train_set = PairSet(data, "train", progress=progress,
+                        footprint_ref_px=config.footprint_ref_px)
+    val_set = PairSet(data, "val", limit=config.val_limit, progress=progress,
+                      footprint_ref_px=config.footprint_ref_px)
     manifest = json.loads((data / "manifest.json").read_text())
     metrics_csv = run / "metrics.csv"
     if not metrics_csv.is_file():
@@ -231,6 +239,8 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             csv.writer(f).writerow([last[k] for k in FIELDS])
         extra = {"dataset_recipe": manifest["recipe"], "train_config": asdict(config),
                  "epoch": epoch + 1, "val": v}
+        if config.footprint_ref_px:
+            extra["train_focal_px"] = config.footprint_ref_px
         if v["ssim"] > best:
             best = v["ssim"]
             save_model(run / "best.pt", model, extra)
