@@ -37,7 +37,7 @@ import moderngl
 import numpy as np
 
 from . import shader_source, textures
-from .camera import Camera
+from .camera import Camera, focal_length_px
 from .context import make_current, release_framebuffers
 from .errors import InputError
 from .footprint import FOOTPRINT_EXPONENT, check_exponent
@@ -283,7 +283,7 @@ class AmbientOcclusion:
         if s.method == "deepao":
             # the focal length of the image the network runs on (half of it at half-res)
             out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y,
-                                   focal_px=h / (2.0 * tan_half),
+                                   focal_px=focal_length_px(h, camera.fov_y),
                                    footprint_exponent=s.footprint_exponent)
             passes += self._neural.n_passes
         else:

@@ -18,6 +18,12 @@ from .errors import InputError
 _FIELDS = ("eye", "target", "up", "fov_y", "width", "height", "near", "far")
 
 
+def focal_length_px(height: float, fov_y: float) -> float:
+    """Vertical focal length in pixels of an image ``height`` pixels high with vertical field
+    of view ``fov_y`` degrees: height / (2 tan(fov_y / 2))."""
+    return height / (2.0 * math.tan(math.radians(fov_y) / 2.0))
+
+
 @dataclass
 class Camera:
     eye: tuple = (0.0, 0.0, 3.0)
@@ -134,7 +140,7 @@ class Camera:
     @property
     def focal_px(self) -> float:
         """Vertical focal length in pixels: height / (2 tan(fov_y / 2))."""
-        return self.height / (2.0 * math.tan(math.radians(self.fov_y) / 2.0))
+        return focal_length_px(self.height, self.fov_y)
 
     @property
     def aspect(self) -> float:

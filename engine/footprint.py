@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+from .camera import focal_length_px
 from .errors import InputError
 
 FOOTPRINT_EXPONENT = 0.625
@@ -37,7 +38,7 @@ def train_focal_px(recipe: dict | None) -> float | None:
         return None
     if not (res > 0 and 0 < fov < 180):
         return None
-    return res / (2.0 * math.tan(math.radians(fov) / 2.0))
+    return focal_length_px(res, fov)
 
 
 def check_exponent(exponent, where: str = "footprint_exponent") -> float:
@@ -51,7 +52,13 @@ def check_exponent(exponent, where: str = "footprint_exponent") -> float:
 def net_radius(radius: float, focal_px: float | None, trained_focal_px: float | None,
                exponent: float = FOOTPRINT_EXPONENT) -> float:
     """The radius to give a network trained at ``trained_focal_px`` for an image of
-    ``focal_px``: R · (focal_px / trained_focal_px)^exponent; R when either is unknown."""
-    if not focal_px or not trained_focal_px or not exponent:
+    ``focal_px``: R · (focal_px / trained_focal_px)^exponent; R when either is None. A
+    ``focal_px`` that is not a finite number > 0, or an exponent outside [0, 2], is an
+    InputError."""
+    check_exponent(exponent)
+    if focal_px is not None and not (isinstance(focal_px, (int, float)) and
+                                     math.isfinite(focal_px) and focal_px > 0):
+        raise InputError(f"focal_px must be a finite number > 0 or None, got {focal_px!r}")
+    if focal_px is None or not trained_focal_px or not exponent:
         return float(radius)
     return float(radius) * (float(focal_px) / float(trained_focal_px)) ** float(exponent)

@@ -14,7 +14,6 @@ import torch
 
 from deepao.engine import images
 from deepao.engine.camera import Camera
-from deepao.engine.footprint import net_radius
 from deepao.engine.errors import InputError
 
 from .data import PairSet
@@ -61,18 +60,17 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
     manifest = load_manifest(data)
     if split not in SPLITS:
         raise InputError(f"--split {split!r}: expected one of {', '.join(SPLITS)}")
-    ps = PairSet(data, split, rotations=(0, 90, 180, 270), progress=progress)
+    # each pair's R scaled for its focal length, as inference does (1 at the training one)
+    ps = PairSet(data, split, rotations=(0, 90, 180, 270), progress=progress,
+                 footprint_ref_px=getattr(model, "train_focal_px", None))
     rows = []
     preds = []
     model.eval()
-    # the radius scale for each pair's focal length (1 where it is the training images')
-    scale = torch.tensor([net_radius(1.0, Camera.of_pair(p).focal_px,
-                                     getattr(model, "train_focal_px", None)) for p in ps.pairs])
     with torch.no_grad():
         for s in range(0, len(ps), 8):
             idx = np.arange(s, min(s + 8, len(ps)))
             d, n, a, r = ps.batch(idx)
-            p = model(d, n, r * scale[idx].to(r.dtype)).numpy()
+            p = model(d, n, r).numpy()
             for j, i in enumerate(idx):
                 m = image_metrics(p[j, 0], ps.ao[i, 0])
                 m["scene"] = ps.scene[i]

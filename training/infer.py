@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from deepao.engine.errors import InputError
-from deepao.engine.footprint import FOOTPRINT_EXPONENT, check_exponent, net_radius
+from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
 
 from .model import DeepAO
 
@@ -30,7 +30,7 @@ def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: floa
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
     radius = net_radius(radius, focal_px, getattr(model, "train_focal_px", None),
-                        check_exponent(footprint_exponent))
+                        footprint_exponent)
     d = torch.from_numpy(np.ascontiguousarray(depth, np.float32))[None, None]
     n = torch.from_numpy(np.ascontiguousarray(normal.transpose(2, 0, 1), np.float32))[None]
     with torch.no_grad():

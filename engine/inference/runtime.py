@@ -26,7 +26,7 @@ import moderngl
 from deepao.engine import textures
 from deepao.engine.context import info, make_current, release_framebuffers
 from deepao.engine.errors import InputError
-from deepao.engine.footprint import FOOTPRINT_EXPONENT, check_exponent, net_radius
+from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
 
 from . import codegen, plan as planner
 
@@ -242,10 +242,7 @@ class NeuralAO:
         ctx = self.ctx
         if not radius > 0 or not np.isfinite(radius):
             raise InputError(f"radius must be a finite number > 0, got {radius}")
-        if focal_px is not None and not (np.isfinite(focal_px) and focal_px > 0):
-            raise InputError(f"focal_px must be a finite number > 0 or None, got {focal_px}")
-        radius = net_radius(radius, focal_px, self.pack.train_focal_px,
-                            check_exponent(footprint_exponent))
+        radius = net_radius(radius, focal_px, self.pack.train_focal_px, footprint_exponent)
         w, h = depth_tex.size
         if tuple(normal_tex.size) != (w, h):
             raise InputError(f"normal texture is {normal_tex.size[0]}x{normal_tex.size[1]}, "
