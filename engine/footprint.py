@@ -41,6 +41,12 @@ def train_focal_px(recipe: dict | None) -> float | None:
     return focal_length_px(res, fov)
 
 
+def recorded_focal_px(value) -> float | None:
+    """A training focal length as a model file records it: a number > 0, else None."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
+    return float(value) if ok else None
+
+
 def check_exponent(exponent, where: str = "footprint_exponent") -> float:
     if isinstance(exponent, bool) or not isinstance(exponent, (int, float)) \
             or not math.isfinite(exponent) or not 0 <= exponent <= 2:

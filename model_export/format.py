@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine.errors import InputError
+from deepao.engine.footprint import recorded_focal_px
 
 from .graph import Graph
 
@@ -47,8 +48,7 @@ class FrozenModel:
     def train_focal_px(self) -> float | None:
         """Focal length in pixels of the training images (None: not recorded); see
         :mod:`deepao.engine.footprint`."""
-        f = self.meta.get("train_focal_px")
-        return float(f) if isinstance(f, (int, float)) and f > 0 else None
+        return recorded_focal_px(self.meta.get("train_focal_px"))
 
     def conv_block(self, op) -> np.ndarray:
         return self.weights[op.weight_offset:op.weight_offset + op.weight_vec4s]

@@ -183,7 +183,7 @@ def load_model(path) -> DeepAO:
     from pathlib import Path
 
     from deepao.engine.errors import InputError
-    from deepao.engine.footprint import train_focal_px
+    from deepao.engine.footprint import recorded_focal_px, train_focal_px
 
     path = Path(path)
     if not path.is_file():
@@ -193,8 +193,8 @@ def load_model(path) -> DeepAO:
         model = DeepAO(UNetConfig.from_dict(blob["config"]))
         model.load_state_dict(blob["model"] if "model" in blob else blob["state_dict"])
         extra = blob.get("extra") or {}
-        f = extra.get("train_focal_px")   # set by a footprint_ref_px run, else the recipe's
-        model.train_focal_px = float(f) if isinstance(f, (int, float)) and f > 0 else \
+        # set by a footprint_ref_px run, else the recipe's
+        model.train_focal_px = recorded_focal_px(extra.get("train_focal_px")) or \
             train_focal_px(extra.get("dataset_recipe"))
     except Exception as exc:  # torch raises many types for damaged files
         raise InputError(f"{path}: not a DeepAO model file ({type(exc).__name__}: {exc})") \
