@@ -19,6 +19,10 @@ the network's own passes for deepao; ``resolution=0.5`` adds a 2×2 downsample b
 depth-aware upsample after the AO (which then runs on a quarter of the pixels).
 ``passes_last_frame`` counts what ran.
 
+A deepao model with a classical AO prior (:mod:`.prior`; its ``.deepao`` file records the
+spec) runs that classical pass first, with the recorded settings and R as given, and the
+network reads its output as a fifth input.
+
 For deepao the network gets the radius scaled for the focal length in pixels of the image it
 runs on relative to its training images' (``footprint_exponent``; :mod:`.footprint`): a model
 trained at 256² then loses less accuracy at 1080p or at half resolution.
@@ -170,8 +174,8 @@ class AmbientOcclusion:
             self._neural.release()
         self._neural = neural
 
-    def _calibrated(self, key):
-        s = self.settings
+    def _calibrated(self, key, s=None):
+        s = s or self.settings
         v = getattr(s, key)
         if v is not None:
             return float(v)
@@ -281,10 +285,16 @@ class AmbientOcclusion:
             passes += 1
         # ---- AO
         if s.method == "deepao":
+            prior = None
+            ps = self._prior_settings()
+            if ps is not None:
+                # a prior model: its classical pass first, from R as given, on the same buffers
+                prior, n = self._classical(depth, normal, camera, common, ps)
+                passes += n
             # the focal length of the image the network runs on (half of it at half-res)
             out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y,
                                    focal_px=focal_length_px(h, camera.fov_y),
-                                   footprint_exponent=s.footprint_exponent)
+                                   footprint_exponent=s.footprint_exponent, prior_tex=prior)
             passes += self._neural.n_passes
         else:
             out, n = self._classical(depth, normal, camera, common)
@@ -324,8 +334,16 @@ class AmbientOcclusion:
             if k in prog:
                 prog[k].value = v
 
-    def _classical(self, depth, normal, camera, common):
-        s = self.settings
+    def _prior_settings(self) -> AOSettings | None:
+        """The classical pass a prior model's network reads (its recorded spec), or None."""
+        spec = self._neural.prior if self._neural is not None else None
+        if spec is None:
+            return None
+        from .prior import settings
+        return dataclasses.replace(self.settings, **settings(spec))
+
+    def _classical(self, depth, normal, camera, common, s=None):
+        s = s or self.settings
         w, h = depth.size
         defines = dict(PRESETS[s.method][s.preset])
         prog, vao = self._program(f"ao_{s.method}.glsl", defines)
@@ -333,8 +351,8 @@ class AmbientOcclusion:
         depth.use(0)
         normal.use(1)
         values = dict(common, u_depth=0, u_normal=1,
-                      u_radius=float(s.radius) * self._calibrated("radius_scale"),
-                      u_power=self._calibrated("power"), u_bias=s.bias, u_falloff=s.falloff,
+                      u_radius=float(s.radius) * self._calibrated("radius_scale", s),
+                      u_power=self._calibrated("power", s), u_bias=s.bias, u_falloff=s.falloff,
                       u_angle_bias=s.angle_bias)
         self._set(prog, values)
         if "SAMPLES" in defines and "u_kernel" in prog:

@@ -91,7 +91,7 @@ RESOLUTIONS = [(512, 512), (1280, 720), (1920, 1080)]
 SETTLE_S = 0.2
 
 
-def _torch_runner(model_path, depth, normal):
+def _torch_runner(model_path, depth, normal, prior=None):
     """A callable running the torch model on the bench's input, or None without torch."""
     try:
         import torch
@@ -106,10 +106,11 @@ def _torch_runner(model_path, depth, normal):
     d = torch.from_numpy(depth)[None, None]
     n = torch.from_numpy(normal.transpose(2, 0, 1).copy())[None]
     r = torch.tensor([1.0])
+    p = None if model.cfg.prior is None else torch.from_numpy(prior)[None, None]
 
     def run():
         with torch.no_grad():
-            model(d, n, r)
+            model(d, n, r, p)
     return run
 
 
@@ -125,7 +126,12 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     from .inference.runtime import NeuralAO
     from .tools import load_frozen
 
+    from .ao_pass import AmbientOcclusion
+    from .camera import Camera
+    from .prior import settings as prior_settings
+
     frozen = load_frozen(model_path)
+    spec = frozen.graph.prior_spec
     ctx = create_context(require=430)
     make_current(ctx)
     rows = []
@@ -145,12 +151,24 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         flops = network_flops(frozen, w, h)
         naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store)
                 for backend, fused, fp16, store in variants]
-        run_torch = _torch_runner(model_path, depth, normal) if torch_too else None
+        # a prior model's network rows read a fixed prior texture; its classical pass is
+        # timed on its own row ("prior …") on the same input
+        prior, pt, prior_pass = None, None, None
+        if spec is not None:
+            prior = rng.uniform(0.5, 1.0, (h, w)).astype(np.float32)
+            pt = ctx.texture((w, h), 1, prior.tobytes(), dtype="f4")
+            st = prior_settings(spec)
+            prior_pass = AmbientOcclusion(ctx, st.pop("method"), radius=1.0, **st)
+            prior_cam = Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), width=w, height=h)
+            prior_ms = []
+        run_torch = _torch_runner(model_path, depth, normal, prior) if torch_too else None
         for _ in range(warmup):
             if run_torch:
                 run_torch()
             for nao in naos:
-                nao.run(dt, nt, 1.0)
+                nao.run(dt, nt, 1.0, prior_tex=pt)
+            if prior_pass:
+                prior_pass.render(dt, nt, prior_cam)
             ctx.finish()
         gl_ms = [[] for _ in naos]
         wall_ms = [[] for _ in naos]
@@ -165,15 +183,22 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 torch_ms.append((time.perf_counter() - t0) * 1e3)
                 time.sleep(SETTLE_S)
             for k, nao in enumerate(naos):
-                nao.run(dt, nt, 1.0)
+                nao.run(dt, nt, 1.0, prior_tex=pt)
                 ctx.finish()
                 q = ctx.query(time=True)
                 t0 = time.perf_counter()
                 with q:
-                    nao.run(dt, nt, 1.0)
+                    nao.run(dt, nt, 1.0, prior_tex=pt)
                 ctx.finish()
                 wall_ms[k].append((time.perf_counter() - t0) * 1e3)
                 gl_ms[k].append(q.elapsed / 1e6)
+            if prior_pass:
+                prior_pass.render(dt, nt, prior_cam)
+                ctx.finish()
+                t0 = time.perf_counter()
+                prior_pass.render(dt, nt, prior_cam)
+                ctx.finish()
+                prior_ms.append((time.perf_counter() - t0) * 1e3)
         for k, ((backend, fused, fp16, _), nao) in enumerate(zip(variants, naos)):
             wall = float(np.median(wall_ms[k]))
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
@@ -193,9 +218,19 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                          "wall_ms_min": float(np.min(torch_ms)), "passes": None,
                          "intermediate_mib": None, "gflops": flops / (wall / 1e3) / 1e9,
                          "torch_threads": torch.get_num_threads()})
+        if prior_pass:
+            wall = float(np.median(prior_ms))
+            rows.append({"backend": f"prior {spec['method']} {spec['preset']}", "fused": None,
+                         "fp16": False, "width": w, "store": None, "default": False,
+                         "height": h, "gl_ms": None, "wall_ms": wall,
+                         "wall_ms_min": float(np.min(prior_ms)),
+                         "passes": prior_pass.passes_last_frame, "intermediate_mib": None,
+                         "gflops": 0.0})
+            prior_pass.release()
+            pt.release()
         dt.release()
         nt.release()
-    result = {"renderer": str(info(ctx)), "cpu_peak_gflops": peak, "cpu_peak_estimate": peak_how,
+    result = {"renderer": str(info(ctx)), "prior": spec, "cpu_peak_gflops": peak, "cpu_peak_estimate": peak_how,
               "warmup": warmup, "repeats": repeats, "rows": rows}
     for (w, h) in resolutions:
         tr = [r for r in rows if r["backend"] == "torch-cpu" and r["width"] == w]
@@ -230,6 +265,11 @@ def format_inference(result: dict) -> str:
                  "passes write (image = imageStore, buffer = storage buffer copied into the "
                  "texture; intermediates include those buffers); the first row per size is "
                  "the default path.")
+    if result.get("prior"):
+        lines.append("\nThis model takes a classical AO prior: the network rows (and torch) "
+                     "read a fixed prior texture, and the 'prior …' row times that classical "
+                     "pass alone on the same input (a frame costs both); its GFLOP/s is not "
+                     "counted.")
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
         lines.append(f"\nfused compute (default path) / torch CPU median wall time at {k}: "
                      f"{v:.2f}")

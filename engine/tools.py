@@ -224,13 +224,28 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
     depth, normal = exr.read_gbuffer(gbuffer)
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
-    focal = None
+    focal = cam = None
     if camera:
         cam = Camera.load(camera)
         if (cam.height, cam.width) != depth.shape:
             raise InputError(f"--camera {camera}: {cam.width}x{cam.height} does not match the "
                              f"G-buffer's {depth.shape[1]}x{depth.shape[0]}")
         focal = cam.focal_px
+
+    def prior_of(spec, ctx=None):
+        """The classical AO a prior model takes (None for others); it needs the camera."""
+        if spec is None:
+            return None
+        from .prior import PriorRenderer, describe
+        if cam is None:
+            raise InputError(f"--camera is required: this model takes a classical AO prior "
+                             f"({describe(spec)}), which needs the field of view")
+        pr = PriorRenderer(spec, ctx)
+        try:
+            return pr.render(depth, normal, cam, radius)
+        finally:
+            pr.release()
+
     if backend == "torch":
         if fp16:
             raise InputError("--fp16 applies to the GLSL backends only")
@@ -242,7 +257,7 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
         from deepao.model_export.export import resolve_model_file
         model = load_model(resolve_model_file(model_path) if model_path else
                            shipped_model_path())
-        ao = run_torch(model, depth, normal, radius, focal)
+        ao = run_torch(model, depth, normal, radius, focal, prior=prior_of(model.cfg.prior))
         trained = model.train_focal_px
         used = "torch (CPU)"
     else:
@@ -251,8 +266,9 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
         frozen = load_frozen(model_path)
         ctx = create_context(require=430 if backend == "compute" else 330)
         chosen = pick_backend(ctx, backend)
+        prior = prior_of(frozen.graph.prior_spec, ctx)
         nao = NeuralAO(ctx, frozen, chosen, fused=True, fp16=fp16)
-        ao = nao.run_arrays(depth, normal, radius, focal)
+        ao = nao.run_arrays(depth, normal, radius, focal, prior=prior)
         trained = frozen.train_focal_px
         nao.release()
         used = f"{chosen}{' fp16' if fp16 else ''} on {info(ctx)}"

@@ -2,7 +2,8 @@
 // Tensors are lists of RGBA textures, one per group of 4 channels; texel (x, y) = pixel
 // (column x, row y) of the padded tensor at its level. A fetch outside the consumer's input
 // size returns 0 (the conv's zero padding).
-// Requires: DEPTH_CLAMP, DEPTH_SCALE (input normalisation) when HAS_INPUT is defined.
+// Requires: DEPTH_CLAMP, DEPTH_SCALE (input normalisation) when HAS_INPUT is defined;
+// HAS_PRIOR (a model with a classical AO prior) needs HAS_INPUT.
 
 // fp16 storage: values beyond half's range saturate at ±65504 instead of turning into Inf
 // (and Inf − Inf into NaN in the next layer); the numpy reference does the same.
@@ -110,5 +111,21 @@ vec4 fetch_input(ivec2 q, ivec2 size) {
     float len = sqrt(dot(n, n));
     n = len > 1e-12 ? n / len : vec3(0.0);
     return vec4(clamp(d / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
+}
+#endif
+
+#ifdef HAS_PRIOR
+uniform sampler2D u_prior;      // the host's classical AO of the model's prior spec (depth's layout)
+
+// The prior channel at level-0 position q: the classical AO clamped to [0, 1]; 1 on
+// background, where it is not finite and in the padding (as the PyTorch model).
+vec4 fetch_prior(ivec2 q, ivec2 size) {
+    if (outside(q, size)) return vec4(0.0);
+    vec4 open_ = vec4(1.0, 0.0, 0.0, 0.0);
+    if (q.x >= u_image_size.x || q.y >= u_image_size.y) return open_;
+    ivec2 h = host_texel(q);
+    if (!is_geometry(texelFetch(u_depth, h, 0).r)) return open_;
+    float a = texelFetch(u_prior, h, 0).r;
+    return finite1(a) ? vec4(clamp(a, 0.0, 1.0), 0.0, 0.0, 0.0) : open_;
 }
 #endif

@@ -75,12 +75,20 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
     x = tensor("x", 4, 0)
     ops.append(Op("input", [], x, {"depth_clamp": cfg.depth_clamp,
                                    "depth_scale": cfg.depth_scale}))
-    skips = []
+    prior = None
     cur, level = x, 0
+    if getattr(cfg, "prior", None) is not None:
+        # the classical AO the host renders, as a fifth input and a head input
+        prior = tensor("prior", 1, 0)
+        ops.append(Op("prior", [], prior, {"spec": dict(cfg.prior)}))
+        cur = tensor("x_prior", 5, 0)
+        ops.append(Op("concat", [x, prior], cur))
+    skips = []
     for i, conv in enumerate(model.down):
         w, b = fold_batchnorm(conv, None)
         c = tensor(f"down{i}_conv", conv.out_channels, level)
-        add_conv("conv3x3", [cur], c, w, b, [tensors[cur].channels])
+        add_conv("conv3x3", [cur], c, w, b, [tensors[p].channels for p in
+                                             ([x, prior] if i == 0 and prior else [cur])])
         a = tensor(f"down{i}", conv.out_channels, level)
         ops.append(Op("leaky_relu", [c], a, {"slope": cfg.slope}))
         skips.append(a)
@@ -101,7 +109,12 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
         ops.append(Op("leaky_relu", [c], cur, {"slope": cfg.slope}))
     w, b = fold_batchnorm(model.head, None)
     h = tensor("head", 1, 0)
-    add_conv("conv1x1", [cur], h, w, b, [tensors[cur].channels])
+    if prior is not None:
+        head_in = tensor("head_in", tensors[cur].channels + 1, 0)
+        ops.append(Op("concat", [cur, prior], head_in))
+        add_conv("conv1x1", [head_in], h, w, b, [tensors[cur].channels, 1])
+    else:
+        add_conv("conv1x1", [cur], h, w, b, [tensors[cur].channels])
     squash = "sigmoid" if getattr(cfg, "output", "sigmoid") == "sigmoid" else "clamp01"
     s = tensor(squash, 1, 0)
     ops.append(Op(squash, [h], s))

@@ -4,6 +4,11 @@ Ops (``KNOWN_OPS``):
 
 * ``input``      — features from depth/normal: d/R clamped and scaled, sanitised unit normal;
                    background → (clamp·scale, 0, 0, 0). Output: 4 channels at level 0.
+* ``prior``      — (models with a classical AO prior) the host's classical AO of ``params.spec``
+                   (:mod:`deepao.engine.prior`), clamped to [0, 1]; 1 on background, where it
+                   is not finite and in the padding. Output: 1 channel at level 0. Such a
+                   model's first conv reads concat(input, prior) and its head
+                   concat(last up level, prior).
 * ``conv3x3``    — zero-padded 3×3 conv (stride 1) with bias (BatchNorm already folded).
 * ``conv1x1``    — 1×1 conv with bias.
 * ``leaky_relu`` — max(x, slope·x).
@@ -29,7 +34,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-KNOWN_OPS = ("input", "conv3x3", "conv1x1", "leaky_relu", "avgpool2", "upsample2", "concat",
+KNOWN_OPS = ("input", "prior", "conv3x3", "conv1x1", "leaky_relu", "avgpool2", "upsample2", "concat",
              "sigmoid", "clamp01", "output")
 SQUASH_OPS = ("sigmoid", "clamp01")
 
@@ -121,3 +126,21 @@ class Graph:
                                  f"(channels {t.channels}, level {t.level})")
         if not self.ops or self.ops[0].kind != "input" or self.ops[-1].kind != "output":
             raise ValueError(f"{where}: a graph starts with 'input' and ends with 'output'")
+        priors = [op for op in self.ops if op.kind == "prior"]
+        if len(priors) > 1 or any(self.tensors[op.output].channels != 1
+                                  or self.tensors[op.output].level != 0 for op in priors):
+            raise ValueError(f"{where}: at most one 'prior' op, with 1 channel at level 0")
+        for op in priors:
+            from deepao.engine.prior import resolve
+            try:
+                resolve(op.params.get("spec"), f"{where}: prior op")
+            except Exception as exc:
+                raise ValueError(str(exc)) from None
+
+    @property
+    def prior_spec(self) -> dict | None:
+        """The classical AO prior a host renders for this model (None: none)."""
+        for op in self.ops:
+            if op.kind == "prior":
+                return dict(op.params["spec"])
+        return None

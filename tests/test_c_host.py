@@ -38,6 +38,19 @@ def frozen():
     return freeze(DeepAO().eval())
 
 
+def _prior_args(ctx, frozen, gb, cam, radius, tmp_path):
+    """(--prior arguments, prior array) for a model with a classical AO prior, else ([], None)."""
+    spec = frozen.graph.prior_spec
+    if spec is None:
+        return [], None
+    from deepao.engine.prior import PriorRenderer
+    pr = PriorRenderer(spec, ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, radius)
+    pr.release()
+    prior.astype("<f4").tofile(tmp_path / "p.f32")
+    return ["--prior", str(tmp_path / "p.f32")], prior
+
+
 @pytest.mark.parametrize("target,weights,store,fp16", [
     ("compute", "literal", "image", False), ("fragment", "literal", "image", False),
     ("compute", "ubo", "image", False), ("compute", "literal", "buffer", False),
@@ -52,15 +65,16 @@ def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights,
     gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
     pack = tmp_path / "pack"
     save_pack(build_pack(frozen, target, fp16=fp16, weights=weights, store=store), pack)
+    prior = _prior_args(egl_ctx, frozen, gb, cam, 0.5, tmp_path)
     r = subprocess.run([str(host), str(pack), "--size", "131", "77", "--radius", "0.5",
                         "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
-                        "--out", str(tmp_path / "ao.f32")], capture_output=True, text=True,
-                       timeout=300)
+                        "--out", str(tmp_path / "ao.f32")] + prior[0], capture_output=True,
+                       text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     c = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(77, 131)
     nao = NeuralAO(egl_ctx, pack)
     assert nao.pack.store == store
-    py = nao.run_arrays(gb.depth, gb.normal, 0.5)
+    py = nao.run_arrays(gb.depth, gb.normal, 0.5, prior=prior[1])
     nao.release()
     assert np.abs(c - py).max() <= 1e-5
 
@@ -77,17 +91,18 @@ def test_c_host_scales_radius_by_focal_length(egl_ctx, host, frozen, tmp_path):
     pack = tmp_path / "pack"
     save_pack(build_pack(frozen, "compute"), pack)
     outs = {}
+    prior = _prior_args(egl_ctx, frozen, gb, cam, 0.5, tmp_path)
     for fov in (None, "40"):
         r = subprocess.run([str(host), str(pack), "--size", "64", "48", "--radius", "0.5",
                             "--depth", str(tmp_path / "d.f32"), "--normal",
                             str(tmp_path / "n.f32"), "--out", str(tmp_path / "ao.f32")]
-                           + (["--fov-y", fov] if fov else []),
+                           + (["--fov-y", fov] if fov else []) + prior[0],
                            capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
         outs[fov] = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(48, 64)
     nao = NeuralAO(egl_ctx, pack)
-    scaled = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px)
-    plain = nao.run_arrays(gb.depth, gb.normal, 0.5)
+    scaled = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, prior=prior[1])
+    plain = nao.run_arrays(gb.depth, gb.normal, 0.5, prior=prior[1])
     nao.release()
     assert np.abs(outs["40"] - scaled).max() <= 1e-5
     assert np.abs(outs[None] - plain).max() <= 1e-5
@@ -113,3 +128,33 @@ def test_c_host_rejects_bad_input(host, frozen, tmp_path):
     r = subprocess.run(base[:1] + [str(tmp_path / "nowhere")] + base[2:] + ["--size", "5", "2"],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "cannot read" in r.stderr
+
+
+def test_c_host_runs_a_prior_model(egl_ctx, host, tmp_path):
+    from deepao.training.model import UNetConfig
+    torch.manual_seed(5)
+    m = DeepAO(UNetConfig(prior={"method": "gtao", "preset": "low"})).eval()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(torch.randn_like(p) * 0.1)
+    fz = freeze(m)
+    scene = generate(SceneSpec("room", 8))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=40, height=24, near=0.01, far=100)
+    gb = render_gbuffer(egl_ctx, scene, cam)
+    gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
+    gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
+    save_pack(build_pack(fz, "compute"), tmp_path / "pack")
+    args = [str(host), str(tmp_path / "pack"), "--size", "40", "24", "--radius", "0.5",
+            "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
+            "--out", str(tmp_path / "ao.f32")]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert r.returncode != 0 and "--prior" in r.stderr and "gtao low" in r.stderr
+    prior, want = _prior_args(egl_ctx, fz, gb, cam, 0.5, tmp_path)
+    r = subprocess.run(args + prior, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    nao = NeuralAO(egl_ctx, tmp_path / "pack")
+    py = nao.run_arrays(gb.depth, gb.normal, 0.5, prior=want)
+    nao.release()
+    assert np.abs(np.fromfile(tmp_path / "ao.f32", "<f4").reshape(24, 40) - py).max() <= 1e-5

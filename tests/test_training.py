@@ -84,8 +84,10 @@ def test_crop_candidates_keep_the_most_occluded_window():
     ps.normal = np.concatenate([np.zeros((n_pairs, 2, size, size)), ps.depth], 1)
     ps.ao = 1.0 - ps.depth / 1e7
     ps.radius = np.ones(n_pairs, np.float32)
+    ps.prior = ps.depth / 1e8                          # a prior moves with its pair
     idx = np.arange(n_pairs)
-    d, n, a, _ = ps.batch(idx, np.random.default_rng(3), crop, candidates=k)
+    d, n, a, _, pr = ps.batch(idx, np.random.default_rng(3), crop, candidates=k)
+    assert np.allclose(pr.numpy() * 1e8, d.numpy(), rtol=1e-12, atol=0) and pr.shape == a.shape
     d, n, a = d.numpy(), n.numpy(), a.numpy()
     draw = np.random.default_rng(3)
     ys = draw.integers(0, size - crop + 1, (n_pairs, k))
@@ -97,7 +99,9 @@ def test_crop_candidates_keep_the_most_occluded_window():
         assert corner == ys[j, best] * 1000 + xs[j, best]
         assert np.array_equal(n[j, 2], d[j, 0]) and np.allclose(1 - a[j, 0], d[j, 0] / 1e7)
     # one candidate: the old behaviour, one window for the whole batch
-    d1, *_ = ps.batch(idx, np.random.default_rng(3), crop)
+    ps.prior = None
+    d1, *rest = ps.batch(idx, np.random.default_rng(3), crop)
+    assert rest[-1] is None
     corners = d1.numpy().reshape(n_pairs, -1).min(1) - idx * 1e5
     assert len(set(corners)) == 1
 

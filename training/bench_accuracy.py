@@ -53,6 +53,10 @@ def _variant(path):
     name = "widths " + "-".join(str(w) for w in cfg.widths)
     if cfg.up_widths:
         name += " up " + "-".join(str(w) for w in cfg.up_widths)
+    if cfg.prior:
+        name += f" + {cfg.prior['method']} {cfg.prior['preset']} prior"
+    else:
+        name += ", no prior"
     return frozen, f"[{name}, {DeepAO(cfg).n_parameters():,} params]"
 
 
@@ -145,15 +149,27 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
         from .model import load_model
         tm = load_model(model if model and not str(model).endswith(".deepao") else
                         shipped_model_path())
+        pr = None
+        if tm.cfg.prior is not None:
+            from deepao.engine.prior import PriorRenderer
+            pr = PriorRenderer(tm.cfg.prior, ctx)
+
+        def torch_ao(p, d, n):
+            """torch's AO of one view; a prior model's prior (GL) is rendered and timed too."""
+            cam = Camera.of_pair(p)
+            prior = None if pr is None else pr.render(d, n, cam, p["radius"])
+            return run_torch(tm, d, n, p["radius"], cam.focal_px, prior=prior)
+
         aos, times = [], []
         for p, d, n, gt in views:
-            f = Camera.of_pair(p).focal_px
-            run_torch(tm, d, n, p["radius"], f)
+            torch_ao(p, d, n)
             t0 = time.perf_counter()
-            aos.append(run_torch(tm, d, n, p["radius"], f))
+            aos.append(torch_ao(p, d, n))
             times.append((time.perf_counter() - t0) * 1e3)
-        record("deepao", f"torch CPU ({torch.get_num_threads()} threads)", aos,
-               float(np.median(times)))
+        if pr is not None:
+            pr.release()
+        record("deepao", f"torch CPU ({torch.get_num_threads()} threads)"
+               + (" + GL prior" if pr is not None else ""), aos, float(np.median(times)))
     except (ImportError, InputError) as exc:
         print(f"skipping torch: {exc}")
     # ray traced at several ray counts (CPU, Embree)

@@ -77,6 +77,10 @@ def bench_footprint(data, out_dir, split="val", model=None, ratios=RATIOS, expon
     renderers: dict = {}
     classical = {meth: AmbientOcclusion(ctx, meth, radius=1.0, preset="medium")
                  for meth in ("gtao", "hbao")}
+    prior_r = None      # a prior model's classical prior, rendered per view
+    if m.cfg.prior is not None:
+        from deepao.engine.prior import PriorRenderer
+        prior_r = PriorRenderer(m.cfg.prior, ctx)
     rows = {}          # (ratio, method) -> list of metrics
     bar = tqdm(total=len(ratios) * len(pairs), desc="footprint views", disable=not progress)
     for r in ratios:
@@ -88,8 +92,10 @@ def bench_footprint(data, out_dir, split="val", model=None, ratios=RATIOS, expon
             cam = narrowed(base, r * f_train / base.focal_px)
             gt = renderers[p["scene"]].render(cam, p["radius"], rays, seed=p["seed"])
             d, n = gt.gbuffer.depth, gt.gbuffer.normal
+            prior = None if prior_r is None else prior_r.render(d, n, cam, p["radius"])
             for e in exponents:
-                ao = run_torch(m, d, n, p["radius"], cam.focal_px, footprint_exponent=e)
+                ao = run_torch(m, d, n, p["radius"], cam.focal_px, footprint_exponent=e,
+                               prior=prior)
                 rows.setdefault((r, f"deepao e={e:g}"), []).append(image_metrics(ao, gt.ao))
             for meth, pas in classical.items():
                 pas.configure(radius=p["radius"])
@@ -97,6 +103,8 @@ def bench_footprint(data, out_dir, split="val", model=None, ratios=RATIOS, expon
                     image_metrics(pas.render_arrays(d, n, cam), gt.ao))
             bar.update()
     bar.close()
+    if prior_r is not None:
+        prior_r.release()
     for pas in classical.values():
         pas.release()
     for g in renderers.values():

@@ -34,10 +34,15 @@ class PairSet:
     ``footprint_ref_px``: scale each pair's R by (f / footprint_ref_px)^FOOTPRINT_EXPONENT, f
     its focal length in pixels, the rule inference applies (:mod:`deepao.engine.footprint`),
     so a model trained on mixed fields of view (a ``fov_range`` recipe) learns under it.
+
+    ``prior``: a classical AO prior spec (:mod:`deepao.engine.prior`): every pair's prior is
+    rendered once here with the GL pass inference uses (from the pair's R as given), held as
+    ``self.prior`` (N,1,H,W) and cropped, flipped and rotated with the pair; else None.
     """
 
     def __init__(self, folder, split: str, rotations=(0,), limit: int | None = None,
-                 progress: bool = True, footprint_ref_px: float | None = None):
+                 progress: bool = True, footprint_ref_px: float | None = None,
+                 prior: dict | None = None):
         from tqdm import tqdm
 
         self.folder = Path(folder)
@@ -65,18 +70,35 @@ class PairSet:
             self.normal[i] = exr.read_normal(base / "normal.exr", shape=(h, w)).transpose(2, 0, 1)
             self.ao[i, 0] = exr.read_ao(base / "ao.exr", shape=(h, w))
         self.scene = [p["scene"] for p in pairs]
+        self.prior = None
+        if prior is not None:
+            from deepao.engine.prior import PriorRenderer, describe
+
+            pr = PriorRenderer(prior)
+            self.prior = np.zeros_like(self.ao)
+            try:
+                for i, p in enumerate(tqdm(pairs, desc=f"prior {describe(pr.spec)} ({split})",
+                                           unit="pair", disable=not progress, leave=False)):
+                    self.prior[i, 0] = pr.render(self.depth[i, 0],
+                                                 self.normal[i].transpose(1, 2, 0),
+                                                 Camera.of_pair(p), p["radius"])
+            finally:
+                pr.release()
 
     def __len__(self):
         return len(self.pairs)
 
     def batch(self, idx, rng: np.random.Generator | None = None, crop: int | None = None,
               candidates: int = 1):
-        """Tensors for indices ``idx``; with ``rng``: random crop, flips and 90° rotations.
+        """Tensors (depth, normal, ao, radius, prior) for indices ``idx``; prior is None
+        without one. With ``rng``: random crop, flips and 90° rotations.
 
         ``candidates`` = 1: one random crop window for the whole batch. ``candidates`` = k > 1:
         each pair draws k windows and keeps the one whose ground truth is most occluded
         (largest sum of 1 − AO), so fewer crops are all open floor and wall."""
         d, n, a = self.depth[idx], self.normal[idx], self.ao[idx]
+        if self.prior is not None:      # carried as a second AO channel: moved like the AO
+            a = np.concatenate([a, self.prior[idx]], axis=1)
         if rng is not None:
             if crop and crop < d.shape[-1]:
                 h, w = d.shape[-2:]
@@ -102,8 +124,12 @@ class PairSet:
             k = int(rng.integers(0, 4))
             if k:
                 d, n, a = rot90(d, n, a, k)
+        prior = None
+        if self.prior is not None:
+            a, prior = a[:, :1], torch.from_numpy(np.ascontiguousarray(a[:, 1:]))
         return (torch.from_numpy(np.ascontiguousarray(d)), torch.from_numpy(np.ascontiguousarray(n)),
-                torch.from_numpy(np.ascontiguousarray(a)), torch.from_numpy(self.radius[idx]))
+                torch.from_numpy(np.ascontiguousarray(a)), torch.from_numpy(self.radius[idx]),
+                prior)
 
 
 def rot90(depth, normal, ao, k: int):

@@ -62,15 +62,16 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
         raise InputError(f"--split {split!r}: expected one of {', '.join(SPLITS)}")
     # each pair's R scaled for its focal length, as inference does (1 at the training one)
     ps = PairSet(data, split, rotations=(0, 90, 180, 270), progress=progress,
-                 footprint_ref_px=getattr(model, "train_focal_px", None))
+                 footprint_ref_px=getattr(model, "train_focal_px", None),
+                 prior=model.cfg.prior)
     rows = []
     preds = []
     model.eval()
     with torch.no_grad():
         for s in range(0, len(ps), 8):
             idx = np.arange(s, min(s + 8, len(ps)))
-            d, n, a, r = ps.batch(idx)
-            p = model(d, n, r).numpy()
+            d, n, a, r, pr = ps.batch(idx)
+            p = model(d, n, r, pr).numpy()
             for j, i in enumerate(idx):
                 m = image_metrics(p[j, 0], ps.ao[i, 0])
                 m["scene"] = ps.scene[i]

@@ -40,6 +40,10 @@ class UNetConfig:
     # output channels of the up convs, deepest level first; None: each up conv halves the
     # channels coming up from below (the paper's rule: 16, 8, 4, 2 for the default widths)
     up_widths: tuple | None = None
+    # a classical AO prior (deepao.engine.prior spec, e.g. {"method": "gtao", "preset": "low"};
+    # resolved to every setting, calibrated values included): a fifth input, and added at the
+    # head through a learned 1×1 weight that starts at 1 (the network learns a correction)
+    prior: dict | None = None
 
     def __post_init__(self):
         self.widths = tuple(int(w) for w in self.widths)
@@ -52,6 +56,10 @@ class UNetConfig:
                                  f"(one per level, deepest first), got {self.up_widths}")
         if self.output not in ("clamp", "sigmoid"):
             raise ValueError(f"output must be 'clamp' or 'sigmoid', got {self.output!r}")
+        if self.prior is not None:
+            from deepao.engine.prior import resolve
+
+            self.prior = resolve(self.prior, "model config: prior")
 
     @property
     def levels(self) -> int:
@@ -68,6 +76,10 @@ class UNetConfig:
             del d["up_widths"]      # files from before the field existed stay byte-identical
         else:
             d["up_widths"] = list(self.up_widths)
+        if self.prior is None:
+            del d["prior"]          # likewise
+        else:
+            d["prior"] = dict(self.prior)
         return d
 
     @classmethod
@@ -101,6 +113,14 @@ def normalise_inputs(depth: torch.Tensor, normal: torch.Tensor, radius: torch.Te
     return torch.cat([d, n], dim=1), mask
 
 
+def normalise_prior(prior: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(N,1,H,W) classical AO → the network's prior channel: clamped to [0, 1], 1 on background
+    and where it is not finite."""
+    ok = mask & torch.isfinite(prior)
+    return torch.where(ok, torch.clamp(torch.where(ok, prior, torch.ones_like(prior)), 0.0, 1.0),
+                       torch.ones_like(prior))
+
+
 def conv1x1(x: torch.Tensor, conv: nn.Conv2d) -> torch.Tensor:
     """``conv(x)`` for a 1×1 conv, as a channel contraction: the same sums, but CPU conv
     kernels are slow for a few channels (the head's backward pass took a fifth of a training
@@ -115,7 +135,8 @@ class DeepAO(nn.Module):
         self.cfg = cfg or UNetConfig()
         w = self.cfg.widths
         self.down = nn.ModuleList()
-        c_in = 4
+        n_prior = 1 if self.cfg.prior is not None else 0
+        c_in = 4 + n_prior
         for c in w:
             self.down.append(nn.Conv2d(c_in, c, 3, padding=1))
             c_in = c
@@ -128,16 +149,25 @@ class DeepAO(nn.Module):
             self.bn.append(nn.BatchNorm2d(out, eps=self.cfg.bn_eps) if self.cfg.batchnorm
                            else nn.Identity())
             x_ch = out
-        self.head = nn.Conv2d(x_ch, 1, 1)
-        # start near typical AO: most pixels are nearly open
-        nn.init.constant_(self.head.bias, 2.0 if self.cfg.output == "sigmoid" else 0.9)
+        self.head = nn.Conv2d(x_ch + n_prior, 1, 1)
+        if n_prior:
+            # start as the prior plus a small learned correction
+            nn.init.normal_(self.head.weight, 0.0, 1e-3)
+            with torch.no_grad():
+                self.head.weight[0, -1] = 1.0
+            nn.init.constant_(self.head.bias, 0.0)
+        else:
+            # start near typical AO: most pixels are nearly open
+            nn.init.constant_(self.head.bias, 2.0 if self.cfg.output == "sigmoid" else 0.9)
         # focal length in pixels of the training images, set by load_model from the file's
         # dataset recipe (None: unknown); see deepao.engine.footprint
         self.train_focal_px: float | None = None
 
     def forward_features(self, x: torch.Tensor) -> torch.Tensor:
-        """Network on normalised features whose size is a multiple of ``cfg.multiple``."""
+        """Network on normalised features whose size is a multiple of ``cfg.multiple`` (with a
+        prior, its channel is the fifth and also feeds the head)."""
         s = self.cfg.slope
+        prior = x[:, 4:5] if self.cfg.prior is not None else None
         skips = []
         for conv in self.down:
             x = F.leaky_relu(conv(x), s)
@@ -146,18 +176,35 @@ class DeepAO(nn.Module):
         for conv, bn, skip in zip(self.up, self.bn, reversed(skips)):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = F.leaky_relu(bn(conv(torch.cat([x, skip], dim=1))), s)
+        if prior is not None:
+            x = torch.cat([x, prior], dim=1)
         y = conv1x1(x, self.head)
         return torch.sigmoid(y) if self.cfg.output == "sigmoid" else torch.clamp(y, 0.0, 1.0)
 
-    def forward(self, depth, normal, radius):
-        """AO for (N,1,H,W) depth, (N,3,H,W) normal and (N,) radius; (N,1,H,W) in [0, 1]."""
+    def forward(self, depth, normal, radius, prior=None):
+        """AO for (N,1,H,W) depth, (N,3,H,W) normal and (N,) radius; (N,1,H,W) in [0, 1].
+
+        ``prior``: (N,1,H,W) classical AO of the model's ``cfg.prior`` spec (required by a
+        prior model, rejected by others)."""
         x, mask = normalise_inputs(depth, normal, radius, self.cfg)
+        if prior is None and self.cfg.prior is not None:
+            raise ValueError(f"this model takes a classical AO prior ({self.cfg.prior['method']} "
+                             f"{self.cfg.prior['preset']}): pass prior=")
+        if prior is not None and self.cfg.prior is None:
+            raise ValueError("this model takes no prior, but one was passed")
+        if prior is not None:
+            if prior.shape != depth.shape:
+                raise ValueError(f"prior is {tuple(prior.shape)}, depth {tuple(depth.shape)}: "
+                                 "they must match")
+            x = torch.cat([x, normalise_prior(prior.to(x.dtype), mask)], dim=1)
         h, w = x.shape[-2:]
         m = self.cfg.multiple
         ph, pw = (-h) % m, (-w) % m
         if ph or pw:
-            bg = torch.zeros(x.shape[0], 4, h + ph, w + pw, dtype=x.dtype, device=x.device)
+            bg = torch.zeros(x.shape[0], x.shape[1], h + ph, w + pw, dtype=x.dtype,
+                             device=x.device)
             bg[:, 0] = self.cfg.depth_clamp * self.cfg.depth_scale
+            bg[:, 4:] = 1.0     # the prior's background value
             bg[:, :, :h, :w] = x
             x = bg
         y = self.forward_features(x)[..., :h, :w]

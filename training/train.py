@@ -72,6 +72,12 @@ class TrainConfig:
         if self.l1_weight < 0 or self.l2_weight < 0:
             raise InputError(f"{where}: l1_weight and l2_weight must be >= 0 "
                              f"(got {self.l1_weight}, {self.l2_weight})")
+        try:
+            # every field explicit, a prior's calibrated settings included: the run's
+            # config.json records what it trains (a later calibration cannot change a resume)
+            self.model = UNetConfig.from_dict(dict(self.model)).to_dict()
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{where}: model: {exc}") from None
         return self
 
     def lr_at(self, epoch: int) -> float:
@@ -103,8 +109,8 @@ def validate(model: DeepAO, val: PairSet, batch: int = 8) -> dict:
     rows = []
     for s in range(0, len(val), batch):
         idx = np.arange(s, min(s + batch, len(val)))
-        d, n, a, r = val.batch(idx)
-        p = model(d, n, r).numpy()
+        d, n, a, r, pr = val.batch(idx)
+        p = model(d, n, r, pr).numpy()
         for j, i in enumerate(idx):
             rows.append(image_metrics(p[j, 0], a.numpy()[j, 0]))
     return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
@@ -194,10 +200,11 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
         rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
         epoch0, steps, best = ck["epoch"], ck["steps"], ck["best_ssim"]
+    prior = model.cfg.prior     # the classical AO fed to a prior model, rendered per pair
     train_set = PairSet(data, "train", progress=progress,
-                        footprint_ref_px=config.footprint_ref_px)
+                        footprint_ref_px=config.footprint_ref_px, prior=prior)
     val_set = PairSet(data, "val", limit=config.val_limit, progress=progress,
-                      footprint_ref_px=config.footprint_ref_px)
+                      footprint_ref_px=config.footprint_ref_px, prior=prior)
     manifest = json.loads((data / "manifest.json").read_text())
     metrics_csv = run / "metrics.csv"
     if not metrics_csv.is_file():
@@ -219,9 +226,10 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
                    disable=not progress, leave=False)
         for s in bar:
             idx = np.sort(order[s * batch:(s + 1) * batch])
-            d, n, a, r = train_set.batch(idx, rng, config.crop, config.crop_candidates)
+            d, n, a, r, pr = train_set.batch(idx, rng, config.crop, config.crop_candidates)
             pred = model(d.contiguous(memory_format=torch.channels_last),
-                         n.contiguous(memory_format=torch.channels_last), r)
+                         n.contiguous(memory_format=torch.channels_last), r,
+                         None if pr is None else pr.contiguous(memory_format=torch.channels_last))
             loss = ssim_loss(pred, a, config.l1_weight, config.l2_weight)
             opt.zero_grad()
             loss.backward()

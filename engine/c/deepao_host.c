@@ -1,10 +1,12 @@
 /* Reference C host for DeepAO shader packs (C99, libepoxy + EGL, headless).
  *
  *   deepao_host PACK_DIR --size W H --radius R --depth depth.f32 --normal normal.f32
- *               --out ao.f32 [--flip-y] [--time]
+ *               --out ao.f32 [--prior prior.f32] [--fov-y DEG] [--flip-y] [--time]
  *
  * depth.f32: W*H float32 (linear view depth, 0 = background), normal.f32: W*H*3 float32
  * (view-space normals), both row 0 first as in the pack's texel order; ao.f32: W*H float32.
+ * A pack whose model takes a classical AO prior (pack.json "prior") needs prior.f32: W*H
+ * float32 of that classical AO, in the same layout.
  * Loads pack.json, creates a headless EGL context, uploads the inputs, runs every pass as the
  * pack describes (see engine/inference/pack.py) and writes the AO. Every GL call is checked;
  * a bad pack or input gives a message and a non-zero exit. --time prints GL-timer ms per pass.
@@ -164,6 +166,7 @@ static float *read_floats(const char *path, size_t count, const char *what) {
 
 int main(int argc, char **argv) {
     const char *pack_dir = NULL, *depth_path = NULL, *normal_path = NULL, *out_path = NULL;
+    const char *prior_path = NULL;  /* a prior model's classical AO (pack.json "prior") */
     int w = 0, h = 0, flip_y = 0, timing = 0;
     double radius = 0, fov_y = 0;   /* fov_y 0: the network gets R as given */
     for (int i = 1; i < argc; i++) {
@@ -173,13 +176,17 @@ int main(int argc, char **argv) {
         else if (!strcmp(argv[i], "--depth") && i + 1 < argc) depth_path = argv[++i];
         else if (!strcmp(argv[i], "--normal") && i + 1 < argc) normal_path = argv[++i];
         else if (!strcmp(argv[i], "--out") && i + 1 < argc) out_path = argv[++i];
+        else if (!strcmp(argv[i], "--prior") && i + 1 < argc) prior_path = argv[++i];
         else if (!strcmp(argv[i], "--flip-y")) flip_y = 1;
         else if (!strcmp(argv[i], "--time")) timing = 1;
         else if (!strcmp(argv[i], "--help")) {
             printf("usage: deepao_host PACK_DIR --size W H --radius R --depth depth.f32 "
-                   "--normal normal.f32 --out ao.f32 [--fov-y DEG] [--flip-y] [--time]\n"
+                   "--normal normal.f32 --out ao.f32 [--prior prior.f32] [--fov-y DEG] "
+                   "[--flip-y] [--time]\n"
                    "  --fov-y: the camera's vertical FOV; with it the network gets R scaled "
-                   "for the image's focal length (pack.json footprint)\n");
+                   "for the image's focal length (pack.json footprint)\n"
+                   "  --prior: W*H float32 classical AO of the pack's 'prior' spec, for a "
+                   "model with a prior (rendered by the host from R as given)\n");
             return 0;
         } else if (argv[i][0] != '-' && !pack_dir) pack_dir = argv[i];
         else die("unknown or incomplete argument '%s' (see --help)", argv[i]);
@@ -207,6 +214,13 @@ int main(int argc, char **argv) {
         double f = h / (2.0 * tan(fov_y * 3.14159265358979323846 / 360.0));
         radius *= pow(f / f_train->num, f_exp->num);
     }
+    const jval *prior = json_get(doc, "prior");
+    int has_prior = prior && prior->type != J_NULL;
+    if (has_prior && !prior_path)
+        die("%s: this model takes a classical AO prior (pack.json 'prior': %s %s); pass "
+            "--prior FILE, W*H float32 of that classical AO", path, jstr(prior, "method", "prior"),
+            jstr(prior, "preset", "prior"));
+    if (!has_prior && prior_path) die("--prior: this pack's model takes no prior");
     const char *target = jstr(doc, "target", "the pack");
     int compute = !strcmp(target, "compute");
     if (!compute && strcmp(target, "fragment")) die("%s: unknown target '%s'", path, target);
@@ -245,6 +259,13 @@ int main(int argc, char **argv) {
     textures[2].w = w;
     textures[2].h = h;
     n_textures = 3;
+    float *prior_px = NULL;
+    if (has_prior) {
+        prior_px = read_floats(prior_path, (size_t)w * h, "prior");
+        snprintf(textures[3].name, 128, "input:prior");
+        textures[3].tex = make_tex(w, h, GL_R32F, GL_RED, prior_px, GL_NEAREST);
+        n_textures = 4;
+    }
     jval *tj = json_get(doc, "textures");
     for (jval *t = tj ? tj->child : NULL; t; t = t->next) {
         if (n_textures >= MAX_TEX) die("too many textures");
@@ -418,6 +439,6 @@ int main(int argc, char **argv) {
     printf("wrote %s (%dx%d, %d %s passes, renderer %s)\n", out_path, w, h, n_pass, target,
            (const char *)glGetString(GL_RENDERER));
     json_free(doc);
-    free(text); free(blob); free(depth); free(normal); free(ao);
+    free(text); free(blob); free(depth); free(normal); free(ao); free(prior_px);
     return 0;
 }

@@ -181,7 +181,9 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         return _vec4(bias_vec4(model, ops[key[0]], key[1]))
 
     levels = {"u_out_size": p.level if not p.crop else "image"}
-    has_input = any(s.kind == "input" for s in p.sources) or p.mask
+    extra = list(p.head_extra or [])
+    has_prior = any(s.kind == "prior" for s in p.used_sources() + extra)
+    has_input = any(s.kind == "input" for s in p.sources) or p.mask or has_prior
     # ---- sources: one fetch function per used input group
     fetchers = []   # (global input group index, function name)
     up_pool = {}    # group index -> (sampler, size uniform, pooled size uniform)
@@ -195,6 +197,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                 levels[size_u] = s.level
                 if s.kind == "input":
                     body_f = f"return fetch_input(q, {size_u});"
+                elif s.kind == "prior":
+                    body_f = f"return fetch_prior(q, {size_u});"
                 else:
                     tex = f"t_{s.tensor}_{k}"
                     if (tex, s.tensor, k) not in samplers:
@@ -211,8 +215,18 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                 decl.append(f"vec4 {fname}(ivec2 q) {{ {body_f} }}")
                 fetchers.append((gi, fname))
             gi += 1
+    # the head's extra sources (the prior) are read at the pixel itself
+    head_fetch = []
+    for k, s in enumerate(extra):
+        if s.kind != "prior":
+            raise ValueError(f"pass {p.name}: a fused head reads only a prior besides its pass")
+        size_u = _size_uniform(s.level)
+        levels[size_u] = s.level
+        head_fetch.append(f"fetch_prior(p, {size_u})")
     if has_input:
         samplers = [("u_depth", "", "depth"), ("u_normal", "", "normal")] + samplers
+    if has_prior:
+        samplers.append(("u_prior", "", "prior"))
     for u in sorted(levels):
         decl.insert(0, f"uniform ivec2 {u};")
     outs = p.out_groups
@@ -316,6 +330,9 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
             b.append(f"{ind}vec4 h = {bias((p.head.output, 0))};")
             for o in outs:
                 b.extend(mac("h", f"acc{o}", (p.head.output, 0, 0, o), ind))
+            for k, expr in enumerate(head_fetch):
+                b.append(f"{ind}vec4 xh{k} = {expr};")
+                b.extend(mac("h", f"xh{k}", (p.head.output, 0, 0, len(outs) + k), ind))
             result = "h.x"
             if p.squash == "sigmoid":
                 b.append(f"{ind}float ao = 1.0 / (1.0 + exp(-h.x));")
@@ -402,6 +419,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         norm = model.graph.norm
         defines.update(HAS_INPUT=True, DEPTH_CLAMP=float(norm["depth_clamp"]),
                        DEPTH_SCALE=float(norm["depth_scale"]))
+    if has_prior:
+        defines["HAS_PRIOR"] = True
     template = "nn_compute.glsl" if target == "compute" else "nn_fragment.glsl"
     text = shader_source.glsl_dir().joinpath(template).read_text()
     text = text.replace("//@generated declarations", "\n".join(decl))

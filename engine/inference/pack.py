@@ -74,6 +74,7 @@ class Pack:
     blob: bytes = field(repr=False, default=b"")
     store: str = "image"          # compute outputs: "image" (imageStore) | "buffer" (SSBO + copy)
     train_focal_px: float | None = None   # training images' focal length (engine.footprint)
+    prior: dict | None = None     # classical AO prior spec (engine.prior) the host renders
 
 
 def _tex(tensor, grp):
@@ -124,7 +125,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         out.append(PackPass(p.name, shaders, samplers, outputs, dict(prog.levels), wr,
                             "image" if p.crop else p.level, prog.has_input, prog.block))
     return Pack(target, fp16, model.graph.multiple, dict(model.graph.norm), textures, out,
-                bytes(blob), store, model.train_focal_px)
+                bytes(blob), store, model.train_focal_px, model.graph.prior_spec)
 
 
 def _checksum(pack: Pack) -> str:
@@ -154,8 +155,11 @@ def save_pack(pack: Pack, folder) -> Path:
     doc = {"format": "deepao-pack", "version": PACK_VERSION, "target": pack.target,
            "fp16": pack.fp16, "store": pack.store, "multiple": pack.multiple,
            "norm": pack.norm,
-           "inputs": {"depth": "r32f linear view depth, 0 = background",
-                      "normal": "rgb(a)32f view-space normal"},
+           "inputs": dict({"depth": "r32f linear view depth, 0 = background",
+                           "normal": "rgb(a)32f view-space normal"},
+                          **({"prior": "r32f classical AO of the `prior` spec (the same "
+                                       "layout as depth)"} if pack.prior else {})),
+           "prior": pack.prior,
            "output": {"texture": "ao", "format": "r32f", "size": "image"},
            "textures": pack.textures,
            "weights": {"file": "weights.bin", "bytes": len(pack.blob),
@@ -211,8 +215,12 @@ def load_pack(folder) -> Pack:
     if focal is not None and not (isinstance(focal, (int, float)) and focal > 0):
         raise InputError(f"{f}: footprint.train_focal_px must be a number > 0 or null, "
                          f"got {focal!r}")
+    prior = doc.get("prior")
+    if prior is not None:
+        from deepao.engine.prior import resolve
+        prior = resolve(prior, f"{f}: prior")
     pack = Pack(doc["target"], doc["fp16"], doc["multiple"], doc["norm"], doc["textures"],
-                passes, blob, doc["store"], None if focal is None else float(focal))
+                passes, blob, doc["store"], None if focal is None else float(focal), prior)
     if _checksum(pack) != doc["checksum"]:
         raise InputError(f"{f}: checksum mismatch (edited or corrupt pack)")
     return pack

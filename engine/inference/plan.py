@@ -3,12 +3,13 @@
 Rules (fused plan):
 
 * a conv's input parts are read inside the conv pass: the ``input`` features are computed from
-  the depth/normal textures, an ``avgpool2`` part averages four texels of the finer tensor, an
+  the depth/normal textures (a ``prior`` is read from the host's prior texture), an ``avgpool2`` part averages four texels of the finer tensor, an
   ``upsample2`` part interpolates the coarser tensor, a ``concat`` is just its parts;
 * the bottleneck's upsample of a pooled tensor reads both inside the consumer;
 * a ``leaky_relu`` whose only producer is a conv is applied in that conv's pass;
 * ``conv1x1`` → ``sigmoid``/``clamp01`` → ``output`` after a conv pass is fused into it, which
-  then writes the final AO at image size.
+  then writes the final AO at image size (a head over concat(that conv, prior) reads the prior
+  there too).
 
 So only conv outputs are materialised: one pass per conv, i.e. two per U-Net level.
 The unfused plan runs one pass per op (conv, activation, pool, upsample, head, sigmoid, mask).
@@ -28,7 +29,7 @@ from deepao.model_export.graph import Graph
 
 @dataclass
 class Source:
-    kind: str           # "input" | "direct" | "pool" | "upsample" | "up_pool"
+    kind: str           # "input" | "prior" | "direct" | "pool" | "upsample" | "up_pool"
     tensor: str         # materialised tensor read ("" for input)
     groups: int
     level: int          # level of the value *as consumed*
@@ -57,12 +58,14 @@ class Pass:
     head: object = None               # fused conv1x1 Op (implies 1 output channel)
     mask: bool = False                # write AO = 1 on background, crop to image size
     crop: bool = False                # dispatch over the image size (final pass)
+    head_extra: list | None = None    # fused head: sources after this pass's own output
 
     @property
     def textures(self) -> int:
-        used = self.used_sources()
-        return sum(1 if s.kind == "input" else 0 for s in used) * 2 + sum(
-            _groups_used(s, g0, self.in_groups) for s, g0 in self._starts() if s.kind != "input") \
+        used = self.used_sources() + list(self.head_extra or [])
+        return sum(2 if s.kind == "input" else 1 if s.kind == "prior" else 0 for s in used) \
+            + sum(_groups_used(s, g0, self.in_groups) for s, g0 in self._starts()
+                  if s.kind not in HOST_SOURCES) \
             + (len(self.out_groups) if self.partial_in else 0) + (1 if self.mask else 0)
 
     def _starts(self):
@@ -75,6 +78,9 @@ class Pass:
         return [s for s, g0 in self._starts() if _groups_used(s, g0, self.in_groups)]
 
 
+HOST_SOURCES = ("input", "prior")     # read from the host's textures, not a tensor
+
+
 def _groups_used(src, g0, in_groups):
     if in_groups is None:
         return src.groups
@@ -84,8 +90,8 @@ def _groups_used(src, g0, in_groups):
 def _source_of(graph: Graph, name: str, materialised: set) -> Source:
     t = graph.tensor(name)
     op = graph.producer(name)
-    if op.kind == "input":
-        return Source("input", "", 1, t.level)
+    if op.kind in HOST_SOURCES and name not in materialised:
+        return Source(op.kind, "", 1, t.level)
     if name in materialised:
         return Source("direct", name, t.groups, t.level)
     if op.kind == "avgpool2" and op.inputs[0] in materialised:
@@ -119,6 +125,12 @@ def fused_plan(model: FrozenModel) -> list:
             p = Pass(f"conv_{op.output}", g.tensor(op.output).level, srcs, out_name,
                      list(range(g.tensor(op.output).groups)), conv=op, act=act)
             nxt = g.consumers(out_name)
+            extra = None
+            if len(nxt) == 1 and nxt[0].kind == "concat" and nxt[0].inputs[0] == out_name \
+                    and all(g.producer(i).kind == "prior" for i in nxt[0].inputs[1:]):
+                # a head over concat(this conv, prior): the prior is read in the head
+                extra = [_source_of(g, i, materialised) for i in nxt[0].inputs[1:]]
+                nxt = g.consumers(nxt[0].output)
             if len(nxt) == 1 and nxt[0].kind == "conv1x1":
                 head = nxt[0]
                 sig = g.consumers(head.output)
@@ -126,6 +138,7 @@ def fused_plan(model: FrozenModel) -> list:
                     sig[0].kind in ("sigmoid", "clamp01") else []
                 if outp and outp[0].kind == "output":
                     p.head, p.squash, p.mask, p.crop, p.output = head, sig[0].kind, True, True, "ao"
+                    p.head_extra = extra
                     fused_into.add(head.output)
             passes.append(p)
             materialised.add(out_name)
@@ -141,8 +154,8 @@ def unfused_plan(model: FrozenModel) -> list:
     materialised: set = set()
     for op in g.ops:
         t = g.tensor(op.output)
-        if op.kind == "input":
-            passes.append(Pass("input", 0, [Source("input", "", 1, 0)], op.output, [0]))
+        if op.kind in HOST_SOURCES:
+            passes.append(Pass(op.kind, 0, [Source(op.kind, "", 1, 0)], op.output, [0]))
         elif op.kind in ("conv3x3", "conv1x1"):
             srcs = [Source("direct", p, g.tensor(p).groups, t.level)
                     for inp in op.inputs for p in g.parts(inp)]

@@ -40,6 +40,19 @@ def input_features(depth, normal, radius, clamp, scale, multiple):
     return x, valid
 
 
+def prior_features(prior, valid, multiple):
+    """(1,Hp,Wp,4) prior tensor (see graph.py ``prior``): lane 0 the prior clamped to [0, 1],
+    1 on background, where it is not finite and in the padding."""
+    prior = np.asarray(prior, np.float64)
+    h, w = prior.shape
+    hp, wp = padded_size(h, w, multiple)
+    ok = valid & np.isfinite(prior)
+    x = np.zeros((1, hp, wp, 4))
+    x[0, :, :, 0] = 1.0
+    x[0, :h, :w, 0] = np.where(ok, np.clip(np.where(ok, prior, 1.0), 0.0, 1.0), 1.0)
+    return x
+
+
 def conv(x: np.ndarray, block: np.ndarray, og: int, taps: int) -> np.ndarray:
     """Zero-padded conv (3×3 if taps == 9, else 1×1) with packed weights + bias."""
     ig, h, w, _ = x.shape
@@ -91,8 +104,10 @@ def sigmoid(x):
 
 
 def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
-        fp16_tensors=()):
+        fp16_tensors=(), prior=None):
     """AO (H×W float64) for one view; with ``keep`` also every intermediate tensor.
+
+    ``prior``: H×W classical AO, required by (and only by) a model with a ``prior`` op.
 
     ``fp16_tensors``: names of tensors stored as float16 (emulates the fp16-storage runtime:
     values beyond half's range saturate at ±65504, as the shaders' ``fp16_saturate``).
@@ -101,11 +116,18 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
     env: dict = {}
     mask = None
     h, w = np.shape(depth)
+    if (prior is None) != (g.prior_spec is None):
+        raise ValueError("this model takes a classical AO prior: pass prior=" if prior is None
+                         else "this model takes no prior, but one was passed")
+    if prior is not None and np.shape(prior) != (h, w):
+        raise ValueError(f"prior is {np.shape(prior)}, depth {(h, w)}: they must match")
     for op in g.ops:
         t = g.tensor(op.output)
         if op.kind == "input":
             env[op.output], mask = input_features(depth, normal, radius, op.params["depth_clamp"],
                                                   op.params["depth_scale"], g.multiple)
+        elif op.kind == "prior":
+            env[op.output] = prior_features(prior, mask, g.multiple)
         elif op.kind in ("conv3x3", "conv1x1"):
             x = np.concatenate([env[p] for i in op.inputs for p in g.parts(i)], axis=0)
             env[op.output] = conv(x, model.conv_block(op), t.groups,

@@ -230,9 +230,18 @@ class NeuralAO:
         return len(self.pack.passes)
 
     # ------------------------------------------------------------------- run
+    @property
+    def prior(self) -> dict | None:
+        """The classical AO prior spec this model takes (:mod:`deepao.engine.prior`), or None."""
+        return self.pack.prior
+
     def run(self, depth_tex, normal_tex, radius: float, flip_y: bool = False,
-            focal_px: float | None = None, footprint_exponent: float = FOOTPRINT_EXPONENT):
+            focal_px: float | None = None, footprint_exponent: float = FOOTPRINT_EXPONENT,
+            prior_tex=None):
         """Run on host textures (R32F-like depth, RGB(A) normal); returns the R32F AO texture.
+
+        ``prior_tex``: the classical AO of :attr:`prior` (R32F, the depth's size and layout),
+        required by a model with a prior and rejected by others.
 
         ``focal_px``: the focal length in pixels of these textures' image
         (``Camera.focal_px``); with it the network gets R scaled for its training focal length
@@ -250,10 +259,23 @@ class NeuralAO:
         textures.check_dtype(depth_tex, "depth", textures.LINEAR_DEPTH_DTYPES,
                              textures.LINEAR_DEPTH_HINT)
         textures.check_dtype(normal_tex, "normal", textures.NORMAL_DTYPES, textures.NORMAL_HINT)
+        if self.prior is not None and prior_tex is None:
+            raise InputError(f"this model takes a classical AO prior ({self.prior['method']} "
+                             f"{self.prior['preset']}): pass prior_tex, or run it through "
+                             "AmbientOcclusion, which renders the prior")
+        if self.prior is None and prior_tex is not None:
+            raise InputError("prior_tex: this model takes no prior")
+        if prior_tex is not None:
+            if tuple(prior_tex.size) != (w, h):
+                raise InputError(f"prior texture is {prior_tex.size[0]}x{prior_tex.size[1]}, "
+                                 f"depth texture {w}x{h}: they must match")
+            textures.check_dtype(prior_tex, "prior", textures.LINEAR_DEPTH_DTYPES,
+                                 "an R32F/R16F classical AO texture")
         make_current(ctx)
         if self._size != (w, h):
             self._allocate(w, h)
-        inputs = {"input:depth": depth_tex, "input:normal": normal_tex}
+        inputs = {"input:depth": depth_tex, "input:normal": normal_tex,
+                  "input:prior": prior_tex}
         n = len(self.pack.passes)
         for k, (p, (shader, vao, ubo)) in enumerate(zip(self.pack.passes, self._gl)):
             for unit, (uname, tex) in enumerate(p.samplers):
@@ -316,8 +338,10 @@ class NeuralAO:
 
     def run_arrays(self, depth: np.ndarray, normal: np.ndarray, radius: float,
                    focal_px: float | None = None,
-                   footprint_exponent: float = FOOTPRINT_EXPONENT) -> np.ndarray:
-        """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal, read AO."""
+                   footprint_exponent: float = FOOTPRINT_EXPONENT,
+                   prior: np.ndarray | None = None) -> np.ndarray:
+        """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal (and the
+        H×W prior of a prior model), read AO."""
         depth = np.ascontiguousarray(depth, np.float32)
         normal = np.ascontiguousarray(normal, np.float32)
         if depth.ndim != 2 or normal.shape != depth.shape + (3,):
@@ -327,13 +351,21 @@ class NeuralAO:
         make_current(self.ctx)
         dt = self.ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = self.ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
+        pt = None
+        if prior is not None:
+            prior = np.ascontiguousarray(prior, np.float32)
+            if prior.shape != depth.shape:
+                raise InputError(f"prior must be H×W like depth {depth.shape}, got {prior.shape}")
+            pt = self.ctx.texture((w, h), 1, prior.tobytes(), dtype="f4")
         try:
             out = self.run(dt, nt, radius, focal_px=focal_px,
-                           footprint_exponent=footprint_exponent)
+                           footprint_exponent=footprint_exponent, prior_tex=pt)
             ao = np.frombuffer(out.read(), np.float32).reshape(h, w).copy()
         finally:
             dt.release()
             nt.release()
+            if pt is not None:
+                pt.release()
         return ao
 
     # --------------------------------------------------------------- release

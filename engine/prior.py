@@ -1,0 +1,105 @@
+"""A classical AO prior for the network: a model can take one classical method's AO (e.g.
+calibrated GTAO ``low``) as a fifth input and add it at its head (a learned residual), so the
+network learns the corrections to a cheap classical estimate instead of AO from scratch.
+
+A prior is described by a *spec*, a dict of the classical method's settings (the fields of
+:data:`SPEC_KEYS`). :func:`resolve` fills in every field — the calibrated radius scale and
+power of that method and preset included — so a model records the exact prior it was trained
+with and later calibration changes cannot alter it. Every path computes the prior with the same
+GL pass (:class:`PriorRenderer` for arrays, the AO pass itself for textures), from the world
+radius R as given (the footprint rule scales only the network's own radius input).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError
+
+CLASSICAL = ("gtao", "hbao", "ssao", "crytek")
+# spec field -> type; "radius_scale"/"power" default to the calibrated values
+SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
+             "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
+             "denoise_sharpness": float}
+
+
+def resolve(spec, where: str = "prior") -> dict:
+    """Every field of a prior spec (``{"method": "gtao", "preset": "low"}`` at least), with the
+    calibrated radius scale and power where the spec leaves them out. Raises InputError naming
+    ``where`` and the field at fault."""
+    from .ao_pass import AOSettings, PRESETS, calibration
+
+    if not isinstance(spec, dict):
+        raise InputError(f"{where}: expected a dict like {{\"method\": \"gtao\", \"preset\": "
+                         f"\"low\"}}, got {type(spec).__name__}")
+    unknown = set(spec) - set(SPEC_KEYS)
+    if unknown:
+        raise InputError(f"{where}: unknown field(s) {', '.join(sorted(unknown))}; expected "
+                         f"{', '.join(SPEC_KEYS)}")
+    method = spec.get("method")
+    if method not in CLASSICAL:
+        raise InputError(f"{where}: method={method!r}: expected one of {', '.join(CLASSICAL)}")
+    preset = spec.get("preset", "medium")
+    if preset not in PRESETS[method]:
+        raise InputError(f"{where}: preset={preset!r}: expected one of "
+                         f"{', '.join(PRESETS[method])}")
+    defaults = AOSettings()
+    cal = calibration().get(method, {}).get(preset, {})
+    out = {"method": method, "preset": preset}
+    for key, kind in SPEC_KEYS.items():
+        if key in out:
+            continue
+        if key in spec:
+            v = spec[key]
+        elif key in ("radius_scale", "power"):
+            v = cal.get(key, 1.0)
+        else:
+            v = getattr(defaults, key)
+        if kind is bool:
+            if not isinstance(v, bool):
+                raise InputError(f"{where}: {key} must be true or false, got {v!r}")
+        elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v < 0 or (key in ("radius_scale", "power") and v <= 0):
+            raise InputError(f"{where}: {key} must be a finite number "
+                             f"{'> 0' if key in ('radius_scale', 'power') else '>= 0'}, "
+                             f"got {v!r}")
+        out[key] = kind(v)
+    return out
+
+
+def settings(spec: dict) -> dict:
+    """The AO pass settings (``AmbientOcclusion(ctx, **settings(spec))``) of a resolved spec."""
+    s = dict(spec)
+    return {"method": s.pop("method"), **s}
+
+
+def describe(spec: dict) -> str:
+    return f"{spec['method']} {spec['preset']} (calibrated radius scale " \
+           f"{spec['radius_scale']:.3g}, power {spec['power']:.3g})"
+
+
+class PriorRenderer:
+    """The prior of a resolved spec for H×W arrays (training, evaluation, torch inference):
+    the same GL pass the AO pass runs for a prior model."""
+
+    def __init__(self, spec: dict, ctx=None):
+        from .ao_pass import AmbientOcclusion
+        from .context import create_context
+
+        self.spec = resolve(spec)
+        self._own = ctx is None
+        self.ctx = ctx or create_context()
+        st = settings(self.spec)
+        self._ao = AmbientOcclusion(self.ctx, st.pop("method"), radius=1.0, **st)
+
+    def render(self, depth: np.ndarray, normal: np.ndarray, camera, radius: float) -> np.ndarray:
+        """H×W float32 prior for row-0-at-the-top arrays and world radius R."""
+        self._ao.configure(radius=float(radius))
+        return self._ao.render_arrays(depth, normal, camera)
+
+    def release(self):
+        self._ao.release()
+        if self._own:
+            self.ctx.release()

@@ -1,0 +1,253 @@
+"""Models with a classical AO prior (engine/prior.py): the spec, the PyTorch model, the numpy
+reference and every GLSL backend on the same prior, the AO pass rendering the prior itself,
+packs and the torch CLI path."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from deepao.engine.ao_pass import AmbientOcclusion, calibration
+from deepao.engine.camera import Camera
+from deepao.engine.errors import InputError
+from deepao.engine.gbuffer import render_gbuffer
+from deepao.engine.inference import plan as planner
+from deepao.engine.inference import reference
+from deepao.engine.inference.pack import build_pack, load_pack, save_pack
+from deepao.engine.inference.runtime import NeuralAO
+from deepao.engine.prior import PriorRenderer, resolve
+from deepao.engine.procedural import SceneSpec, generate
+from deepao.model_export.freeze import freeze
+from deepao.training.infer import run_torch
+from deepao.training.model import DeepAO, UNetConfig
+
+ATOL = 1e-4          # GLSL vs torch / numpy (test_export's model parity tolerance)
+SPEC = {"method": "gtao", "preset": "low"}
+
+
+def test_spec_is_resolved_with_the_calibrated_values():
+    s = resolve(SPEC)
+    cal = calibration().get("gtao", {}).get("low", {})
+    assert s["radius_scale"] == cal.get("radius_scale", 1.0)
+    assert s["power"] == cal.get("power", 1.0)
+    assert s["denoise"] is True and s["method"] == "gtao" and s["preset"] == "low"
+    assert resolve(s) == s                                     # a resolved spec is fixed
+    assert resolve(dict(SPEC, power=2.0))["power"] == 2.0
+    for bad, msg in (({"method": "deepao"}, "method"), ({"method": "gtao", "preset": "x"},
+                     "preset"), (dict(SPEC, power=-1.0), "power"), (dict(SPEC, colour=1),
+                     "unknown field"), (dict(SPEC, denoise=1), "denoise"), ("gtao", "dict")):
+        with pytest.raises(InputError, match=msg):
+            resolve(bad, "here")
+
+
+def _random_model(seed=0):
+    torch.manual_seed(seed)
+    m = DeepAO(UNetConfig(prior=SPEC, up_widths=(8, 8, 4, 2))).eval()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(torch.randn_like(p) * 0.1)
+        for bn in m.bn:
+            bn.running_mean.normal_(0, 0.1)
+            bn.running_var.uniform_(0.5, 2.0)
+    return m
+
+
+def _inputs(h=37, w=45, seed=0):
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(0.5, 3.0, (h, w)).astype(np.float32)
+    d[:5, :7] = 0.0                                            # background
+    n = rng.normal(size=(h, w, 3)).astype(np.float32)
+    pr = rng.uniform(-0.2, 1.2, (h, w)).astype(np.float32)     # out of range: clamped
+    pr[10, 10], pr[11, 12] = np.nan, np.inf                    # not finite: 1
+    return d, n, pr
+
+
+def _torch(m, d, n, pr, r=1.3):
+    with torch.no_grad():
+        return m(torch.from_numpy(d)[None, None],
+                 torch.from_numpy(n.transpose(2, 0, 1).copy())[None], torch.tensor([r]),
+                 torch.from_numpy(pr)[None, None])[0, 0].numpy()
+
+
+def test_torch_model_starts_as_the_prior_and_checks_its_input():
+    torch.manual_seed(0)
+    m = DeepAO(UNetConfig(prior=SPEC)).eval()
+    assert m.n_parameters() == DeepAO(UNetConfig()).n_parameters() + 4 * 9 + 1   # first conv, head
+    d, n, pr = _inputs()
+    out = _torch(m, d, n, pr)
+    want = np.where(d > 0, np.where(np.isfinite(pr), np.clip(pr, 0, 1), 1.0), 1.0)
+    assert np.abs(out - want).max() < 0.02                     # the prior + a small correction
+    with pytest.raises(ValueError, match="takes a classical AO prior"):
+        m(torch.ones(1, 1, 8, 8), torch.ones(1, 3, 8, 8), torch.tensor([1.0]))
+    with pytest.raises(ValueError, match="takes no prior"):
+        DeepAO()(torch.ones(1, 1, 8, 8), torch.ones(1, 3, 8, 8), torch.tensor([1.0]),
+                 torch.ones(1, 1, 8, 8))
+    cfg = UNetConfig.from_dict(json.loads(json.dumps(m.cfg.to_dict())))
+    assert cfg.prior == resolve(SPEC) and cfg == m.cfg
+    assert "prior" not in UNetConfig().to_dict()              # old files stay byte-identical
+
+
+def test_reference_matches_torch_and_the_prior_matters():
+    m = _random_model()
+    fz = freeze(m)
+    assert fz.graph.prior_spec == resolve(SPEC)
+    d, n, pr = _inputs()
+    want = _torch(m, d, n, pr)
+    got = reference.run(fz, d, n, 1.3, prior=pr)
+    assert np.abs(got - want).max() <= 1e-5
+    other = reference.run(fz, d, n, 1.3, prior=np.clip(pr[::-1], 0, 1).copy())
+    assert np.abs(other - got).max() > 100 * ATOL
+    with pytest.raises(ValueError, match="prior"):
+        reference.run(fz, d, n, 1.3)
+
+
+@pytest.mark.parametrize("backend", ["compute", "fragment"])
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("weights", ["literal", "ubo"])
+def test_glsl_matches_torch_on_the_same_prior(egl_ctx, backend, fused, weights):
+    m = _random_model(1)
+    d, n, pr = _inputs(29, 51, seed=2)                         # odd size: padding
+    want = _torch(m, d, n, pr)
+    nao = NeuralAO(egl_ctx, freeze(m), backend, fused=fused, weights=weights)
+    try:
+        assert nao.prior == resolve(SPEC)
+        got = nao.run_arrays(d, n, 1.3, prior=pr)
+        assert np.abs(got - want).max() <= ATOL
+        with pytest.raises(InputError, match="takes a classical AO prior"):
+            nao.run_arrays(d, n, 1.3)
+    finally:
+        nao.release()
+
+
+def test_split_passes_read_the_prior(egl_ctx):
+    m = _random_model(2)
+    d, n, pr = _inputs(20, 24, seed=3)
+    nao = NeuralAO(egl_ctx, freeze(m), "compute",
+                   limits=planner.Limits(max_outputs=1, max_textures=5, max_ubo_bytes=4096))
+    try:
+        assert nao.n_passes > len(planner.fused_plan(freeze(m)))
+        assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - _torch(m, d, n, pr)).max() <= ATOL
+    finally:
+        nao.release()
+
+
+@pytest.fixture
+def view(egl_ctx):
+    scene = generate(SceneSpec("room", 5))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=48, height=40, fov_y=50.0, near=0.01, far=100)
+    return cam, render_gbuffer(egl_ctx, scene, cam)
+
+
+@pytest.mark.parametrize("backend", ["compute", "fragment"])
+def test_ao_pass_renders_the_prior_itself(egl_ctx, view, backend):
+    cam, gb = view
+    m = _random_model(3)
+    pr = PriorRenderer(SPEC, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "gtao", radius=0.5, preset="low", flip_y=False)
+    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+    classical.release()
+    want = run_torch(m, gb.depth, gb.normal, 0.5, prior=prior)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=freeze(m), backend=backend,
+                          flip_y=False)
+    try:
+        got = ao.render_arrays(gb.depth, gb.normal, cam)
+        assert np.abs(got - want).max() <= ATOL
+        assert ao.passes_last_frame == ao._neural.n_passes + 2   # GTAO + its denoise
+        ao.configure(resolution=0.5)                               # the prior at half res too
+        half = ao.render_arrays(gb.depth, gb.normal, cam)
+        assert half.shape == got.shape and np.isfinite(half).all()
+    finally:
+        ao.release()
+    with pytest.raises(InputError, match="prior"):
+        run_torch(m, gb.depth, gb.normal, 0.5)
+
+
+def test_pack_records_the_prior(egl_ctx, tmp_path):
+    m = _random_model(4)
+    fz = freeze(m)
+    pack = build_pack(fz, "compute")
+    assert pack.prior == resolve(SPEC)
+    assert any(t == "input:prior" for p in pack.passes for _, t in p.samplers)
+    save_pack(pack, tmp_path / "pk")
+    doc = json.loads((tmp_path / "pk" / "pack.json").read_text())
+    assert doc["prior"] == resolve(SPEC) and "prior" in doc["inputs"]
+    loaded = load_pack(tmp_path / "pk")
+    assert loaded.prior == pack.prior
+    d, n, pr = _inputs(24, 32, seed=5)
+    nao = NeuralAO(egl_ctx, loaded)
+    try:
+        assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - _torch(m, d, n, pr)).max() <= ATOL
+    finally:
+        nao.release()
+    doc["prior"] = {"method": "gtao", "preset": "ultra"}
+    (tmp_path / "pk" / "pack.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="preset"):
+        load_pack(tmp_path / "pk")
+    # packs without a prior say nothing about one
+    plain = build_pack(freeze(DeepAO().eval()), "compute")
+    assert plain.prior is None
+    save_pack(plain, tmp_path / "plain")
+    assert json.loads((tmp_path / "plain" / "pack.json").read_text())["prior"] is None
+
+
+def test_train_eval_export_infer_a_prior_model(tmp_path, capsys):
+    """A prior config trains (priors rendered per pair), records its resolved spec, evaluates,
+    exports and infers the same on torch and GLSL; infer without --camera is refused."""
+    from deepao.cli import main
+    from deepao.engine import exr
+    from deepao.training import dataset as ds
+    from deepao.training.evaluate import evaluate
+    from deepao.training.model import load_model
+    from deepao.training.recipes import tiny
+    from deepao.training.train import TrainConfig, train
+
+    data = tmp_path / "tiny"
+    ds.build(tiny(), data, quiet=True)
+    run = tmp_path / "run"
+    cfg = TrainConfig(model=dict(UNetConfig().to_dict(), prior=SPEC), epochs=1, batch=4,
+                      crop=None)
+    train(data, run, cfg, progress=False)
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["model"]["prior"] == resolve(SPEC)             # every setting recorded
+    model = load_model(run / "best.pt")
+    assert model.cfg.prior == resolve(SPEC)
+    r = evaluate(model, data, "val", None, ceiling_pairs=0, progress=False)
+    assert np.isfinite(r["overall"]["ssim"])
+    assert main(["export", str(run), "--out", str(tmp_path / "m.deepao")]) == 0
+    pair = ds.load_manifest(data)["pairs"][0]
+    Camera.of_pair(pair).save(tmp_path / "cam.json")
+    outs = {}
+    for backend in ("torch", "compute", "fragment"):
+        m = str(run) if backend == "torch" else str(tmp_path / "m.deepao")
+        base = ["infer", "--model", m, "--gbuffer", str(data / pair["path"]), "--radius",
+                str(pair["radius"]), "--backend", backend]
+        capsys.readouterr()
+        assert main(base + ["--out", str(tmp_path / "x.exr")]) == 2
+        assert "--camera is required" in capsys.readouterr().err
+        out = tmp_path / backend / "ao.exr"
+        assert main(base + ["--camera", str(tmp_path / "cam.json"), "--out", str(out)]) == 0
+        outs[backend] = exr.read_ao(out)
+    for b in ("compute", "fragment"):
+        assert np.abs(outs[b] - outs["torch"]).max() <= ATOL, b
+    with pytest.raises(InputError, match="model: .*preset"):
+        TrainConfig(model=dict(UNetConfig().to_dict(),
+                               prior={"method": "gtao", "preset": "x"})).checked()
+
+
+def test_scaling_a_scene_and_its_radius_leaves_a_prior_model_unchanged(egl_ctx, view):
+    """The prior is a function of depth / R too, so one prior model serves any scene scale."""
+    cam, gb = view
+    m = _random_model(6)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=freeze(m), flip_y=False)
+    try:
+        a = ao.render_arrays(gb.depth, gb.normal, cam)
+        ao.configure(radius=0.5 * 100.0)
+        b = ao.render_arrays(gb.depth * 100.0, gb.normal, cam)
+    finally:
+        ao.release()
+    assert np.abs(a - b).max() <= 1e-3 and np.abs(a - 1).max() > 0.05
