@@ -116,6 +116,9 @@ def test_c_host_rejects_bad_input(host, frozen, tmp_path):
     np.zeros(30, "<f4").tofile(tmp_path / "n.f32")
     base = [str(host), str(pack), "--radius", "1", "--depth", str(tmp_path / "d.f32"),
             "--normal", str(tmp_path / "n.f32"), "--out", str(tmp_path / "o.f32")]
+    if frozen.graph.prior_spec is not None:        # a prior model also needs its prior
+        np.zeros(10, "<f4").tofile(tmp_path / "p.f32")
+        base += ["--prior", str(tmp_path / "p.f32")]
     r = subprocess.run(base + ["--size", "4", "4"], capture_output=True, text=True)
     assert r.returncode != 0 and "has 40 bytes; --size needs 64" in r.stderr
     good = (pack / "pack.json").read_text()

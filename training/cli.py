@@ -41,8 +41,9 @@ def register(sub) -> None:
     t.add_argument("--data", required=True, help="dataset folder (with manifest.json)")
     t.add_argument("--out", required=True, help="run folder")
     t.add_argument("--config", default=None,
-                   help="TrainConfig JSON (network widths, lr, lr_schedule, l1_weight, "
-                        "l2_weight, init (a model to fine-tune), ...)")
+                   help="TrainConfig JSON (model: network widths, prior (a classical AO "
+                        "input, e.g. {\"method\": \"gtao\", \"preset\": \"low\"}); lr, "
+                        "lr_schedule, l1_weight, l2_weight, init (a model to fine-tune), ...)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--epochs", type=int, default=None, help="override the config's epochs")
     t.set_defaults(func=_cmd_train, command="train")
