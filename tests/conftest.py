@@ -70,3 +70,16 @@ def scene_and_camera(tmp_path):
     cam.write_text(json.dumps({"eye": [0, 2, 3], "target": [0, 0, 0], "width": 24,
                                "height": 20, "near": 0.1, "far": 100}))
     return p, cam
+
+
+@pytest.fixture
+def view(egl_ctx):
+    """(camera, G-buffer) of a 48×40 view into procedural room 5 (EGL)."""
+    from deepao.engine.camera import Camera
+    from deepao.engine.gbuffer import render_gbuffer
+    from deepao.engine.procedural import SceneSpec, generate
+    scene = generate(SceneSpec("room", 5))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=48, height=40, fov_y=50.0, near=0.01, far=100)
+    return cam, render_gbuffer(egl_ctx, scene, cam)

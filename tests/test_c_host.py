@@ -38,6 +38,18 @@ def frozen():
     return freeze(DeepAO().eval())
 
 
+def _room_view(ctx, tmp_path, width, height, **camera):
+    """Camera and G-buffer of procedural room 8, written as d.f32 / n.f32 for the host."""
+    scene = generate(SceneSpec("room", 8))
+    lo, hi = scene.bounds()
+    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
+                 width=width, height=height, near=0.01, far=100, **camera)
+    gb = render_gbuffer(ctx, scene, cam)
+    gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
+    gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
+    return cam, gb
+
+
 def _prior_args(ctx, frozen, gb, cam, radius, tmp_path):
     """(--prior arguments, prior array) for a model with a classical AO prior, else ([], None)."""
     spec = frozen.graph.prior_spec
@@ -56,13 +68,7 @@ def _prior_args(ctx, frozen, gb, cam, radius, tmp_path):
     ("compute", "ubo", "image", False), ("compute", "literal", "buffer", False),
     ("compute", "literal", "buffer", True)])
 def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights, store, fp16):
-    scene = generate(SceneSpec("room", 8))
-    lo, hi = scene.bounds()
-    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
-                 width=131, height=77, near=0.01, far=100)
-    gb = render_gbuffer(egl_ctx, scene, cam)
-    gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
-    gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
+    cam, gb = _room_view(egl_ctx, tmp_path, 131, 77)
     pack = tmp_path / "pack"
     save_pack(build_pack(frozen, target, fp16=fp16, weights=weights, store=store), pack)
     prior = _prior_args(egl_ctx, frozen, gb, cam, 0.5, tmp_path)
@@ -81,13 +87,7 @@ def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights,
 
 def test_c_host_scales_radius_by_focal_length(egl_ctx, host, frozen, tmp_path):
     assert frozen.train_focal_px, "the shipped model records its training focal length"
-    scene = generate(SceneSpec("room", 8))
-    lo, hi = scene.bounds()
-    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
-                 width=64, height=48, fov_y=40.0, near=0.01, far=100)
-    gb = render_gbuffer(egl_ctx, scene, cam)
-    gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
-    gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
+    cam, gb = _room_view(egl_ctx, tmp_path, 64, 48, fov_y=40.0)
     pack = tmp_path / "pack"
     save_pack(build_pack(frozen, "compute"), pack)
     outs = {}
@@ -141,13 +141,7 @@ def test_c_host_runs_a_prior_model(egl_ctx, host, tmp_path):
         for p in m.parameters():
             p.add_(torch.randn_like(p) * 0.1)
     fz = freeze(m)
-    scene = generate(SceneSpec("room", 8))
-    lo, hi = scene.bounds()
-    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
-                 width=40, height=24, near=0.01, far=100)
-    gb = render_gbuffer(egl_ctx, scene, cam)
-    gb.depth.astype("<f4").tofile(tmp_path / "d.f32")
-    gb.normal.astype("<f4").tofile(tmp_path / "n.f32")
+    cam, gb = _room_view(egl_ctx, tmp_path, 40, 24)
     save_pack(build_pack(fz, "compute"), tmp_path / "pack")
     args = [str(host), str(tmp_path / "pack"), "--size", "40", "24", "--radius", "0.5",
             "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),

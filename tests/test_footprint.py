@@ -12,10 +12,8 @@ from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 from deepao.engine.footprint import (FOOTPRINT_EXPONENT, check_exponent, net_radius,
                                     train_focal_px)
-from deepao.engine.gbuffer import render_gbuffer
 from deepao.engine.inference.pack import build_pack, load_pack, save_pack
 from deepao.engine.inference.runtime import NeuralAO
-from deepao.engine.procedural import SceneSpec, generate
 from deepao.model_export.freeze import freeze
 from deepao.training.infer import run_torch
 from deepao.training.model import DeepAO
@@ -47,16 +45,6 @@ def model():
     m = DeepAO().eval()
     m.train_focal_px = 40.0
     return m
-
-
-@pytest.fixture
-def view(egl_ctx):
-    scene = generate(SceneSpec("room", 5))
-    lo, hi = scene.bounds()
-    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
-                 width=48, height=40, fov_y=50.0, near=0.01, far=100)
-    gb = render_gbuffer(egl_ctx, scene, cam)
-    return cam, gb
 
 
 @pytest.mark.parametrize("backend", ["compute", "fragment"])

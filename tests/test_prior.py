@@ -11,13 +11,11 @@ import torch
 from deepao.engine.ao_pass import AmbientOcclusion, calibration
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
-from deepao.engine.gbuffer import render_gbuffer
 from deepao.engine.inference import plan as planner
 from deepao.engine.inference import reference
 from deepao.engine.inference.pack import build_pack, load_pack, save_pack
 from deepao.engine.inference.runtime import NeuralAO
 from deepao.engine.prior import PriorRenderer, resolve
-from deepao.engine.procedural import SceneSpec, generate
 from deepao.model_export.freeze import freeze
 from deepao.training.infer import run_torch
 from deepao.training.model import DeepAO, UNetConfig
@@ -130,15 +128,6 @@ def test_split_passes_read_the_prior(egl_ctx):
         assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - _torch(m, d, n, pr)).max() <= ATOL
     finally:
         nao.release()
-
-
-@pytest.fixture
-def view(egl_ctx):
-    scene = generate(SceneSpec("room", 5))
-    lo, hi = scene.bounds()
-    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
-                 width=48, height=40, fov_y=50.0, near=0.01, far=100)
-    return cam, render_gbuffer(egl_ctx, scene, cam)
 
 
 @pytest.mark.parametrize("backend", ["compute", "fragment"])
