@@ -3,8 +3,9 @@
 Rules (fused plan):
 
 * a conv's input parts are read inside the conv pass: the ``input`` features are computed from
-  the depth/normal textures (a ``prior`` is read from the host's prior texture), an ``avgpool2`` part averages four texels of the finer tensor, an
-  ``upsample2`` part interpolates the coarser tensor, a ``concat`` is just its parts;
+  the depth/normal textures (a ``prior`` is read from the host's prior texture), an
+  ``avgpool2`` part averages four texels of the finer tensor, an ``upsample2`` part
+  interpolates the coarser tensor, a ``concat`` is just its parts;
 * the bottleneck's upsample of a pooled tensor reads both inside the consumer;
 * a ``leaky_relu`` whose only producer is a conv is applied in that conv's pass;
 * ``conv1x1`` → ``sigmoid``/``clamp01`` → ``output`` after a conv pass is fused into it, which
