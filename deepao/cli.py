@@ -91,7 +91,8 @@ def _add_infer(sub):
     p.add_argument("--camera", default=None,
                    help="camera JSON (its size must match); its focal length scales the radius "
                         "the network gets to the model's training images (without it: R as "
-                        "given)")
+                        "given); required for a model with a classical AO prior (the shipped "
+                        "one), whose prior pass needs the field of view")
     p.add_argument("--backend", default="auto", choices=("torch", "compute", "fragment", "auto"),
                    help="torch (CPU reference), compute (GL 4.3), fragment (GL 3.1) or auto: "
                         "compute where GL >= 4.3, else fragment (default)")
