@@ -125,6 +125,7 @@ class AmbientOcclusion:
         self.settings = AOSettings(method=method, radius=radius)
         self._programs: dict = {}
         self._neural = None
+        self._prior_settings = None
         self._targets = {}
         self._size = None
         self.passes_last_frame = 0
@@ -145,6 +146,10 @@ class AmbientOcclusion:
                                      or self._neural is None):
             self._build_neural(s)       # may raise (e.g. compute on GL < 4.3): nothing applied
         self.settings = s
+        # a prior model's classical pass: these settings with its recorded spec (derived here,
+        # not per frame)
+        spec = self._neural.prior if s.method == "deepao" and self._neural is not None else None
+        self._prior_settings = None if spec is None else dataclasses.replace(s, **spec)
 
     @staticmethod
     def _validate(s: AOSettings) -> None:
@@ -286,10 +291,9 @@ class AmbientOcclusion:
         # ---- AO
         if s.method == "deepao":
             prior = None
-            ps = self._prior_settings()
-            if ps is not None:
+            if self._prior_settings is not None:
                 # a prior model: its classical pass first, from R as given, on the same buffers
-                prior, n = self._classical(depth, normal, camera, common, ps)
+                prior, n = self._classical(depth, normal, camera, common, self._prior_settings)
                 passes += n
             # the focal length of the image the network runs on (half of it at half-res)
             out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y,
@@ -333,14 +337,6 @@ class AmbientOcclusion:
         for k, v in values.items():
             if k in prog:
                 prog[k].value = v
-
-    def _prior_settings(self) -> AOSettings | None:
-        """The classical pass a prior model's network reads (its recorded spec), or None."""
-        spec = self._neural.prior if self._neural is not None else None
-        if spec is None:
-            return None
-        from .prior import settings
-        return dataclasses.replace(self.settings, **settings(spec))
 
     def _classical(self, depth, normal, camera, common, s=None):
         s = s or self.settings
@@ -403,3 +399,4 @@ class AmbientOcclusion:
         if self._neural is not None:
             self._neural.release()
             self._neural = None
+        self._prior_settings = None

@@ -128,7 +128,6 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
 
     from .ao_pass import AmbientOcclusion
     from .camera import Camera
-    from .prior import settings as prior_settings
 
     frozen = load_frozen(model_path)
     spec = frozen.graph.prior_spec
@@ -157,7 +156,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         if spec is not None:
             prior = rng.uniform(0.5, 1.0, (h, w)).astype(np.float32)
             pt = ctx.texture((w, h), 1, prior.tobytes(), dtype="f4")
-            st = prior_settings(spec)
+            st = dict(spec)       # a resolved spec's fields are AO pass settings
             prior_pass = AmbientOcclusion(ctx, st.pop("method"), radius=1.0, **st)
             prior_cam = Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), width=w, height=h)
             prior_ms = []
@@ -230,7 +229,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
             pt.release()
         dt.release()
         nt.release()
-    result = {"renderer": str(info(ctx)), "prior": spec, "cpu_peak_gflops": peak, "cpu_peak_estimate": peak_how,
+    result = {"renderer": str(info(ctx)), "prior": spec, "cpu_peak_gflops": peak,
+              "cpu_peak_estimate": peak_how,
               "warmup": warmup, "repeats": repeats, "rows": rows}
     for (w, h) in resolutions:
         tr = [r for r in rows if r["backend"] == "torch-cpu" and r["width"] == w]

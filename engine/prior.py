@@ -69,15 +69,18 @@ def resolve(spec, where: str = "prior") -> dict:
     return out
 
 
-def settings(spec: dict) -> dict:
-    """The AO pass settings (``AmbientOcclusion(ctx, **settings(spec))``) of a resolved spec."""
-    s = dict(spec)
-    return {"method": s.pop("method"), **s}
-
-
 def describe(spec: dict) -> str:
-    return f"{spec['method']} {spec['preset']} (calibrated radius scale " \
-           f"{spec['radius_scale']:.3g}, power {spec['power']:.3g})"
+    return f"{spec['method']} {spec['preset']} (radius scale {spec['radius_scale']:.3g}, " \
+           f"power {spec['power']:.3g})"
+
+
+def check_given(spec: dict | None, given: bool, hint: str = "pass prior=") -> None:
+    """InputError unless a prior is given exactly when the model takes one (``spec``)."""
+    if spec is not None and not given:
+        raise InputError(f"this model takes a classical AO prior ({spec['method']} "
+                         f"{spec['preset']}): {hint}")
+    if spec is None and given:
+        raise InputError("this model takes no prior, but one was passed")
 
 
 class PriorRenderer:
@@ -91,7 +94,7 @@ class PriorRenderer:
         self.spec = resolve(spec)
         self._own = ctx is None
         self.ctx = ctx or create_context()
-        st = settings(self.spec)
+        st = dict(self.spec)      # a resolved spec's fields are AO pass settings
         self._ao = AmbientOcclusion(self.ctx, st.pop("method"), radius=1.0, **st)
 
     def render(self, depth: np.ndarray, normal: np.ndarray, camera, radius: float) -> np.ndarray:

@@ -61,8 +61,15 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
         tensors[name] = Tensor(name, int(ch), int(level))
         return name
 
-    def add_conv(kind, inp, out, w, b, parts):
-        packed = pack_conv(w, b, parts)
+    def parts(name):
+        """Channel counts of the tensors that make up ``name`` (a concat is its parts)."""
+        op = next((o for o in ops if o.output == name), None)
+        if op is not None and op.kind == "concat":
+            return [c for i in op.inputs for c in parts(i)]
+        return [tensors[name].channels]
+
+    def add_conv(kind, inp, out, w, b):
+        packed = pack_conv(w, b, [c for i in inp for c in parts(i)])
         pad = (-offset[0]) % UBO_ALIGN_VEC4
         if pad:
             blocks.append(np.zeros((pad, 4), np.float32))
@@ -87,8 +94,7 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
     for i, conv in enumerate(model.down):
         w, b = fold_batchnorm(conv, None)
         c = tensor(f"down{i}_conv", conv.out_channels, level)
-        add_conv("conv3x3", [cur], c, w, b, [tensors[p].channels for p in
-                                             ([x, prior] if i == 0 and prior else [cur])])
+        add_conv("conv3x3", [cur], c, w, b)
         a = tensor(f"down{i}", conv.out_channels, level)
         ops.append(Op("leaky_relu", [c], a, {"slope": cfg.slope}))
         skips.append(a)
@@ -104,7 +110,7 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
         ops.append(Op("concat", [u, skip], cat))
         w, b = fold_batchnorm(conv, bn)
         c = tensor(f"up{j}_conv", conv.out_channels, level)
-        add_conv("conv3x3", [cat], c, w, b, [tensors[u].channels, tensors[skip].channels])
+        add_conv("conv3x3", [cat], c, w, b)
         cur = tensor(f"up{j}", conv.out_channels, level)
         ops.append(Op("leaky_relu", [c], cur, {"slope": cfg.slope}))
     w, b = fold_batchnorm(model.head, None)
@@ -112,9 +118,8 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
     if prior is not None:
         head_in = tensor("head_in", tensors[cur].channels + 1, 0)
         ops.append(Op("concat", [cur, prior], head_in))
-        add_conv("conv1x1", [head_in], h, w, b, [tensors[cur].channels, 1])
-    else:
-        add_conv("conv1x1", [cur], h, w, b, [tensors[cur].channels])
+        cur = head_in
+    add_conv("conv1x1", [cur], h, w, b)
     squash = "sigmoid" if getattr(cfg, "output", "sigmoid") == "sigmoid" else "clamp01"
     s = tensor(squash, 1, 0)
     ops.append(Op(squash, [h], s))

@@ -34,8 +34,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-KNOWN_OPS = ("input", "prior", "conv3x3", "conv1x1", "leaky_relu", "avgpool2", "upsample2", "concat",
-             "sigmoid", "clamp01", "output")
+KNOWN_OPS = ("input", "prior", "conv3x3", "conv1x1", "leaky_relu", "avgpool2", "upsample2",
+             "concat", "sigmoid", "clamp01", "output")
 SQUASH_OPS = ("sigmoid", "clamp01")
 
 
@@ -130,12 +130,9 @@ class Graph:
         if len(priors) > 1 or any(self.tensors[op.output].channels != 1
                                   or self.tensors[op.output].level != 0 for op in priors):
             raise ValueError(f"{where}: at most one 'prior' op, with 1 channel at level 0")
-        for op in priors:
+        for op in priors:       # an InputError is a ValueError
             from deepao.engine.prior import resolve
-            try:
-                resolve(op.params.get("spec"), f"{where}: prior op")
-            except Exception as exc:
-                raise ValueError(str(exc)) from None
+            resolve(op.params.get("spec"), f"{where}: prior op")
 
     @property
     def prior_spec(self) -> dict | None:

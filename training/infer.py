@@ -31,20 +31,11 @@ def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: floa
     takes (``deepao.engine.prior.PriorRenderer`` renders it from R as given)."""
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
-    spec = model.cfg.prior
-    if spec is not None and prior is None:
-        raise InputError(f"this model takes a classical AO prior ({spec['method']} "
-                         f"{spec['preset']}): pass prior= (deepao.engine.prior.PriorRenderer)")
-    if spec is None and prior is not None:
-        raise InputError("prior: this model takes no prior")
     radius = net_radius(radius, focal_px, getattr(model, "train_focal_px", None),
                         footprint_exponent)
     d = torch.from_numpy(np.ascontiguousarray(depth, np.float32))[None, None]
     n = torch.from_numpy(np.ascontiguousarray(normal.transpose(2, 0, 1), np.float32))[None]
-    p = None
-    if prior is not None:
-        p = torch.from_numpy(np.ascontiguousarray(prior, np.float32))[None, None]
-        if p.shape != d.shape:
-            raise InputError(f"prior must be H×W like depth {depth.shape}, got {prior.shape}")
-    with torch.no_grad():
+    p = None if prior is None else \
+        torch.from_numpy(np.ascontiguousarray(prior, np.float32))[None, None]
+    with torch.no_grad():     # the model checks the prior against its config
         return model(d, n, torch.tensor([float(radius)]), p)[0, 0].numpy()

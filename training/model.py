@@ -186,15 +186,14 @@ class DeepAO(nn.Module):
 
         ``prior``: (N,1,H,W) classical AO of the model's ``cfg.prior`` spec (required by a
         prior model, rejected by others)."""
+        from deepao.engine.errors import InputError
+        from deepao.engine.prior import check_given
+
+        check_given(self.cfg.prior, prior is not None)
         x, mask = normalise_inputs(depth, normal, radius, self.cfg)
-        if prior is None and self.cfg.prior is not None:
-            raise ValueError(f"this model takes a classical AO prior ({self.cfg.prior['method']} "
-                             f"{self.cfg.prior['preset']}): pass prior=")
-        if prior is not None and self.cfg.prior is None:
-            raise ValueError("this model takes no prior, but one was passed")
         if prior is not None:
             if prior.shape != depth.shape:
-                raise ValueError(f"prior is {tuple(prior.shape)}, depth {tuple(depth.shape)}: "
+                raise InputError(f"prior is {tuple(prior.shape)}, depth {tuple(depth.shape)}: "
                                  "they must match")
             x = torch.cat([x, normalise_prior(prior.to(x.dtype), mask)], dim=1)
         h, w = x.shape[-2:]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from deepao.engine.prior import check_given
 from deepao.model_export.format import FrozenModel
 
 
@@ -116,9 +117,7 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
     env: dict = {}
     mask = None
     h, w = np.shape(depth)
-    if (prior is None) != (g.prior_spec is None):
-        raise ValueError("this model takes a classical AO prior: pass prior=" if prior is None
-                         else "this model takes no prior, but one was passed")
+    check_given(g.prior_spec, prior is not None)
     if prior is not None and np.shape(prior) != (h, w):
         raise ValueError(f"prior is {np.shape(prior)}, depth {(h, w)}: they must match")
     for op in g.ops:

@@ -27,6 +27,7 @@ from deepao.engine import textures
 from deepao.engine.context import info, make_current, release_framebuffers
 from deepao.engine.errors import InputError
 from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
+from deepao.engine.prior import check_given
 
 from . import codegen, plan as planner
 
@@ -259,12 +260,8 @@ class NeuralAO:
         textures.check_dtype(depth_tex, "depth", textures.LINEAR_DEPTH_DTYPES,
                              textures.LINEAR_DEPTH_HINT)
         textures.check_dtype(normal_tex, "normal", textures.NORMAL_DTYPES, textures.NORMAL_HINT)
-        if self.prior is not None and prior_tex is None:
-            raise InputError(f"this model takes a classical AO prior ({self.prior['method']} "
-                             f"{self.prior['preset']}): pass prior_tex, or run it through "
-                             "AmbientOcclusion, which renders the prior")
-        if self.prior is None and prior_tex is not None:
-            raise InputError("prior_tex: this model takes no prior")
+        check_given(self.prior, prior_tex is not None,
+                    "pass prior_tex, or run it through AmbientOcclusion, which renders the prior")
         if prior_tex is not None:
             if tuple(prior_tex.size) != (w, h):
                 raise InputError(f"prior texture is {prior_tex.size[0]}x{prior_tex.size[1]}, "
