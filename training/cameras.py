@@ -1,8 +1,11 @@
 """Camera paths for the dataset: several cameras per scene, each moving along a path.
 
-Two path styles: ``walk`` (an eye moving along a segment inside the scene, looking along a
-slowly turning direction — rooms, halls, stairs) and ``orbit`` (an arc around a point of
-interest, looking at it — objects, clutter, terrain). A path is rejected, and another drawn,
+Path styles: ``walk`` (an eye moving along a segment inside the scene, looking along a
+slowly turning direction — rooms, halls, stairs), ``orbit`` (an arc around a point of
+interest, looking at it — clutter, terrain), and for the real-scene kinds ``eye`` (a walk at
+eye height above the floor found below the eye: ``interior`` scenes need a ceiling above it
+too) and ``object`` (an arc around a normalised object on its ground plane, at a distance
+drawn from close-up to the whole object in view, the eye above the ground). A path is rejected, and another drawn,
 when any of its frames has the eye inside geometry (most probe rays hit back faces), too close
 to a surface, or sees too little geometry ("looking at nothing").
 
@@ -20,6 +23,7 @@ from deepao.engine.camera import Camera
 from deepao.engine.raytrace import AOTracer
 
 INTERIOR_KINDS = ("room", "corridor", "atrium", "stairs", "asset")
+OBJECT_MIN_COVERAGE = 0.35   # an orbited object may show sky behind it
 PROBE = 16               # probe image size for the checks
 MIN_COVERAGE = 0.85      # fraction of probe pixels that must see geometry
 MAX_BACKFACE = 0.1       # fraction of sphere probe rays allowed to hit back faces
@@ -54,13 +58,13 @@ def eye_ok(tracer: AOTracer, eye, min_clearance: float) -> bool:
     return back.sum() <= MAX_BACKFACE * len(_SPHERE)
 
 
-def view_ok(tracer: AOTracer, cam: Camera) -> bool:
+def view_ok(tracer: AOTracer, cam: Camera, min_coverage: float = MIN_COVERAGE) -> bool:
     probe = cam.resized(PROBE, PROBE)
     eye, d = probe.world_rays()
     t, prim = tracer.cast(np.broadcast_to(eye, (PROBE * PROBE, 3)), d.reshape(-1, 3),
                           far=probe.far)
     hit = (prim >= 0) & (t < probe.far)
-    if hit.mean() < MIN_COVERAGE:
+    if hit.mean() < min_coverage:
         return False
     # Reject views of one bare plane (a wall or floor filling the frame): too little to learn.
     n = tracer.face_normals[prim[hit]]
@@ -107,23 +111,93 @@ def _draw_path(rng, lo, hi, style, frames, scene_diag):
     return PathSpec(style, eyes, targets)
 
 
+def _vertical(tracer, x, y, z):
+    """Distances to the surfaces straight below and above (x, y, z) (inf: none)."""
+    t, _ = tracer.cast(np.array([[x, y, z], [x, y, z]], float),
+                       np.array([[0, -1, 0], [0, 1, 0]], float))
+    return float(t[0]), float(t[1])
+
+
+def _draw_eye_path(tracer, rng, lo, hi, frames, eye_height, interior):
+    """A short walk at eye height: the floor below a random point, the eye above it."""
+    ext = hi - lo
+    x, z = lo[[0, 2]] + ext[[0, 2]] * rng.uniform(0.05, 0.95, 2)
+    y = lo[1] + ext[1] * rng.uniform(0.05, 0.95) if interior else hi[1] + 0.01 * ext[1]
+    down, up = _vertical(tracer, x, y, z)
+    if not np.isfinite(down) or (interior and not np.isfinite(up)):
+        return None
+    floor = y - down
+    gap = down + up if np.isfinite(up) else np.inf
+    h = (eye_height if eye_height is not None else 0.1 * float(np.linalg.norm(ext))) \
+        * rng.uniform(0.85, 1.15)
+    h = min(h, 0.7 * gap)
+    a = np.array([x, floor + h, z])
+    yaw0 = rng.uniform(0, 2 * math.pi)
+    walk = rng.uniform(0.3, 1.5) * (eye_height or h)
+    b = a + walk * np.array([math.cos(yaw0 + rng.normal(0, 0.5)), 0.0,
+                             math.sin(yaw0 + rng.normal(0, 0.5))])
+    yaw1 = yaw0 + rng.uniform(-0.7, 0.7)
+    pitch = rng.uniform(-0.55, 0.12)
+    u = np.linspace(0, 1, frames)[:, None]
+    eyes = a + (b - a) * u
+    yaw = yaw0 + (yaw1 - yaw0) * u[:, 0]
+    look = np.stack([np.cos(yaw) * math.cos(pitch), np.full_like(yaw, math.sin(pitch)),
+                     np.sin(yaw) * math.cos(pitch)], -1)
+    return PathSpec("eye", eyes, eyes + look * h)
+
+
+def _draw_object_path(rng, lo, hi, frames, fov_y):
+    """An arc around a normalised object (bounds of everything above the ground plane)."""
+    ext = hi - lo
+    size = float(ext.max())
+    poi = (lo + hi) / 2 + ext * rng.uniform(-0.25, 0.25, 3)
+    poi[1] = max(poi[1], 0.02 * size)
+    # distance: from a close-up (k = 0.35) to the whole object with room around it (k = 1.6)
+    k = math.exp(rng.uniform(math.log(0.35), math.log(1.6)))
+    dist = k * size / math.tan(math.radians(fov_y) / 2)
+    elev = rng.uniform(math.radians(3), math.radians(50))
+    th0 = rng.uniform(0, 2 * math.pi)
+    th = th0 + np.linspace(0, rng.uniform(0.2, 0.9), frames)
+    eyes = np.stack([poi[0] + dist * math.cos(elev) * np.cos(th),
+                     np.full_like(th, poi[1] + dist * math.sin(elev)),
+                     poi[2] + dist * math.cos(elev) * np.sin(th)], -1)
+    eyes[:, 1] = np.maximum(eyes[:, 1], 0.03 * size)
+    return PathSpec("object", eyes, np.broadcast_to(poi, eyes.shape).copy())
+
+
 def camera_path(tracer: AOTracer, rng: np.random.Generator, kind: str, frames: int,
                 resolution: int, fov_y: float, near: float, far: float,
-                roll: float = 0.0) -> list[Camera]:
-    """``frames`` valid cameras along one path, or RuntimeError after MAX_TRIES draws."""
+                roll: float = 0.0, eye_height: float | None = None) -> list[Camera]:
+    """``frames`` valid cameras along one path, or RuntimeError after MAX_TRIES draws.
+
+    ``eye_height`` (world units) is the eye's height above the floor for the ``interior`` and
+    ``exterior`` kinds (None: a tenth of the scene diagonal, at most 0.7 of the room height).
+    """
     lo, hi = tracer.scene.bounds()
     diag = float(np.linalg.norm(hi - lo))
+    if kind == "object":      # the object's bounds, not the ground plane's
+        tri = tracer.scene.triangles()
+        above = tri[(tri[..., 1] > 1e-6).any(axis=1)].reshape(-1, 3)
+        olo, ohi = above.min(0), above.max(0)
+    min_cov = OBJECT_MIN_COVERAGE if kind == "object" else MIN_COVERAGE
     for _ in range(MAX_TRIES):
-        style = "walk" if kind in INTERIOR_KINDS and rng.random() < 0.8 else (
-            "orbit" if kind not in INTERIOR_KINDS or rng.random() < 0.5 else "walk")
-        path = _draw_path(rng, lo, hi, style, frames, diag)
+        if kind == "object":
+            path = _draw_object_path(rng, olo, ohi, frames, fov_y)
+        elif kind == "interior" or (kind == "exterior" and rng.random() < 0.6):
+            path = _draw_eye_path(tracer, rng, lo, hi, frames, eye_height, kind == "interior")
+            if path is None:
+                continue
+        else:
+            style = "walk" if kind in INTERIOR_KINDS and rng.random() < 0.8 else (
+                "orbit" if kind not in INTERIOR_KINDS or rng.random() < 0.5 else "walk")
+            path = _draw_path(rng, lo, hi, style, frames, diag)
         cams = []
         for e, t in zip(path.eyes, path.targets):
             if np.linalg.norm(t - e) < 1e-9 * diag:
                 break
             cam = Camera(eye=tuple(e), target=tuple(t), up=(0, 1, 0), fov_y=fov_y,
                          width=resolution, height=resolution, near=near, far=far)
-            if not (eye_ok(tracer, e, 2 * near) and view_ok(tracer, cam)):
+            if not (eye_ok(tracer, e, 2 * near) and view_ok(tracer, cam, min_cov)):
                 break
             cams.append(cam)
         if len(cams) == frames:

@@ -50,8 +50,8 @@ class Shard:
 
 def shards_of(recipe: Recipe) -> list[Shard]:
     out = []
-    for si, _ in enumerate(recipe.scenes):
-        for c in range(recipe.cameras_per_scene):
+    for si, entry in enumerate(recipe.scenes):
+        for c in range(recipe.cameras_of(entry)):
             out.append(Shard(len(out), si, c))
     return out
 
@@ -89,16 +89,37 @@ def _objects_scene(entry: SceneEntry, root: Path) -> Scene:
                                       "seed": entry.seed})
 
 
+def _object_scene(entry: SceneEntry, root: Path) -> Scene:
+    """One public model normalised to 1 unit (largest extent), resting on a ground plane."""
+    import trimesh
+
+    sc = load_scene(root / entry.assets[0])
+    lo, hi = sc.bounds()
+    s = 1.0 / float((hi - lo).max())
+    centre = np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
+    meshes = [Mesh(m.name, (m.vertices - centre) * s, m.faces, m.normals) for m in sc.meshes]
+    g = trimesh.creation.box((GROUND_SIZE, 0.02, GROUND_SIZE))
+    g.apply_translation((0, -0.01, 0))
+    meshes.append(Mesh("ground", np.asarray(g.vertices, float), np.asarray(g.faces), None))
+    return Scene(meshes, entry.name, {"generator": "object", "assets": list(entry.assets),
+                                      "normalised_by": s})
+
+
+GROUND_SIZE = 40.0      # the ground plane under a normalised object, in object sizes
+
+
 def build_scene(entry: SceneEntry, assets=None) -> Scene:
     """The Scene of a recipe entry (procedural, one asset file, or composed objects)."""
-    if entry.kind == "asset":
+    if entry.kind in ("asset", "interior", "exterior"):
         root = assets_dir(assets)
         if len(entry.assets) != 1:
-            raise InputError(f"scene {entry.name!r}: kind 'asset' takes exactly one file")
+            raise InputError(f"scene {entry.name!r}: kind {entry.kind!r} takes exactly one file")
         sc = load_scene(root / entry.assets[0])
         sc.name = entry.name
-        sc.info = {"generator": "asset", "assets": list(entry.assets)}
+        sc.info = {"generator": entry.kind, "assets": list(entry.assets)}
         return sc
+    if entry.kind == "object":
+        return _object_scene(entry, assets_dir(assets))
     if entry.kind == "objects":
         return _objects_scene(entry, assets_dir(assets))
     sc = generate(SceneSpec(entry.kind, entry.seed, entry.scale))
@@ -107,11 +128,21 @@ def build_scene(entry: SceneEntry, assets=None) -> Scene:
 
 
 def scene_radius(recipe: Recipe, entry: SceneEntry, scene: Scene) -> float:
+    """The scene's base AO radius R (world units); a recipe's radius_jitter varies it per
+    camera."""
     if entry.radius is not None:
         return float(entry.radius)
-    if entry.kind in ("asset", "objects"):
+    if entry.metres_per_unit is not None:
+        return float(recipe.radius_metres / entry.metres_per_unit)
+    if entry.kind == "object":
+        return OBJECT_RADIUS
+    if entry.kind in ("asset", "objects", "interior", "exterior"):
         return float(recipe.radius_fraction * scene.diagonal) if entry.kind == "asset" else 0.3
     return float(recipe.radius_metres * entry.scale)
+
+
+EYE_HEIGHT_M = 1.6      # interior and exterior cameras: eye height above the floor (metres)
+OBJECT_RADIUS = 0.12    # base R of a normalised object: 12 % of its largest extent
 
 
 @lru_cache(maxsize=2)
@@ -171,7 +202,12 @@ def build_shard(out, recipe_dict: dict, shard_index: int, assets=None, threads=N
     fov = recipe.fov_y if recipe.fov_range is None else float(rng.uniform(*recipe.fov_range))
     frames = recipe.frames_for(entry.split)
     rays = recipe.rays_for(entry.split)
-    cams = camera_path(gtr.tracer, rng, entry.kind, frames, recipe.resolution, fov, near, far)
+    if recipe.radius_jitter is not None:
+        lo_j, hi_j = np.log(recipe.radius_jitter)
+        radius *= float(np.exp(rng.uniform(lo_j, hi_j)))
+    eye_height = None if entry.metres_per_unit is None else EYE_HEIGHT_M / entry.metres_per_unit
+    cams = camera_path(gtr.tracer, rng, entry.kind, frames, recipe.resolution, fov, near, far,
+                       eye_height=eye_height)
     pairs = []
     t0 = time.perf_counter()
     for f, cam in enumerate(cams):

@@ -7,6 +7,14 @@ A recipe is plain data (JSON-able). Built-in recipes:
   kind + 5 built from ``../shared/assets``, Sponza excluded) and 2 validation scenes; 256²;
   8 cameras per scene on paths; training GT at 289 rays (per-pixel standard error ≤ 0.5/√289 =
   0.0294), validation GT at 4096 rays.
+* ``real`` — what the shipped model trains on from now on: 27 real scenes from
+  ``../shared/assets`` (interiors walked at eye height, exteriors, vehicles, statues and scans,
+  CAD parts, props, a voxel world) and 8 procedural ones (under a third of the pairs) for
+  training, and a **real validation split** of 5 real scenes of different kinds (an interior, an
+  exterior, a vehicle, a statue, a CAD part), never trained on; 256², one distinct traced view
+  per pair (no stored rotations: training rotates and flips itself), field of view drawn per
+  camera in 30–90°, R drawn per camera around the scene's base radius; training GT at 64
+  rays (RMSE ≈ 0.011 to converged GT on a kitchen view), validation GT at 4096 rays.
 * ``paper`` — the paper's scale: 42,000 pairs at 512² from 15 + 2 scenes.
 * ``sponza`` — the generalisation test: Crytek Sponza (McGuire's cleaned version, metres) as a
   ``test`` split only, 256², 3 cameras × 4 frames, GT at 4096 rays. ``test`` scenes are never
@@ -25,6 +33,14 @@ from pathlib import Path
 from deepao.engine.errors import InputError
 
 ROTATIONS = (0, 90, 180, 270)
+# Scene kinds built from asset files (the rest are procedural kinds):
+#   asset    — one file, cameras walk inside it (the older recipes' kind);
+#   interior — one file, cameras at eye height above the floor below them, under a ceiling;
+#   exterior — one file, cameras at eye height above the ground, or orbiting a point of it;
+#   object   — one file normalised to 1 unit, resting on a ground plane, orbited at several
+#              distances (vehicles, statues, scans, CAD parts, props);
+#   objects  — several files composed on a floor before a wall.
+ASSET_KINDS = ("asset", "interior", "exterior", "object", "objects")
 SPLITS = ("train", "val", "test")    # test: generalisation only, never read by training
 
 
@@ -33,16 +49,25 @@ class SceneEntry:
     """One scene of a recipe: procedural (kind + seed + scale) or built from asset files."""
     name: str
     split: str                    # "train" | "val"
-    kind: str                     # procedural kind, or "asset" / "objects"
+    kind: str                     # procedural kind, or one of ASSET_KINDS
     seed: int = 0
     scale: float = 1.0
     assets: list = field(default_factory=list)   # paths relative to the assets folder
     radius: float | None = None   # world-space AO radius; None: derived from the scene scale
+    metres_per_unit: float | None = None   # asset scale, when known: eye height and R in metres
+    cameras: int | None = None    # cameras of this scene (None: the recipe's cameras_per_scene)
 
     def __post_init__(self):
         if self.split not in SPLITS:
             raise InputError(f"scene {self.name!r}: split must be one of {', '.join(SPLITS)}, "
                              f"got {self.split!r}")
+        if self.kind in ASSET_KINDS and self.kind != "objects" and len(self.assets) != 1:
+            raise InputError(f"scene {self.name!r}: kind {self.kind!r} takes exactly one asset "
+                             f"file, got {len(self.assets)}")
+        if self.metres_per_unit is not None and not self.metres_per_unit > 0:
+            raise InputError(f"scene {self.name!r}: metres_per_unit must be > 0")
+        if self.cameras is not None and self.cameras < 1:
+            raise InputError(f"scene {self.name!r}: cameras must be >= 1")
         for a in self.assets:
             if "sponza" in str(a).lower() and self.split != "test":
                 raise InputError(f"scene {self.name!r}: Sponza is a generalisation test and is "
@@ -64,6 +89,7 @@ class Recipe:
     rays_val: int = 4096
     radius_fraction: float = 0.04     # asset scenes: R = fraction × bounding-box diagonal
     radius_metres: float = 0.5        # procedural scenes: R = this × scene scale
+    radius_jitter: tuple | None = None   # (lo, hi): R × a log-uniform factor drawn per camera
     seed: int = 0
 
     def __post_init__(self):
@@ -78,6 +104,14 @@ class Recipe:
         self.rotations = tuple(int(r) for r in self.rotations)
         if any(r not in ROTATIONS for r in self.rotations):
             raise InputError(f"recipe {self.name!r}: rotations must be among {ROTATIONS}")
+        if self.radius_jitter is not None:
+            self.radius_jitter = tuple(float(x) for x in self.radius_jitter)
+            if len(self.radius_jitter) != 2 or not 0 < self.radius_jitter[0] <= \
+                    self.radius_jitter[1]:
+                raise InputError(f"recipe {self.name!r}: radius_jitter must be (lo, hi) with "
+                                 "0 < lo <= hi")
+        if self.fov_range is not None:
+            self.fov_range = tuple(float(x) for x in self.fov_range)
         if not 1 <= self.resolution <= 8192:
             raise InputError(f"recipe {self.name!r}: resolution must be in 1..8192")
 
@@ -93,14 +127,26 @@ class Recipe:
         """Validation and test GT is converged (``rays_val``); training GT may be noisier."""
         return self.rays_train if split == "train" else self.rays_val
 
+    def cameras_of(self, entry: SceneEntry) -> int:
+        return entry.cameras if entry.cameras is not None else self.cameras_per_scene
+
     @property
     def n_pairs(self) -> int:
-        return sum(self.cameras_per_scene * self.frames_for(s.split) * len(self.rotations)
+        return sum(self.cameras_of(s) * self.frames_for(s.split) * len(self.rotations)
                    for s in self.scenes)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["rotations"] = list(self.rotations)
+        for k in ("fov_range", "radius_jitter"):
+            if d[k] is not None:
+                d[k] = list(d[k])
+        for sc in d["scenes"]:          # new fields only when set: older recipes stay identical
+            for k in ("metres_per_unit", "cameras"):
+                if sc[k] is None:
+                    del sc[k]
+        if d["radius_jitter"] is None:
+            del d["radius_jitter"]
         return d
 
     @classmethod
@@ -164,7 +210,64 @@ def sponza() -> Recipe:
                   resolution=256, cameras_per_scene=3, frames_per_camera=4, rotations=(0,))
 
 
-BUILTIN = {"tiny": tiny, "default": default, "paper": paper, "sponza": sponza}
+# The real-scene recipe. Interiors get more cameras (they are where screen-space AO is worst and
+# where users render); metres_per_unit from the assets README where it states the units.
+_REAL_TRAIN = [
+    # name, kind, file, metres_per_unit, cameras
+    ("conference", "interior", "conference/conference.obj", 0.003, 70),
+    ("fireplace_room", "interior", "fireplace_room/fireplace_room.obj", 1.0, 70),
+    ("staircase", "interior", "staircase/staircase.obj", 1.0, 60),
+    ("cornell_box", "interior", "cornell_box/CornellBox-Original.obj", 1.3, 30),
+    ("country_kitchen", "interior", "country_kitchen/country_kitchen.glb", 1.0, 70),
+    ("holodeck", "interior", "holodeck/holodeck.obj", 0.01, 50),
+    ("botanists_study", "interior", "botanists_study/botanists_study.obj", 1.0, 50),
+    ("lost_empire", "interior", "lost_empire/lost_empire.obj", 1.0, 70),
+    ("japanese_temple", "exterior", "japanese_temple/japanese_temple.obj", 0.4, 50),
+    ("macross_city_diorama", "exterior", "macross_city_diorama/macross_city_diorama.obj",
+     20.0, 60),
+    ("scrub_pine", "object", "scrub_pine/scrubPine.obj", None, 25),
+    ("sports_car", "object", "sports_car/sportsCar.obj", None, 45),
+    ("lamborghini_huracan", "object", "lamborghini_huracan/lamborghini_huracan.obj", None, 45),
+    ("ingenuity", "object", "ingenuity/ingenuity.obj", None, 35),
+    ("f16", "object", "f16/f16.obj", None, 30),
+    ("boat", "object", "boat/boat.obj", None, 30),
+    ("ugolino", "object", "ugolino/ugolino.obj", None, 40),
+    ("demosthenes", "object", "demosthenes/demosthenes-low-res.obj", None, 30),
+    ("stanford_bunny", "object", "stanford_bunny/bunny.obj", None, 30),
+    ("armadillo", "object", "armadillo/Armadillo.ply", None, 30),
+    ("spot", "object", "spot/spot.obj", None, 25),
+    ("fandisk", "object", "fandisk/fandisk.obj", None, 30),
+    ("fm1_satellite", "object", "fm1_satellite/fm1_satellite.obj", None, 40),
+    ("teapot", "object", "teapot/teapot.obj", None, 25),
+    ("mori_knob", "object", "mori_knob/testObj.obj", None, 30),
+    ("terrarium_robots", "object", "terrarium_robots/terrarium_robots.obj", None, 40),
+]
+_REAL_VAL = [   # one of each kind the issue names; never trained on
+    ("val_kitchenette", "interior", "kitchenette/kitchenette.obj", 0.001, 10),
+    ("val_japanese_bridge_garden", "exterior",
+     "japanese_bridge_garden/japanese_bridge_garden.obj", 1.0, 6),
+    ("val_vino_scooter", "object", "vino_scooter/vino_scooter.obj", None, 6),
+    ("val_lion_statue", "object", "lion_statue/lionstatue.obj", None, 6),
+    ("val_rocker_arm", "object", "rocker_arm/rocker-arm.obj", None, 6),
+]
+_REAL_PROCEDURAL = [("room", 201, 1.0), ("room", 202, 0.01), ("corridor", 203, 30.0),
+                    ("atrium", 204, 0.1), ("stairs", 205, 3.0), ("terrain", 206, 1.0),
+                    ("clutter", 207, 0.3), ("clutter", 208, 10.0)]
+
+
+def real() -> Recipe:
+    scenes = [SceneEntry(n, "train", k, seed=i, assets=[f], metres_per_unit=m, cameras=c)
+              for i, (n, k, f, m, c) in enumerate(_REAL_TRAIN)]
+    scenes += [SceneEntry(f"{k}_{s}", "train", k, s, sc, cameras=30)
+               for k, s, sc in _REAL_PROCEDURAL]
+    scenes += [SceneEntry(n, "val", k, seed=100 + i, assets=[f], metres_per_unit=m, cameras=c)
+               for i, (n, k, f, m, c) in enumerate(_REAL_VAL)]
+    return Recipe("real", scenes, resolution=256, cameras_per_scene=30, frames_per_camera=12,
+                  val_frames_per_camera=2, rotations=(0,), fov_range=(30.0, 90.0),
+                  rays_train=32, rays_val=1024, radius_jitter=(0.5, 2.0), seed=7)
+
+
+BUILTIN = {"tiny": tiny, "default": default, "real": real, "paper": paper, "sponza": sponza}
 
 
 def load_recipe(name_or_file) -> Recipe:
