@@ -124,7 +124,7 @@ class Camera:
         return d
 
     def save(self, path) -> None:
-        from .exr import atomic_path
+        from .atomic import atomic_path
         import os
         path = Path(path)
         tmp = atomic_path(path)

@@ -14,21 +14,15 @@ killed process never leaves a half-written file under the final name.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
 
+from .atomic import atomic_target
 from .errors import InputError
 
 CHANNELS = {"depth": ("Z",), "normal": ("R", "G", "B"), "ao": ("Y",)}
-
-
-def atomic_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` (same folder, same suffix) to write and then rename."""
-    path = Path(path)
-    return path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
 
 
 def write_exr(path, channels: dict[str, np.ndarray]) -> None:
@@ -40,13 +34,8 @@ def write_exr(path, channels: dict[str, np.ndarray]) -> None:
     # OpenEXR 3.x writes strided views wrongly: always hand it contiguous copies.
     data = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    tmp = atomic_path(path)
-    try:
+    with atomic_target(path) as tmp:
         OpenEXR.File(header, data).write(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def read_exr(path) -> dict[str, np.ndarray]:
