@@ -147,8 +147,8 @@ def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
     # resuming gives the same result as an uninterrupted run
     ref = tmp_path / "ref"
     train(tiny_data, ref, cfg3, progress=False)
-    a = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
-    b = torch.load(ref / "checkpoint.pt", weights_only=False)["model"]
+    a = torch.load(run / "checkpoint.pt", weights_only=True)["model"]
+    b = torch.load(ref / "checkpoint.pt", weights_only=True)["model"]
     for k in a:
         torch.testing.assert_close(a[k], b[k], atol=1e-6, rtol=1e-5)
     from deepao.training.evaluate import evaluate
@@ -175,7 +175,7 @@ def test_l2_term_and_fine_tune_from_a_model(tiny_data, tmp_path):
                      init=str(src / "best.pt"))
     train(tiny_data, tmp_path / "ft", ft, progress=False)
     a = load_model(src / "best.pt").state_dict()
-    b = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "ft" / "checkpoint.pt", weights_only=True)["model"]
     fresh = DeepAO(UNetConfig()).state_dict()
     convs = [k for k in a if k.endswith("weight") and a[k].dim() == 4]
     assert convs and all(torch.allclose(a[k], b[k], atol=1e-9) for k in convs)
@@ -229,8 +229,8 @@ def test_lr_schedule_cosine_and_resume(tiny_data, tmp_path):
     assert len(list(csv.DictReader(open(run / "metrics.csv")))) == 1
     train(tiny_data, run, cfg, resume=True, progress=False)
     train(tiny_data, ref, cfg, progress=False)
-    a = torch.load(run / "checkpoint.pt", weights_only=False)
-    b = torch.load(ref / "checkpoint.pt", weights_only=False)
+    a = torch.load(run / "checkpoint.pt", weights_only=True)
+    b = torch.load(ref / "checkpoint.pt", weights_only=True)
     assert a["epoch"] == b["epoch"] == 4
     assert a["optimizer"]["param_groups"][0]["lr"] == pytest.approx(cfg.lr_at(3), rel=1e-12)
     for k in a["model"]:

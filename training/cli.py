@@ -46,6 +46,10 @@ def register(sub) -> None:
                         "lr_schedule, l1_weight, l2_weight, init (a model to fine-tune), ...)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--epochs", type=int, default=None, help="override the config's epochs")
+    t.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
+                   help="auto (default): CUDA when torch sees a GPU, else the CPU. Under "
+                        "`torchrun --nproc_per_node N` the N processes train data-parallel "
+                        "(gloo on the CPU, NCCL on CUDA)")
     t.set_defaults(func=_cmd_train, command="train")
     e = sub.add_parser("eval", help="evaluate a model on a dataset split",
                        description="SSIM/RMSE/MAE/PSNR per scene and overall, beside the "
@@ -72,8 +76,9 @@ def _cmd_train(args):
     if args.epochs is not None:
         cfg = cfg or TrainConfig()
         cfg.epochs = args.epochs
-    r = train(args.data, args.out, cfg, resume=args.resume)
-    print(json.dumps(r, indent=1))
+    r = train(args.data, args.out, cfg, resume=args.resume, device=args.device)
+    if r.get("rank", 0) == 0:
+        print(json.dumps(r, indent=1))
 
 
 def _cmd_eval(args):

@@ -38,11 +38,15 @@ class PairSet:
     ``prior``: a classical AO prior spec (:mod:`deepao.engine.prior`): every pair's prior is
     rendered once here with the GL pass inference uses (from the pair's R as given), held as
     ``self.prior`` (N,1,H,W) and cropped, flipped and rotated with the pair; else None.
+
+    ``compact``: hold normals, AO and the prior as float16 (depth stays float32), 14 instead
+    of 24 bytes a pixel, so a 16,000-pair 256² training split fits in memory; batches are
+    float32 either way.
     """
 
     def __init__(self, folder, split: str, rotations=(0,), limit: int | None = None,
                  progress: bool = True, footprint_ref_px: float | None = None,
-                 prior: dict | None = None):
+                 prior: dict | None = None, compact: bool = False):
         from tqdm import tqdm
 
         self.folder = Path(folder)
@@ -56,9 +60,10 @@ class PairSet:
         d0 = exr.read_depth(self.folder / pairs[0]["path"] / "depth.exr")
         h, w = d0.shape
         n = len(pairs)
+        small = np.float16 if compact else np.float32
         self.depth = np.zeros((n, 1, h, w), np.float32)
-        self.normal = np.zeros((n, 3, h, w), np.float32)
-        self.ao = np.zeros((n, 1, h, w), np.float32)
+        self.normal = np.zeros((n, 3, h, w), small)
+        self.ao = np.zeros((n, 1, h, w), small)
         self.radius = np.array([p["radius"] for p in pairs], np.float32)
         if footprint_ref_px:
             self.radius = np.array([net_radius(p["radius"], Camera.of_pair(p).focal_px,
@@ -80,7 +85,8 @@ class PairSet:
                 for i, p in enumerate(tqdm(pairs, desc=f"prior {describe(pr.spec)} ({split})",
                                            unit="pair", disable=not progress, leave=False)):
                     self.prior[i, 0] = pr.render(self.depth[i, 0],
-                                                 self.normal[i].transpose(1, 2, 0),
+                                                 self.normal[i].transpose(1, 2, 0)
+                                                 .astype(np.float32),
                                                  Camera.of_pair(p), p["radius"])
             finally:
                 pr.release()
@@ -96,9 +102,9 @@ class PairSet:
         ``candidates`` = 1: one random crop window for the whole batch. ``candidates`` = k > 1:
         each pair draws k windows and keeps the one whose ground truth is most occluded
         (largest sum of 1 − AO), so fewer crops are all open floor and wall."""
-        d, n, a = self.depth[idx], self.normal[idx], self.ao[idx]
+        d, n, a = self.depth[idx], _wide(self.normal[idx]), _wide(self.ao[idx])
         if self.prior is not None:      # carried as a second AO channel: moved like the AO
-            a = np.concatenate([a, self.prior[idx]], axis=1)
+            a = np.concatenate([a, _wide(self.prior[idx])], axis=1)
         if rng is not None:
             if crop and crop < d.shape[-1]:
                 h, w = d.shape[-2:]
@@ -130,6 +136,11 @@ class PairSet:
         return (torch.from_numpy(np.ascontiguousarray(d)), torch.from_numpy(np.ascontiguousarray(n)),
                 torch.from_numpy(np.ascontiguousarray(a)), torch.from_numpy(self.radius[idx]),
                 prior)
+
+
+def _wide(x: np.ndarray) -> np.ndarray:
+    """float16 storage (``compact``) back to float32; other arrays as they are."""
+    return x.astype(np.float32) if x.dtype == np.float16 else x
 
 
 def rot90(depth, normal, ao, k: int):

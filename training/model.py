@@ -27,6 +27,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .distributed import BatchNorm2d
+
 
 @dataclass
 class UNetConfig:
@@ -146,7 +148,7 @@ class DeepAO(nn.Module):
         for i, k in enumerate(reversed(range(len(w)))):
             out = max(1, x_ch // 2) if self.cfg.up_widths is None else self.cfg.up_widths[i]
             self.up.append(nn.Conv2d(x_ch + w[k], out, 3, padding=1))
-            self.bn.append(nn.BatchNorm2d(out, eps=self.cfg.bn_eps) if self.cfg.batchnorm
+            self.bn.append(BatchNorm2d(out, eps=self.cfg.bn_eps) if self.cfg.batchnorm
                            else nn.Identity())
             x_ch = out
         self.head = nn.Conv2d(x_ch + n_prior, 1, 1)

@@ -4,6 +4,13 @@ A run folder holds ``config.json`` (network + training settings), ``checkpoint.p
 optimiser, RNG states, epoch; written atomically each epoch), ``best.pt`` (the model with the
 best validation SSIM), ``metrics.csv`` (one row per epoch) and ``curve.png`` (loss and SSIM).
 Validation uses only the manifest's validation scenes.
+
+``device``: ``auto`` (CUDA when present, else the CPU), ``cpu`` or ``cuda``. Started by
+``torchrun --nproc_per_node N``, the processes train one model data-parallel
+(:mod:`deepao.training.distributed`): the same global batch, each process its share, rank 0
+writes the run folder. Checkpoints hold tensors and plain values only and load with
+``weights_only=True``, so a checkpoint from elsewhere cannot run code; a run resumes on
+another machine, device or process count from its folder.
 """
 
 from __future__ import annotations
@@ -11,7 +18,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -19,8 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from deepao.engine.atomic import atomic_target, atomic_write_text
 from deepao.engine.errors import InputError
 
+from . import distributed
 from .data import PairSet
 from .metrics import image_metrics, ssim_loss
 from .model import DeepAO, UNetConfig, load_model, save_model
@@ -98,19 +106,20 @@ FIELDS = ["epoch", "steps", "train_loss", "val_ssim", "val_rmse", "val_mae", "va
 
 
 def _atomic_torch_save(obj, path: Path):
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_target(path) as tmp:
+        torch.save(obj, tmp)
 
 
 @torch.no_grad()
-def validate(model: DeepAO, val: PairSet, batch: int = 8) -> dict:
+def validate(model: DeepAO, val: PairSet, batch: int = 8, device=None) -> dict:
     model.eval()
     rows = []
     for s in range(0, len(val), batch):
         idx = np.arange(s, min(s + batch, len(val)))
         d, n, a, r, pr = val.batch(idx)
-        p = model(d, n, r, pr).numpy()
+        if device is not None:
+            d, n, r, pr = _to(device, d, n, r, pr)
+        p = model(d, n, r, pr).cpu().numpy()
         for j, i in enumerate(idx):
             rows.append(image_metrics(p[j, 0], a.numpy()[j, 0]))
     return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
@@ -135,10 +144,36 @@ def plot_curve(csv_path: Path, png_path: Path):
     r2.plot(ep, [float(r["val_rmse"]) for r in rows], label="val RMSE", color="C2", ls="--")
     r2.set_ylabel("RMSE")
     fig.tight_layout()
-    tmp = png_path.with_name(f".{png_path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    with atomic_target(png_path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    os.replace(tmp, png_path)
+
+
+def _to(device, *tensors):
+    return tuple(None if t is None else t.to(device) for t in tensors)
+
+
+def _rng_state(rng: np.random.Generator) -> dict:
+    """The generator's state with its 128-bit integers as strings (weights_only-safe)."""
+    st = rng.bit_generator.state
+    return {"bit_generator": st["bit_generator"],
+            "state": {k: str(v) for k, v in st["state"].items()},
+            "has_uint32": int(st["has_uint32"]), "uinteger": int(st["uinteger"])}
+
+
+def _set_rng_state(rng: np.random.Generator, st: dict) -> None:
+    st = dict(st)
+    st["state"] = {k: int(v) for k, v in st["state"].items()}
+    rng.bit_generator.state = st
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A run's checkpoint, loaded with ``weights_only=True`` (no code runs)."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for damaged or unsafe files
+        raise InputError(f"{path}: not a loadable checkpoint ({type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0]})") from None
 
 
 def _init_weights(config: TrainConfig) -> dict:
@@ -153,9 +188,12 @@ def _init_weights(config: TrainConfig) -> dict:
 
 
 def train(data, run, config: TrainConfig | None = None, resume: bool = False,
-          progress: bool = True) -> dict:
+          progress: bool = True, device: str = "auto") -> dict:
     from tqdm import tqdm
 
+    dev = distributed.resolve_device(device)
+    world = distributed.init_world(dev)
+    progress = progress and world.main
     run = Path(run)
     data = Path(data)
     ckpt_path = run / "checkpoint.pt"
@@ -174,40 +212,45 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
                 raise InputError(f"--config differs from the run's config.json in {run}")
             saved.epochs, saved.max_minutes = config.epochs, config.max_minutes
             saved.threads = config.threads
-            (run / "config.json").write_text(json.dumps(asdict(saved), indent=1))
+            if world.main:
+                atomic_write_text(run / "config.json", json.dumps(asdict(saved), indent=1))
         config = saved
     else:
         if resume and not ckpt_path.is_file():
             raise InputError(f"--resume: {run} holds no run to resume")
         config = (config or TrainConfig()).checked()
         init = _init_weights(config) if config.init else None   # checked before any file
-        run.mkdir(parents=True, exist_ok=True)
-        (run / "config.json").write_text(json.dumps(asdict(config), indent=1))
+        if world.main:
+            run.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(run / "config.json", json.dumps(asdict(config), indent=1))
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     # channels-last activations: ~15% faster CPU convolutions for these few-channel layers
-    model = DeepAO(UNetConfig.from_dict(config.model)).to(memory_format=torch.channels_last)
+    model = DeepAO(UNetConfig.from_dict(config.model)).to(dev).to(
+        memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     rng = np.random.default_rng(config.seed)
     epoch0, steps, best = 0, 0, -1.0
     if config.init and not (resume and ckpt_path.is_file()):
         model.load_state_dict(init if init is not None else _init_weights(config))
     if resume and ckpt_path.is_file():
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        ck = load_checkpoint(ckpt_path)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-        rng.bit_generator.state = ck["rng"]
+        _set_rng_state(rng, ck["rng"])
         torch.set_rng_state(ck["torch_rng"])
         epoch0, steps, best = ck["epoch"], ck["steps"], ck["best_ssim"]
+    if world.size > 1:
+        distributed.broadcast_state(model)
     prior = model.cfg.prior     # the classical AO fed to a prior model, rendered per pair
     train_set = PairSet(data, "train", progress=progress,
-                        footprint_ref_px=config.footprint_ref_px, prior=prior)
+                        footprint_ref_px=config.footprint_ref_px, prior=prior, compact=True)
     val_set = PairSet(data, "val", limit=config.val_limit, progress=progress,
                       footprint_ref_px=config.footprint_ref_px, prior=prior)
     manifest = json.loads((data / "manifest.json").read_text())
     metrics_csv = run / "metrics.csv"
-    if not metrics_csv.is_file():
+    if world.main and not metrics_csv.is_file():
         with open(metrics_csv, "w", newline="") as f:
             csv.writer(f).writerow(FIELDS)
     t_start = time.perf_counter()
@@ -227,22 +270,34 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
         for s in bar:
             idx = np.sort(order[s * batch:(s + 1) * batch])
             d, n, a, r, pr = train_set.batch(idx, rng, config.crop, config.crop_candidates)
-            pred = model(d.contiguous(memory_format=torch.channels_last),
-                         n.contiguous(memory_format=torch.channels_last), r,
-                         None if pr is None else pr.contiguous(memory_format=torch.channels_last))
+            if world.size > 1:      # every process drew the global batch; train on a share
+                mine = world.share(len(idx))
+                d, n, a, r = d[mine], n[mine], a[mine], r[mine]
+                pr = None if pr is None else pr[mine]
+            d, n, a, r, pr = _to(dev, d, n, a, r, pr)
+            cl = torch.channels_last
+            pred = model(d.contiguous(memory_format=cl), n.contiguous(memory_format=cl), r,
+                         None if pr is None else pr.contiguous(memory_format=cl))
             loss = ssim_loss(pred, a, config.l1_weight, config.l2_weight)
             opt.zero_grad()
             loss.backward()
+            if world.size > 1:
+                distributed.average_gradients(model.parameters())
             opt.step()
             losses.append(loss.item())
             steps += 1
             bar.set_postfix(loss=f"{np.mean(losses[-50:]):.4f}")
         dt = time.perf_counter() - t0
-        v = validate(model, val_set)
+        v = validate(model, val_set, device=dev)
         last = {"epoch": epoch + 1, "steps": steps, "train_loss": float(np.mean(losses)),
                 "val_ssim": v["ssim"], "val_rmse": v["rmse"], "val_mae": v["mae"],
                 "val_psnr": v["psnr"], "samples_per_s": n_steps * batch / dt,
                 "seconds": dt}
+        if not world.main:      # rank 0 writes the run folder
+            if config.max_minutes and (time.perf_counter() - t_start) / 60 > config.max_minutes:
+                stopped_early = epoch + 1 < config.epochs
+                break
+            continue
         with open(metrics_csv, "a", newline="") as f:
             csv.writer(f).writerow([last[k] for k in FIELDS])
         extra = {"dataset_recipe": manifest["recipe"], "train_config": asdict(config),
@@ -253,7 +308,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             best = v["ssim"]
             save_model(run / "best.pt", model, extra)
         _atomic_torch_save({"model": model.state_dict(), "optimizer": opt.state_dict(),
-                            "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                            "rng": _rng_state(rng), "torch_rng": torch.get_rng_state(),
                             "epoch": epoch + 1, "steps": steps, "best_ssim": best,
                             "config": asdict(config)}, ckpt_path)
         plot_curve(metrics_csv, run / "curve.png")
