@@ -1,7 +1,8 @@
 """``deepao bench accuracy``: what accuracy costs in time, every method on the same G-buffers.
 
-For each point (method × setting): SSIM, RMSE, MAE, PSNR against the dataset's ray-traced GT
-(the conventions of ``deepao eval``), a temporal-stability figure (mean |AO_t − AO_{t−1}| over
+For each point (method × setting): SSIM, RMSE, MAE, PSNR, halo RMSE (within 3 px of depth
+discontinuities) and crease RMSE (where GT < 0.7) against the dataset's ray-traced GT (the
+conventions of ``deepao eval``, :mod:`deepao.engine.metrics`), a temporal-stability figure (mean |AO_t − AO_{t−1}| over
 consecutive frames of each camera path, beside the same figure for the GT), wall ms per frame
 (after warm-up, with ``finish()``), GL-timer ms where the driver reports it, and the renderer.
 Outputs: ``report.md``, ``pareto.png`` (quality vs ms, log-time axis, Pareto front marked),
@@ -22,6 +23,8 @@ from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
 from .dataset import build_scene, load_manifest
+from deepao.engine.metrics import mean_metrics
+
 from .metrics import image_metrics
 from .recipes import Recipe
 
@@ -102,8 +105,8 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
                 for _, d, n, _ in views]
 
     def record(name, setting, aos, ms, gl_ms=None):
-        rows = [image_metrics(a, v[3]) for a, v in zip(aos, views)]
-        r = {k: float(np.mean([x[k] for x in rows])) for k in ("ssim", "rmse", "mae", "psnr")}
+        rows = [image_metrics(a, v[3], v[1]) for a, v in zip(aos, views)]
+        r = mean_metrics(rows)
         unmeasured = gl_ms is not None and gl_timer_ms(gl_ms, ms) is None
         r.update(method=name, setting=setting, ms=ms, gl_ms=gl_timer_ms(gl_ms, ms),
                  gl_timer_saw_no_work=unmeasured, temporal=_temporal(views, aos))
@@ -259,14 +262,16 @@ def _write(out_dir, report, views, preds):
              "times)", f"{report['pairs']} {report['split']} views at "
              f"{report['resolution'][0]}x{report['resolution'][1]}; GT temporal change "
              f"{report['gt_temporal']}", "",
-             "| method | setting | SSIM | RMSE | MAE | PSNR | temporal Δ | ms (wall) | ms (GL timer) "
-             "| ×deepao compute | Pareto |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| method | setting | SSIM | RMSE | MAE | PSNR | halo RMSE | crease RMSE | temporal Δ "
+             "| ms (wall) | ms (GL timer) | ×deepao compute | Pareto |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, v in sorted(pts.items(), key=lambda kv: -kv[1]["ssim"]):
         t = "" if v["temporal"] is None else f"{v['temporal']:.4f}"
         g = "n/a¹" if v.get("gl_timer_saw_no_work") else \
             "" if v.get("gl_ms") is None else f"{v['gl_ms']:.1f}"
         lines.append(f"| {v['method']} | {v['setting']} | {v['ssim']:.4f} | {v['rmse']:.4f} | "
-                     f"{v['mae']:.4f} | {v['psnr']:.2f} | {t} | {v['ms']:.1f} | {g} | "
+                     f"{v['mae']:.4f} | {v['psnr']:.2f} | {v['halo_rmse']:.4f} | "
+                     f"{v['crease_rmse']:.4f} | {t} | {v['ms']:.1f} | {g} | "
                      f"{report['ratios'].get(k, float('nan')):.2f} | "
                      f"{'★' if k in front else ''} |")
     lines += ["", "ms (wall): median over the views of one warm frame with `finish()`; "

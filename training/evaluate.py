@@ -18,6 +18,9 @@ from deepao.engine.errors import InputError
 
 from .data import PairSet
 from .dataset import build_scene, load_manifest
+from deepao.engine.metrics import (CREASE_AO, EDGE_REL, HALO_PX, REGION_KEYS,
+                                   mean_metrics)
+
 from .metrics import image_metrics
 from .recipes import SPLITS
 from .recipes import Recipe
@@ -73,22 +76,23 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
             d, n, a, r, pr = ps.batch(idx)
             p = model(d, n, r, pr).numpy()
             for j, i in enumerate(idx):
-                m = image_metrics(p[j, 0], ps.ao[i, 0])
+                m = image_metrics(p[j, 0], ps.ao[i, 0], ps.depth[i, 0])
                 m["scene"] = ps.scene[i]
                 rows.append(m)
                 if len(preds) < 6 and ps.pairs[i]["rotation"] == 0:
                     preds.append((i, p[j, 0]))
-    keys = ("ssim", "rmse", "mae", "psnr")
     scenes = sorted({r["scene"] for r in rows})
-    per_scene = {sc: {k: float(np.mean([r[k] for r in rows if r["scene"] == sc])) for k in keys}
-                 for sc in scenes}
+    per_scene = {sc: mean_metrics([r for r in rows if r["scene"] == sc]) for sc in scenes}
     for sc in scenes:
         per_scene[sc]["pairs"] = sum(r["scene"] == sc for r in rows)
-    overall = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+    overall = mean_metrics(rows)
     result = {"split": split, "pairs": len(rows), "overall": overall, "per_scene": per_scene,
               "metric_definitions": "SSIM: Gaussian window 11, sigma 1.5, data range 1, "
                                     "c1=1e-4, c2=9e-4, valid; RMSE = sqrt(mean squared error); "
-                                    "MAE = mean absolute error; PSNR = 10 log10(1/MSE)"}
+                                    "MAE = mean absolute error; PSNR = 10 log10(1/MSE); "
+                                    f"halo RMSE: within {HALO_PX} px of a depth "
+                                    f"discontinuity (> {EDGE_REL:.0%} jump); crease RMSE: "
+                                    f"where GT < {CREASE_AO}"}
     if ceiling_pairs:
         ceil = gt_ceiling(data, manifest, ps.pairs, ceiling_pairs, assets)
         result["gt_vs_gt"] = ceil
@@ -139,10 +143,9 @@ def evaluate_baselines(data, split: str = "val", methods=("gtao", "hbao", "ssao"
         ao = AmbientOcclusion(ctx, method, radius=1.0, preset=preset)
         for p, cam, d, n, gt in tqdm(views, desc=method, disable=not progress, leave=False):
             ao.configure(radius=p["radius"])
-            rows.append(image_metrics(ao.render_arrays(d, n, cam), gt))
+            rows.append(image_metrics(ao.render_arrays(d, n, cam), gt, d))
         ao.release()
-        keys = ("ssim", "rmse", "mae", "psnr")
-        out[f"{method}-{preset}"] = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+        out[f"{method}-{preset}"] = mean_metrics(rows)
         out[f"{method}-{preset}"]["pairs"] = len(rows)
     return out
 
@@ -156,14 +159,18 @@ def write_report(result: dict, out_dir) -> None:
 
 
 def format_table(result: dict) -> str:
-    lines = ["| scene | pairs | SSIM | GT-vs-GT SSIM | RMSE | MAE | PSNR |",
-             "|---|---|---|---|---|---|---|"]
+    def region(m):
+        return " | ".join("" if m.get(k) is None else f"{m[k]:.4f}" for k in REGION_KEYS)
+
+    lines = [f"{result['split']} split",
+             "| scene | pairs | SSIM | GT-vs-GT SSIM | RMSE | MAE | PSNR | halo RMSE | "
+             "crease RMSE |", "|---|---|---|---|---|---|---|---|---|"]
     for sc, m in list(result["per_scene"].items()) + [("**overall**", result["overall"])]:
         c = m.get("gt_vs_gt_ssim")
         lines.append(f"| {sc} | {m.get('pairs', result['pairs'])} | {m['ssim']:.4f} | "
                      f"{'' if c is None else f'{c:.4f}'} | {m['rmse']:.4f} | {m['mae']:.4f} | "
-                     f"{m['psnr']:.2f} |")
+                     f"{m['psnr']:.2f} | {region(m)} |")
     for name, m in result.get("baselines", {}).items():
         lines.append(f"| baseline {name} (calibrated) | {m['pairs']} | {m['ssim']:.4f} | | "
-                     f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} |")
+                     f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} | {region(m)} |")
     return "\n".join(lines)

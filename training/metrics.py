@@ -76,7 +76,8 @@ def ssim_loss(pred, target, l1_weight: float = 0.0, l2_weight: float = 0.0):
     return loss
 
 
-def image_metrics(pred: np.ndarray, gt: np.ndarray) -> dict:
-    """SSIM, RMSE, MAE, PSNR of one H×W prediction (the engine's numpy definition)."""
+def image_metrics(pred: np.ndarray, gt: np.ndarray, depth: np.ndarray | None = None) -> dict:
+    """SSIM, RMSE, MAE, PSNR (+ halo and crease RMSE given ``depth``) of one H×W prediction
+    (the engine's numpy definition)."""
     from deepao.engine.metrics import image_metrics as numpy_metrics
-    return numpy_metrics(pred, gt)
+    return numpy_metrics(pred, gt, depth)
