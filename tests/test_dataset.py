@@ -125,3 +125,79 @@ def test_preview_picks_distinct_pairs():
                    for i in range(12)]}
     got = [p["path"] for p in pick_pairs(m, "test", 8)]
     assert len(got) == len(set(got)) == 8 and got[:4] == ["p0", "p3", "p6", "p9"]
+
+
+def test_real_recipe_meets_the_data_rules():
+    from deepao.training.recipes import ASSET_KINDS
+    r = load_recipe("real")
+    train, val = r.scenes_of("train"), r.scenes_of("val")
+    real_train = [s for s in train if s.kind in ASSET_KINDS]
+    assert len(real_train) >= 24 and len(val) >= 5 and all(s.kind in ASSET_KINDS for s in val)
+    pairs = {s.name: r.cameras_of(s) * r.frames_for(s.split) * len(r.rotations) for s in r.scenes}
+    n_train = sum(pairs[s.name] for s in train)
+    assert n_train >= 15000 and r.resolution == 256 and r.rotations == (0,)   # distinct views
+    assert sum(pairs[s.name] for s in train if s.kind not in ASSET_KINDS) <= n_train / 3
+    # validation scenes are never trained on, and Sponza is in neither split
+    files = lambda ss: {a for s in ss for a in s.assets}                     # noqa: E731
+    assert not files(train) & files(val)
+    assert not any("sponza" in a for a in files(train) | files(val))
+    # the kinds the issue names: interior, exterior/city, vehicle, statue/scan, voxel/CAD
+    val_files = " ".join(files(val))
+    assert {s.kind for s in val} >= {"interior", "exterior", "object"}
+    for word in ("scooter", "statue", "rocker"):
+        assert word in val_files
+    assert r.fov_range == (30.0, 90.0) and r.rays_for("val") >= 1024
+
+
+def _room_tracer():
+    from deepao.engine.procedural import SceneSpec, generate
+    from deepao.engine.raytrace import AOTracer
+    return AOTracer(generate(SceneSpec("room", 3, 1.0)))
+
+
+def test_interior_cameras_stand_at_eye_height_under_a_ceiling():
+    import numpy as np
+    from deepao.training.cameras import _vertical, camera_path, eye_ok
+    tr = _room_tracer()
+    diag = tr.scene.diagonal
+    for seed in range(3):
+        cams = camera_path(tr, np.random.default_rng(seed), "interior", 4, 16, 60.0,
+                           1e-4 * diag, 4 * diag, eye_height=1.6)
+        for c in cams:
+            down, up = _vertical(tr, *c.eye)
+            assert np.isfinite(up) and eye_ok(tr, c.eye, 2e-4 * diag)
+            # 1.6 m ± 15 %, or lower under a low ceiling (at most 0.7 of the room height)
+            assert down <= 1.6 * 1.15 + 1e-6 and (down >= 1.6 * 0.85 - 1e-6
+                                                  or down <= 0.7 * (down + up) + 1e-6)
+
+
+def test_objects_rest_on_a_ground_plane_and_are_orbited_from_above_it(tmp_path):
+    import numpy as np
+    import trimesh
+    from deepao.engine.raytrace import AOTracer
+    from deepao.training.cameras import camera_path
+    from deepao.training.dataset import build_scene
+    (tmp_path / "obj").mkdir()
+    trimesh.creation.capsule(height=30.0, radius=8.0).export(tmp_path / "obj" / "thing.obj")
+    sc = build_scene(SceneEntry("thing", "train", "object", assets=["obj/thing.obj"]), tmp_path)
+    v = np.concatenate([m.vertices for m in sc.meshes if m.name != "ground"])
+    assert abs(v[:, 1].min()) < 1e-9 and abs(np.ptp(v, axis=0).max() - 1.0) < 1e-9
+    tr = AOTracer(sc)
+    dists = []
+    for seed in range(4):
+        for c in camera_path(tr, np.random.default_rng(seed), "object", 3, 16, 50.0,
+                             1e-4 * sc.diagonal, 4 * sc.diagonal):
+            assert c.eye[1] > 0
+            dists.append(np.linalg.norm(np.subtract(c.eye, c.target)))
+    assert max(dists) > 1.5 * min(dists)          # several distances
+
+
+def test_card(tiny_built, tmp_path):
+    from deepao.training.card import card
+    md = card(tiny_built, tmp_path / "card.md")
+    text = md.read_text()
+    for scene in ("room_11", "clutter_12", "stairs_13"):
+        assert f"| {scene} |" in text
+    assert (tmp_path / "card_previews.png").is_file()
+    assert (tmp_path / "card_histograms.png").is_file()
+    assert "training pairs: **32**" in text and "validation pairs: **16**" in text

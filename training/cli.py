@@ -33,6 +33,15 @@ def register(sub) -> None:
     p.add_argument("folder", help="dataset folder")
     p.add_argument("--out", default=None, help="PNG path (default DIR/preview.png)")
     p.set_defaults(func=_cmd_preview, command="dataset preview")
+    c = dsub.add_parser("card", help="a dataset card: per scene kind, pairs, AO histogram, "
+                                     "preview (Markdown + PNGs)",
+                        description="Write a Markdown dataset card with a labelled preview "
+                                    "sheet and per-scene AO histograms beside it.")
+    c.add_argument("folder", help="dataset folder (complete: with manifest.json)")
+    c.add_argument("--out", required=True, help="Markdown path, e.g. docs/dataset_real.md")
+    c.add_argument("--per-scene", type=int, default=24,
+                   help="views per scene read for its histogram (default 24)")
+    c.set_defaults(func=_cmd_card, command="dataset card")
 
 
     t = sub.add_parser("train", help="train the DeepAO network on a dataset",
@@ -113,6 +122,12 @@ def _cmd_build(args):
           f"{s['rays_per_second'] / 1e6:.1f} M rays/s")
     if "manifest" not in s:
         print("incomplete: run the same command again to continue")
+
+
+def _cmd_card(args):
+    from .card import card
+
+    print(f"wrote {card(args.folder, args.out, args.per_scene)}")
 
 
 def _cmd_preview(args):
