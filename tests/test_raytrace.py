@@ -92,3 +92,21 @@ def test_bad_arguments():
         tr.ambient_occlusion(np.zeros((1, 3)), np.array([[0, 1, 0.0]]), radius=0, rays=4)
     with pytest.raises(InputError, match="rays"):
         tr.ambient_occlusion(np.zeros((1, 3)), np.array([[0, 1, 0.0]]), radius=1, rays=0)
+
+
+def test_1024_stratified_rays_are_less_noisy_than_4096_plain_monte_carlo():
+    """Why validation GT at 1024 rays counts as converged: this sampler's error at 1024 rays
+    (against a 16,384-ray reference) is below the expected error of plain Monte Carlo at
+    4096 rays, sqrt(mean a(1-a)/4096). Measured on real interiors too (docs/dataset_real.md)."""
+    from deepao.engine.procedural import SceneSpec, generate
+    from deepao.training.cameras import camera_path
+    sc = generate(SceneSpec("room", 5, 1.0))
+    tr = AOTracer(sc)
+    d = sc.diagonal
+    cam = camera_path(tr, np.random.default_rng(0), "room", 1, 32, 60.0, 1e-4 * d, 4 * d)[0]
+    r = 0.1 * d
+    ref = tr.render(cam, r, 16384, seed=0)[1]
+    ao = tr.render(cam, r, 1024, seed=1)[1]
+    rmse = float(np.sqrt(np.mean((ao - ref) ** 2)))
+    plain_mc_4096 = float(np.sqrt(np.mean(ref * (1 - ref) / 4096)))
+    assert plain_mc_4096 > 0.001 and rmse < 0.6 * plain_mc_4096
