@@ -32,10 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
-from dataclasses import dataclass
-from pathlib import Path
 
 import moderngl
 import numpy as np
@@ -44,29 +41,11 @@ from . import shader_source, textures
 from .camera import Camera, focal_length_px
 from .context import make_current, release_framebuffers
 from .errors import InputError
-from .footprint import FOOTPRINT_EXPONENT, check_exponent
+from .ao_settings import CALIBRATION_FILE, METHODS, PRESETS, AOSettings, calibration
+from .footprint import check_exponent
 
-METHODS = ("deepao", "gtao", "hbao", "ssao", "crytek")
-PRESETS = {
-    "ssao": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
-    "crytek": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
-    "hbao": {"low": {"DIRECTIONS": 4, "STEPS": 4}, "medium": {"DIRECTIONS": 8, "STEPS": 6},
-             "high": {"DIRECTIONS": 16, "STEPS": 8}},
-    "gtao": {"low": {"SLICES": 2, "STEPS": 6}, "medium": {"SLICES": 4, "STEPS": 8},
-             "high": {"SLICES": 8, "STEPS": 12}},
-}
-CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
-
-
-@functools.lru_cache(maxsize=1)
-def calibration() -> dict:
-    """Calibrated (radius_scale, power) per method and preset; 1.0 where not calibrated.
-
-    Read once per process (it is consulted every frame)."""
-    if CALIBRATION_FILE.is_file():
-        return json.loads(CALIBRATION_FILE.read_text())
-    return {}
-
+__all__ = ["AmbientOcclusion", "AOSettings", "CALIBRATION_FILE", "METHODS", "PRESETS",
+           "calibration"]
 
 @functools.lru_cache(maxsize=None)
 def _kernel(n: int, hemisphere: bool, seed: int = 7) -> bytes:
@@ -83,28 +62,6 @@ def _kernel(n: int, hemisphere: bool, seed: int = 7) -> bytes:
             s = len(pts) / n
             pts.append(p * (0.1 + 0.9 * s * s))
     return np.asarray(pts, np.float32).tobytes()
-
-
-@dataclass
-class AOSettings:
-    method: str = "deepao"
-    radius: float = 1.0
-    preset: str = "medium"
-    radius_scale: float | None = None   # None: calibrated default
-    power: float | None = None          # None: calibrated default
-    bias: float = 0.02                  # ssao depth bias, fraction of R
-    angle_bias: float = 0.1             # hbao: sin of the angle bias above the tangent plane
-    falloff: float = 0.3                # gtao fade range, fraction of R
-    denoise: bool = True                # gtao spatial denoise
-    denoise_sharpness: float = 0.05
-    backend: str = "auto"               # deepao: auto | compute | fragment
-    fp16: bool = False
-    fused: bool = True                  # deepao: False runs the unfused reference chain
-    resolution: float = 1.0             # 1.0, or 0.5: AO at half size, depth-aware upsampled
-    footprint_exponent: float = FOOTPRINT_EXPONENT  # deepao: R·(f/f_train)^this (0: off)
-    depth_mode: str = "linear"          # linear | hardware
-    reversed_z: bool = False
-    flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
 
 
 class AmbientOcclusion:
@@ -167,12 +124,10 @@ class AmbientOcclusion:
             raise InputError(f"depth_mode={s.depth_mode!r}: expected 'linear' or 'hardware'")
 
     def _build_neural(self, s: AOSettings):
+        from .inference.model_file import load_frozen, pick_backend
         from .inference.runtime import NeuralAO
-        from .tools import load_frozen, pick_backend
-        from deepao.model_export.format import FrozenModel
 
-        frozen = self._model_arg if isinstance(self._model_arg, FrozenModel) else \
-            load_frozen(self._model_arg)
+        frozen = load_frozen(self._model_arg)
         backend = pick_backend(self.ctx, s.backend)
         neural = NeuralAO(self.ctx, frozen, backend, fused=s.fused, fp16=s.fp16)
         if self._neural is not None:

@@ -191,3 +191,13 @@ class Camera:
         d = self.view_rays() @ self.basis()  # rows are r,u,back: v_world = v_view @ basis
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         return np.asarray(self.eye, np.float64), d
+
+
+def demo_camera(scene, size: int) -> Camera:
+    """The built-in demo view of a scene: from a high corner towards the far low side."""
+    lo, hi = scene.bounds()
+    ext = hi - lo
+    eye = lo + ext * np.array([0.2, 0.42, 0.82])
+    target = lo + ext * np.array([0.62, 0.12, 0.3])
+    return Camera(eye=tuple(eye), target=tuple(target), width=size, height=size,
+                  near=0.01 * float(np.linalg.norm(ext)) / 10, far=10 * float(np.linalg.norm(ext)))

@@ -21,12 +21,10 @@ from dataclasses import dataclass
 
 import moderngl
 
+from .errors import ContextError  # noqa: F401  (raised here; re-exported for callers)
+
 BACKENDS = ("egl", "osmesa")
 ENV_VAR = "DEEPAO_GL"
-
-
-class ContextError(RuntimeError):
-    """No headless GL context could be created."""
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,7 @@ class Pipeline:
     def __init__(self, ctx, spec: dict, size: int | None = None):
         from .procedural import default_scene
         from .scene import load_scene
-        from .tools import demo_camera
+        from .camera import demo_camera
 
         self.ctx = ctx
         self.spec = spec

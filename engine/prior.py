@@ -6,16 +6,17 @@ A prior is described by a *spec*, a dict of the classical method's settings (the
 :data:`SPEC_KEYS`). :func:`resolve` fills in every field — the calibrated radius scale and
 power of that method and preset included — so a model records the exact prior it was trained
 with and later calibration changes cannot alter it. Every path computes the prior with the same
-GL pass (:class:`PriorRenderer` for arrays, the AO pass itself for textures), from the world
-radius R as given (the footprint rule scales only the network's own radius input).
+GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO pass itself for
+textures), from the world radius R as given (the footprint rule scales only the network's own
+radius input). This module is the spec only (plain data, no GL), so the runtime, the model
+graph and the trainer can read it without importing the AO pass.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
+from .ao_settings import PRESETS, AOSettings, calibration
 from .errors import InputError
 
 CLASSICAL = ("gtao", "hbao", "ssao", "crytek")
@@ -29,8 +30,6 @@ def resolve(spec, where: str = "prior") -> dict:
     """Every field of a prior spec (``{"method": "gtao", "preset": "low"}`` at least), with the
     calibrated radius scale and power where the spec leaves them out. Raises InputError naming
     ``where`` and the field at fault."""
-    from .ao_pass import AOSettings, PRESETS, calibration
-
     if not isinstance(spec, dict):
         raise InputError(f"{where}: expected a dict like {{\"method\": \"gtao\", \"preset\": "
                          f"\"low\"}}, got {type(spec).__name__}")
@@ -81,28 +80,3 @@ def check_given(spec: dict | None, given: bool, hint: str = "pass prior=") -> No
                          f"{spec['preset']}): {hint}")
     if spec is None and given:
         raise InputError("this model takes no prior, but one was passed")
-
-
-class PriorRenderer:
-    """The prior of a resolved spec for H×W arrays (training, evaluation, torch inference):
-    the same GL pass the AO pass runs for a prior model."""
-
-    def __init__(self, spec: dict, ctx=None):
-        from .ao_pass import AmbientOcclusion
-        from .context import create_context
-
-        self.spec = resolve(spec)
-        self._own = ctx is None
-        self.ctx = ctx or create_context()
-        st = dict(self.spec)      # a resolved spec's fields are AO pass settings
-        self._ao = AmbientOcclusion(self.ctx, st.pop("method"), radius=1.0, **st)
-
-    def render(self, depth: np.ndarray, normal: np.ndarray, camera, radius: float) -> np.ndarray:
-        """H×W float32 prior for row-0-at-the-top arrays and world radius R."""
-        self._ao.configure(radius=float(radius))
-        return self._ao.render_arrays(depth, normal, camera)
-
-    def release(self):
-        self._ao.release()
-        if self._own:
-            self.ctx.release()

@@ -19,7 +19,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import DeepAOError
+from .errors import ShaderError
 
 GLSL_DIR = Path(__file__).resolve().parent.parent / "glsl"
 MAX_INCLUDE_DEPTH = 16
@@ -34,10 +34,6 @@ def glsl_dir() -> Path:
         return installed
     except ImportError:  # running from a source tree without install
         return GLSL_DIR
-
-
-class ShaderError(DeepAOError):
-    """A GLSL file is malformed or failed to compile (message names file and line)."""
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from deepao.engine.errors import InputError
 
-from . import format as fmt
+from deepao.engine import format as fmt
 from .freeze import freeze
 
 
@@ -41,11 +41,3 @@ def frozen_from_torch(path) -> fmt.FrozenModel:
             "val": extra.get("val"), "epoch": extra.get("epoch"),
             "train_focal_px": model.train_focal_px}
     return freeze(model, json.loads(json.dumps(meta, default=str)))
-
-
-def export_command(model, out) -> None:
-    frozen = frozen_from_torch(model)
-    fmt.save(out, frozen)
-    n = sum(op.weight_vec4s for op in frozen.graph.ops)
-    print(f"wrote {out}: format v{fmt.FORMAT_VERSION}, {len(frozen.graph.ops)} ops, "
-          f"{n * 16} weight bytes ({len(frozen.weights) * 16} with UBO alignment)")

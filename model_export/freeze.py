@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .format import UBO_ALIGN_VEC4, FrozenModel
-from .graph import Graph, Op, Tensor
+from deepao.engine.format import UBO_ALIGN_VEC4, FrozenModel
+from deepao.engine.graph import Graph, Op, Tensor
 
 
 def fold_batchnorm(conv, bn):

@@ -15,7 +15,7 @@ from deepao.engine.ao_pass import AmbientOcclusion
 from deepao.engine.context import create_context, info
 from deepao.engine.groundtruth import GroundTruthRenderer
 from deepao.engine.procedural import default_scene
-from deepao.engine.tools import demo_camera
+from deepao.engine.camera import demo_camera
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
 parser.add_argument("--size", type=int, default=256)

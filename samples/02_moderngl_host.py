@@ -15,7 +15,7 @@ from deepao.engine.composite import Composite
 from deepao.engine.context import create_context
 from deepao.engine.gbuffer import GBufferRenderer
 from deepao.engine.procedural import default_scene
-from deepao.engine.tools import demo_camera
+from deepao.engine.camera import demo_camera
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
 parser.add_argument("--method", default="deepao", choices=METHODS)

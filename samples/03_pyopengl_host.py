@@ -26,7 +26,7 @@ from deepao.engine.ao_pass import METHODS, AmbientOcclusion  # noqa: E402
 from deepao.engine.context import wrap_current_context  # noqa: E402
 from deepao.engine.procedural import default_scene  # noqa: E402
 from deepao.engine.pyrender_gbuffer import normals_from_depth  # noqa: E402
-from deepao.engine.tools import demo_camera  # noqa: E402
+from deepao.engine.camera import demo_camera  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
 parser.add_argument("--method", default="gtao", choices=METHODS)

@@ -14,7 +14,7 @@ import pytest
 WRITERS = {
     # export: the .deepao model file
     "deepao": ("""
-        from deepao.model_export import format as fmt
+        from deepao.engine import format as fmt
         from deepao.model_export.freeze import freeze
         from deepao.training.model import DeepAO, UNetConfig
         import torch
@@ -46,7 +46,7 @@ WRITERS = {
 
 def _check(kind, path):
     if kind == "deepao":
-        from deepao.model_export import format as fmt
+        from deepao.engine import format as fmt
         fmt.load(path)
     elif kind == "torch":
         from deepao.training.model import load_model

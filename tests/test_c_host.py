@@ -30,8 +30,8 @@ def host():
 
 @pytest.fixture(scope="module")
 def frozen():
-    from deepao.engine.tools import SHIPPED_FROZEN
-    from deepao.model_export import format as fmt
+    from deepao.engine.inference.model_file import SHIPPED_FROZEN
+    from deepao.engine import format as fmt
     if SHIPPED_FROZEN.is_file():
         return fmt.load(SHIPPED_FROZEN)
     torch.manual_seed(0)
@@ -55,7 +55,7 @@ def _prior_args(ctx, frozen, gb, cam, radius, tmp_path):
     spec = frozen.graph.prior_spec
     if spec is None:
         return [], None
-    from deepao.engine.prior import PriorRenderer
+    from deepao.engine.prior_pass import PriorRenderer
     pr = PriorRenderer(spec, ctx)
     prior = pr.render(gb.depth, gb.normal, cam, radius)
     pr.release()

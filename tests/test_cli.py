@@ -80,3 +80,22 @@ def test_bench_inference_small(tmp_path, capsys):
     assert r["ratios_fused_compute_over_torch"]["40x24"] == \
         pytest.approx(rows[0]["wall_ms"] / torch_row["wall_ms"])
     assert all(x["wall_ms"] > 0 and x["passes"] for x in rows if x["backend"] != "torch-cpu")
+
+
+def test_no_gl_context_is_one_line_without_a_traceback(tmp_path):
+    """A machine with neither EGL nor OSMesa: `deepao demo` says so in one line, exit 2."""
+    code = (
+        "import sys\n"
+        "from deepao.engine import context\n"
+        "def no(require):\n"
+        "    raise OSError('library not found')\n"
+        "context._CREATORS.update(egl=no, osmesa=no)\n"
+        "from deepao.cli import main\n"
+        f"sys.exit(main(['demo', '--out', {str(tmp_path / 'demo')!r}, '--size', '16', "
+        "'--rays', '4']))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert lines[0].startswith("deepao demo: error: could not create a headless OpenGL")
+    assert "egl" in lines[0] and "osmesa" in lines[0]

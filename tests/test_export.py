@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from deepao.engine.errors import InputError
 from deepao.engine.inference import plan, reference as ref
 from deepao.engine.inference.runtime import NeuralAO
-from deepao.model_export import format as fmt
+from deepao.engine import format as fmt
 from deepao.model_export.freeze import freeze, pack_conv
 from deepao.training.model import DeepAO, UNetConfig
 

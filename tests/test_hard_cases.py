@@ -179,7 +179,7 @@ def test_loader_fuzz_never_crashes(data):
     import json
     import struct
     from deepao.engine.errors import InputError
-    from deepao.model_export import format as fmt
+    from deepao.engine import format as fmt
     torch.manual_seed(0)
     fm = freeze(DeepAO(UNetConfig(widths=(4, 8))).eval())
     import tempfile, os

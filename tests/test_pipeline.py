@@ -18,7 +18,7 @@ CASES = [
 
 @pytest.mark.parametrize("effects,passes", CASES)
 def test_passes_match_the_scene_file(egl_ctx, tmp_path, effects, passes):
-    from deepao.engine.tools import SHIPPED_FROZEN
+    from deepao.engine.inference.model_file import SHIPPED_FROZEN
     if effects.get("ao", {}).get("method") == "deepao" and not SHIPPED_FROZEN.is_file():
         pytest.fail("the shipped model is missing")
     f = tmp_path / "scene.json"
@@ -27,7 +27,7 @@ def test_passes_match_the_scene_file(egl_ctx, tmp_path, effects, passes):
     out = p.frame()
     if passes == "2+net":
         from deepao.engine.inference.runtime import NeuralAO
-        from deepao.engine.tools import load_frozen
+        from deepao.engine.inference.model_file import load_frozen
         net = NeuralAO(egl_ctx, load_frozen(None))
         passes = 2 + net.n_passes
         if net.prior is not None:      # a prior model runs its classical pass (+ denoise) too

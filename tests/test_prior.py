@@ -15,7 +15,8 @@ from deepao.engine.inference import plan as planner
 from deepao.engine.inference import reference
 from deepao.engine.inference.pack import build_pack, load_pack, save_pack
 from deepao.engine.inference.runtime import NeuralAO
-from deepao.engine.prior import PriorRenderer, resolve
+from deepao.engine.prior import resolve
+from deepao.engine.prior_pass import PriorRenderer
 from deepao.model_export.freeze import freeze
 from deepao.training.infer import run_torch
 from deepao.training.model import DeepAO, UNetConfig

@@ -18,7 +18,7 @@ def run(script, *args, cwd):
 
 @pytest.mark.parametrize("method", ["gtao", "deepao"])
 def test_02_moderngl_host(tmp_path, method):
-    from deepao.engine.tools import SHIPPED_FROZEN
+    from deepao.engine.inference.model_file import SHIPPED_FROZEN
     if method == "deepao" and not SHIPPED_FROZEN.is_file():
         pytest.fail("the shipped model is missing")
     out = run("02_moderngl_host.py", "--method", method, "--size", "48", "--out", "s.png",

@@ -30,6 +30,7 @@ from deepao.engine.errors import InputError
 
 from . import distributed
 from .data import PairSet
+from .dataset import load_manifest
 from .metrics import image_metrics, ssim_loss
 from .model import DeepAO, UNetConfig, load_model, save_model
 
@@ -248,7 +249,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
                         footprint_ref_px=config.footprint_ref_px, prior=prior, compact=True)
     val_set = PairSet(data, "val", limit=config.val_limit, progress=progress,
                       footprint_ref_px=config.footprint_ref_px, prior=prior)
-    manifest = json.loads((data / "manifest.json").read_text())
+    manifest = load_manifest(data)
     metrics_csv = run / "metrics.csv"
     if world.main and not metrics_csv.is_file():
         with open(metrics_csv, "w", newline="") as f:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from deepao.engine import shader_source
-from deepao.model_export.format import FrozenModel
+from deepao.engine.format import FrozenModel
 
 from .plan import Pass
 

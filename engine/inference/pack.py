@@ -42,7 +42,7 @@ import numpy as np
 
 from deepao.engine.errors import InputError
 from deepao.engine.footprint import FOOTPRINT_EXPONENT
-from deepao.model_export.format import FrozenModel
+from deepao.engine.format import FrozenModel
 
 from . import codegen, plan as planner
 

@@ -24,8 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from deepao.model_export.format import FrozenModel
-from deepao.model_export.graph import Graph
+from deepao.engine.format import FrozenModel
+from deepao.engine.graph import Graph
 
 
 @dataclass

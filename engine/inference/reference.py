@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from deepao.engine.prior import check_given
-from deepao.model_export.format import FrozenModel
+from deepao.engine.format import FrozenModel
 
 
 FLT_MIN = 1.1754943508222875e-38  # smaller (denormal) depths are background, as on GPUs

@@ -22,7 +22,7 @@ from deepao.engine.context import create_context, info
 from deepao.engine.groundtruth import GroundTruthRenderer
 from deepao.engine.procedural import SceneSpec, generate
 from deepao.engine.scene import load_scene
-from deepao.engine.tools import compare_methods, format_results
+from deepao.commands import compare_methods, format_results
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("scene", nargs="?", default=None, help="Sponza OBJ (default: from assets)")
@@ -57,7 +57,7 @@ else:
     look = [(2.0 * np.sin(i), 1.2, e[2] + 5.0) for i, e in enumerate(eyes)]
 
 if args.window:
-    from deepao.engine.window import run_window
+    from deepao.window import run_window
     cam = Camera(eye=tuple(eyes[0]), target=tuple(look[0]), width=args.size, height=args.size,
                  near=0.01, far=1000)
     r = run_window(scene, cam, radius, args.frames_window, args.screenshot)

@@ -23,8 +23,8 @@ import numpy as np
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
-from .dataset import build_scene, load_manifest
-from .recipes import Recipe
+from deepao.training.dataset import build_scene, load_manifest
+from deepao.training.recipes import Recipe
 
 RATIOS = (1.0, 2.0, 4.2)
 EXPONENTS = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -47,9 +47,9 @@ def bench_footprint(data, out_dir, split="val", model=None, ratios=RATIOS, expon
     from deepao.engine.groundtruth import GroundTruthRenderer
     from deepao.engine.metrics import image_metrics
 
-    from .bench_accuracy import spread_over_scenes
-    from .infer import run_torch, shipped_model_path
-    from .model import load_model
+    from deepao.bench_accuracy import spread_over_scenes
+    from deepao.training.infer import run_torch, shipped_model_path
+    from deepao.training.model import load_model
 
     if not ratios or any(not (r > 0 and math.isfinite(r)) for r in ratios):
         raise InputError(f"--ratios must be numbers > 0, got {list(ratios)}")
@@ -79,7 +79,7 @@ def bench_footprint(data, out_dir, split="val", model=None, ratios=RATIOS, expon
                  for meth in ("gtao", "hbao")}
     prior_r = None      # a prior model's classical prior, rendered per view
     if m.cfg.prior is not None:
-        from deepao.engine.prior import PriorRenderer
+        from deepao.engine.prior_pass import PriorRenderer
         prior_r = PriorRenderer(m.cfg.prior, ctx)
     rows = {}          # (ratio, method) -> list of metrics
     bar = tqdm(total=len(ratios) * len(pairs), desc="footprint views", disable=not progress)

@@ -1,6 +1,6 @@
-"""Implementations of the engine's CLI commands (``gbuffer``, ``gt``, ``demo``).
-
-Kept apart from argument parsing so they can be called from Python and tested directly.
+"""The bodies of the ``deepao`` commands (``gbuffer``, ``gt``, ``demo``, ``ao``, ``infer``,
+``export``, the window), apart from argument parsing (:mod:`deepao.cli`) so they can be called
+from Python and tested directly.
 """
 
 from __future__ import annotations
@@ -12,14 +12,16 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import exr, images
-from .camera import Camera
-from .context import create_context, info
-from .errors import InputError
-from .footprint import net_radius
-from .groundtruth import GroundTruthRenderer
-from .gbuffer import render_gbuffer
-from .scene import load_scene
+from deepao.engine import exr, images
+from deepao.engine.camera import Camera, demo_camera
+from deepao.engine.context import create_context, info
+from deepao.engine.errors import InputError
+from deepao.engine.footprint import net_radius
+from deepao.engine.groundtruth import GroundTruthRenderer
+from deepao.engine.inference.model_file import load_frozen as engine_load_frozen
+from deepao.engine.inference.model_file import pick_backend
+from deepao.engine.gbuffer import render_gbuffer
+from deepao.engine.scene import load_scene
 
 
 def _out_dir(path) -> Path:
@@ -76,22 +78,13 @@ def gt_command(scene_path, camera_path, radius, rays, seed, out, face_normals=Fa
           f"{st.rays / max(dt, 1e-9) / 1e6:.1f} M rays/s end to end)")
 
 
-def demo_camera(scene, size: int) -> Camera:
-    lo, hi = scene.bounds()
-    ext = hi - lo
-    eye = lo + ext * np.array([0.2, 0.42, 0.82])
-    target = lo + ext * np.array([0.62, 0.12, 0.3])
-    return Camera(eye=tuple(eye), target=tuple(target), width=size, height=size,
-                  near=0.01 * float(np.linalg.norm(ext)) / 10, far=10 * float(np.linalg.norm(ext)))
-
-
 def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
                     methods=None, quiet=False) -> dict:
     """Every AO method and the ray tracer on one view; writes ``{prefix}demo.png``
     (ray traced | methods...), ``{prefix}shaded_*.png`` and EXRs; returns times and metrics."""
-    from .ao_pass import METHODS, AmbientOcclusion
-    from .composite import Composite
-    from .metrics import image_metrics
+    from deepao.engine.ao_pass import METHODS, AmbientOcclusion
+    from deepao.engine.composite import Composite
+    from deepao.engine.metrics import image_metrics
 
     size = (camera.width, camera.height)
     t0 = time.perf_counter()
@@ -148,8 +141,8 @@ def format_results(results: dict) -> str:
 def demo_command(scene_path, out, size=512, rays=256) -> None:
     """The main job on a built-in default: the procedural room (or a scene file) rendered with
     every AO method beside the ray-traced ground truth; PNG/EXR outputs and a timing table."""
-    from .groundtruth import default_radius
-    from .procedural import default_scene
+    from deepao.engine.groundtruth import default_radius
+    from deepao.engine.procedural import default_scene
 
     scene = load_scene(scene_path) if scene_path else default_scene()
     camera = demo_camera(scene, size)
@@ -171,9 +164,9 @@ def demo_command(scene_path, out, size=512, rays=256) -> None:
           "demo.json")
 
 def window_command(scene_path, size, frames=None, screenshot=None) -> None:
-    from .groundtruth import default_radius
-    from .procedural import default_scene
-    from .window import run_window
+    from deepao.engine.groundtruth import default_radius
+    from deepao.engine.procedural import default_scene
+    from deepao.window import run_window
 
     scene = load_scene(scene_path) if scene_path else default_scene()
     camera = demo_camera(scene, size)
@@ -183,41 +176,18 @@ def window_command(scene_path, size, frames=None, screenshot=None) -> None:
           + (f"; screenshot {screenshot}" if screenshot else ""))
 
 
-SHIPPED_FROZEN = Path(__file__).resolve().parents[1] / "model_export" / "models" / "default.deepao"
-
-
-def shipped_frozen_path() -> Path:
-    try:
-        import deepao.model_export as me
-        p = Path(me.__file__).resolve().parent / "models" / "default.deepao"
-    except ImportError:  # pragma: no cover
-        p = SHIPPED_FROZEN
-    if not p.is_file():
-        raise InputError(f"the shipped model is missing ({p}); pass --model")
-    return p
-
-
 def load_frozen(model_path):
-    """A FrozenModel from a .deepao file, or frozen on the fly from a PyTorch model."""
-    from deepao.model_export import format as fmt
-
-    if model_path is None:
-        return fmt.load(shipped_frozen_path())
+    """A FrozenModel from a .deepao file (None: the shipped one), or frozen on the fly from a
+    PyTorch model (this layer may import the exporter; the engine reads .deepao only)."""
+    if model_path is None or Path(model_path).suffix == ".deepao":
+        return engine_load_frozen(model_path)
     p = Path(model_path)
-    if p.suffix == ".deepao":
-        return fmt.load(p)
     try:
         from deepao.model_export.export import frozen_from_torch
     except ImportError as exc:
         raise InputError(f"--model {p}: a PyTorch model needs torch installed; export it with "
                          "`deepao export` first") from exc
     return frozen_from_torch(p)
-
-
-def pick_backend(ctx, backend: str) -> str:
-    if backend == "auto":
-        return "compute" if ctx.version_code >= 430 else "fragment"
-    return backend
 
 
 def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> None:
@@ -236,7 +206,8 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
         """The classical AO a prior model takes (None for others); it needs the camera."""
         if spec is None:
             return None
-        from .prior import PriorRenderer, describe
+        from deepao.engine.prior import describe
+        from deepao.engine.prior_pass import PriorRenderer
         if cam is None:
             raise InputError(f"--camera is required: this model takes a classical AO prior "
                              f"({describe(spec)}), which needs the field of view")
@@ -261,7 +232,7 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
         trained = model.train_focal_px
         used = "torch (CPU)"
     else:
-        from .inference.runtime import NeuralAO
+        from deepao.engine.inference.runtime import NeuralAO
 
         frozen = load_frozen(model_path)
         ctx = create_context(require=430 if backend == "compute" else 330)
@@ -291,7 +262,7 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> No
 def ao_command(scene_path, camera_path, radius, method, out, preset="medium", rays=256,
                backend="auto") -> None:
     """``deepao ao``: G-buffer of SCENE plus AO by one method (or ray traced) into OUT."""
-    from .ao_pass import METHODS, AmbientOcclusion
+    from deepao.engine.ao_pass import METHODS, AmbientOcclusion
 
     if method not in METHODS + ("raytrace",):
         raise InputError(f"--method {method!r}: expected one of "
@@ -319,3 +290,14 @@ def ao_command(scene_path, camera_path, radius, method, out, preset="medium", ra
     images.write_png(out / "ao.png", ao)
     print(f"wrote {out}/ao.exr, ao.png, depth.exr, normal.exr (method {method}, R={radius:g}; "
           f"renderer: {info(ctx)})")
+
+
+def export_command(model, out) -> None:
+    from deepao.engine import format as fmt
+    from deepao.model_export.export import frozen_from_torch
+
+    frozen = frozen_from_torch(model)
+    fmt.save(out, frozen)
+    n = sum(op.weight_vec4s for op in frozen.graph.ops)
+    print(f"wrote {out}: format v{fmt.FORMAT_VERSION}, {len(frozen.graph.ops)} ops, "
+          f"{n * 16} weight bytes ({len(frozen.weights) * 16} with UBO alignment)")

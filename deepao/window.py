@@ -12,12 +12,12 @@ import math
 import moderngl
 import numpy as np
 
-from .ao_pass import AmbientOcclusion
-from .camera import Camera
-from .composite import Composite
-from .errors import DeepAOError
-from .gbuffer import GBufferRenderer
-from . import images, shader_source
+from deepao.engine.ao_pass import AmbientOcclusion
+from deepao.engine.camera import Camera
+from deepao.engine.composite import Composite
+from deepao.engine.errors import DeepAOError
+from deepao.engine.gbuffer import GBufferRenderer
+from deepao.engine import images, shader_source
 
 
 def run_window(scene, camera: Camera, radius: float, frames: int | None = None,

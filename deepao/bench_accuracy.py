@@ -18,15 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine import exr, images
-from deepao.engine.bench import gl_timer_ms
+from deepao.bench import gl_timer_ms
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
-from .dataset import build_scene, load_manifest
 from deepao.engine.metrics import mean_metrics
+from deepao.training.dataset import build_scene, load_manifest
 
-from .metrics import image_metrics
-from .recipes import Recipe
+from deepao.training.metrics import image_metrics
+from deepao.training.recipes import Recipe
 
 
 def _points(quick: bool, variants=()):
@@ -49,8 +49,8 @@ def _points(quick: bool, variants=()):
 def _variant(path):
     """The frozen model of a variant file (loaded once) and its label, e.g.
     '[widths 4-8-16-32 up 32-16-8-4, 33,941 params]'; the count follows from the config."""
-    from deepao.engine.tools import load_frozen
-    from .model import DeepAO, UNetConfig
+    from deepao.commands import load_frozen
+    from deepao.training.model import DeepAO, UNetConfig
     frozen = load_frozen(path)
     cfg = UNetConfig.from_dict(frozen.meta["config"])
     name = "widths " + "-".join(str(w) for w in cfg.widths)
@@ -148,13 +148,13 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     try:
         import torch
 
-        from .infer import run_torch, shipped_model_path
-        from .model import load_model
+        from deepao.training.infer import run_torch, shipped_model_path
+        from deepao.training.model import load_model
         tm = load_model(model if model and not str(model).endswith(".deepao") else
                         shipped_model_path())
         pr = None
         if tm.cfg.prior is not None:
-            from deepao.engine.prior import PriorRenderer
+            from deepao.engine.prior_pass import PriorRenderer
             pr = PriorRenderer(tm.cfg.prior, ctx)
 
         def torch_ao(p, d, n):

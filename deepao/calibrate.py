@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import exr
-from .ao_pass import CALIBRATION_FILE, PRESETS, AmbientOcclusion
-from .camera import Camera
-from .context import create_context
-from .errors import InputError
+from deepao.engine import exr
+from deepao.engine.ao_pass import CALIBRATION_FILE, PRESETS, AmbientOcclusion
+from deepao.engine.camera import Camera
+from deepao.engine.context import create_context
+from deepao.engine.errors import InputError
 
 RADIUS_SCALES = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0)
 # Powers below 1/4 flatten any AO towards 1: SSIM then rewards switching a method off (we
@@ -51,14 +51,12 @@ def pick_pairs(manifest: dict, n_pairs: int) -> list:
 def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progress=True):
     from tqdm import tqdm
 
-    from .metrics import image_metrics
+    from deepao.engine.metrics import image_metrics
+
+    from deepao.training.dataset import load_manifest
 
     data = Path(data)
-    mfile = data / "manifest.json"
-    if not mfile.is_file():
-        raise InputError(f"--data {data}: no manifest.json (build a dataset with "
-                         "`deepao dataset build` first)")
-    m = json.loads(mfile.read_text())
+    m = load_manifest(data)
     unknown = sorted(set(methods or ()) - set(PRESETS))
     if unknown:
         raise InputError(f"--methods: unknown method(s) {', '.join(unknown)}; expected "
@@ -128,7 +126,7 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
     tmp = Path(out).with_name(f".{Path(out).name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps(result, indent=1))
     os.replace(tmp, out)
-    from .ao_pass import calibration
+    from deepao.engine.ao_pass import calibration
     calibration.cache_clear()
     return result
 

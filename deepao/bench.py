@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .context import create_context, info, make_current
+from deepao.engine.context import create_context, info, make_current
 
 
 def gl_timer_ms(gl_ms: float | None, wall_ms: float) -> float | None:
@@ -61,11 +61,11 @@ def cpu_peak_gflops() -> tuple[float, str]:
 
 
 def bench_gt(scene_path=None, size=512, rays=256, repeats=1) -> dict:
-    from .groundtruth import default_radius
-    from .procedural import default_scene
-    from .raytrace import AOTracer
-    from .scene import load_scene
-    from .tools import demo_camera
+    from deepao.engine.groundtruth import default_radius
+    from deepao.engine.procedural import default_scene
+    from deepao.engine.raytrace import AOTracer
+    from deepao.engine.scene import load_scene
+    from deepao.engine.camera import demo_camera
 
     scene = load_scene(scene_path) if scene_path else default_scene()
     cam = demo_camera(scene, size)
@@ -123,11 +123,11 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     timed run follows an untimed one of the same method, and torch's a ``SETTLE_S`` pause. The
     table reports medians over the repeats and the ratios come from those medians.
     """
-    from .inference.runtime import NeuralAO
-    from .tools import load_frozen
+    from deepao.engine.inference.runtime import NeuralAO
+    from deepao.commands import load_frozen
 
-    from .ao_pass import AmbientOcclusion
-    from .camera import Camera
+    from deepao.engine.ao_pass import AmbientOcclusion
+    from deepao.engine.camera import Camera
 
     frozen = load_frozen(model_path)
     spec = frozen.graph.prior_spec

@@ -1,0 +1,56 @@
+"""The AO pass's settings: the methods, their quality presets, the calibration file and the
+:class:`AOSettings` dataclass — plain data shared by the pass (:mod:`.ao_pass`), the classical
+prior spec (:mod:`.prior`) and the calibration tool, with no GL code.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from .footprint import FOOTPRINT_EXPONENT
+
+METHODS = ("deepao", "gtao", "hbao", "ssao", "crytek")
+PRESETS = {
+    "ssao": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
+    "crytek": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
+    "hbao": {"low": {"DIRECTIONS": 4, "STEPS": 4}, "medium": {"DIRECTIONS": 8, "STEPS": 6},
+             "high": {"DIRECTIONS": 16, "STEPS": 8}},
+    "gtao": {"low": {"SLICES": 2, "STEPS": 6}, "medium": {"SLICES": 4, "STEPS": 8},
+             "high": {"SLICES": 8, "STEPS": 12}},
+}
+CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
+
+
+@functools.lru_cache(maxsize=1)
+def calibration() -> dict:
+    """Calibrated (radius_scale, power) per method and preset; 1.0 where not calibrated.
+
+    Read once per process (it is consulted every frame)."""
+    if CALIBRATION_FILE.is_file():
+        return json.loads(CALIBRATION_FILE.read_text())
+    return {}
+
+
+@dataclass
+class AOSettings:
+    method: str = "deepao"
+    radius: float = 1.0
+    preset: str = "medium"
+    radius_scale: float | None = None   # None: calibrated default
+    power: float | None = None          # None: calibrated default
+    bias: float = 0.02                  # ssao depth bias, fraction of R
+    angle_bias: float = 0.1             # hbao: sin of the angle bias above the tangent plane
+    falloff: float = 0.3                # gtao fade range, fraction of R
+    denoise: bool = True                # gtao spatial denoise
+    denoise_sharpness: float = 0.05
+    backend: str = "auto"               # deepao: auto | compute | fragment
+    fp16: bool = False
+    fused: bool = True                  # deepao: False runs the unfused reference chain
+    resolution: float = 1.0             # 1.0, or 0.5: AO at half size, depth-aware upsampled
+    footprint_exponent: float = FOOTPRINT_EXPONENT  # deepao: R·(f/f_train)^this (0: off)
+    depth_mode: str = "linear"          # linear | hardware
+    reversed_z: bool = False
+    flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
