@@ -259,7 +259,7 @@ def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):
     # length every backend gives the network R·(f / f_train)^e
     from deepao.engine.camera import Camera
     from deepao.engine.footprint import FOOTPRINT_EXPONENT, train_focal_px
-    from deepao.model_export import format as fmt
+    from deepao.engine import format as fmt
     from deepao.training.infer import run_torch
     f_train = train_focal_px(m["recipe"])
     assert f_train and fmt.load(tmp_path / "m.deepao").train_focal_px == f_train
@@ -289,7 +289,7 @@ def test_export_infer_cli_all_backends(tiny_data, tmp_path, capsys):
 
 
 def test_bench_footprint_compensation_report(tiny_data, tmp_path):
-    from deepao.training.bench_footprint import bench_footprint, narrowed
+    from deepao.bench_footprint import bench_footprint, narrowed
     from deepao.engine.camera import Camera
     cam = Camera(fov_y=50.0, width=32, height=24)
     assert narrowed(cam, 2.0).focal_px == pytest.approx(2 * cam.focal_px, rel=1e-12)
@@ -317,7 +317,7 @@ def test_bench_footprint_compensation_report(tiny_data, tmp_path):
 
 
 def test_bench_accuracy_views_cover_every_scene():
-    from deepao.training.bench_accuracy import spread_over_scenes
+    from deepao.bench_accuracy import spread_over_scenes
     pairs = [{"scene": s, "camera": c, "frame": f} for s in "ab" for c in range(2)
              for f in range(3)]
     got = spread_over_scenes(pairs, 8)
@@ -330,7 +330,7 @@ def test_bench_accuracy_views_cover_every_scene():
 def test_bench_accuracy_quick(tiny_data, tmp_path):
     import json
     import math
-    from deepao.training.bench_accuracy import bench_accuracy
+    from deepao.bench_accuracy import bench_accuracy
     run = tmp_path / "run"
     train(tiny_data, run, TrainConfig(epochs=1, batch=4, crop=None), progress=False)
     narrow = tmp_path / "narrow"          # a width variant, as a second trained model
@@ -385,3 +385,18 @@ def test_calibrate_fits_every_preset(tiny_data, tmp_path, capsys):
     assert main(["calibrate", "--data", str(tiny_data), "--methods", "vxao",
                  "--out", str(out)]) == 2
     assert "unknown method" in capsys.readouterr().err
+
+
+def test_compact_cache_holds_the_same_pairs(tiny_data):
+    """The training split's float16 memory-mapped cache: made once, then mapped; the same
+    pairs as a plain load to float16 rounding (depth exactly)."""
+    plain = PairSet(tiny_data, "train", progress=False)
+    a = PairSet(tiny_data, "train", progress=False, compact=True)
+    b = PairSet(tiny_data, "train", progress=False, compact=True)     # from the cache
+    assert isinstance(b.depth, np.memmap) and len(list((tiny_data / ".cache").glob("*.npy"))) == 3
+    for x in (a, b):
+        assert x.normal.dtype == np.float16 and np.array_equal(x.depth, plain.depth)
+        np.testing.assert_allclose(x.normal, plain.normal, atol=1e-3, rtol=0)
+        np.testing.assert_allclose(x.ao, plain.ao, atol=5e-4, rtol=0)
+    d, n, ao, r, _ = b.batch(np.arange(3))
+    assert d.dtype == n.dtype == ao.dtype == torch.float32

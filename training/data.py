@@ -40,8 +40,10 @@ class PairSet:
     ``self.prior`` (N,1,H,W) and cropped, flipped and rotated with the pair; else None.
 
     ``compact``: hold normals, AO and the prior as float16 (depth stays float32), 14 instead
-    of 24 bytes a pixel, so a 16,000-pair 256² training split fits in memory; batches are
-    float32 either way.
+    of 24 bytes a pixel, and read depth, normals and AO from a memory-mapped cache in
+    ``DATA/.cache/`` (made once, under a lock, by whichever run comes first), so a 16,000-pair
+    256² training split fits in memory and two runs on one dataset share one copy (the page
+    cache). Batches are float32 either way.
     """
 
     def __init__(self, folder, split: str, rotations=(0,), limit: int | None = None,
@@ -57,30 +59,24 @@ class PairSet:
         if not pairs:
             raise ValueError(f"{folder}: no {split} pairs")
         self.pairs = pairs
-        d0 = exr.read_depth(self.folder / pairs[0]["path"] / "depth.exr")
-        h, w = d0.shape
-        n = len(pairs)
-        small = np.float16 if compact else np.float32
-        self.depth = np.zeros((n, 1, h, w), np.float32)
-        self.normal = np.zeros((n, 3, h, w), small)
-        self.ao = np.zeros((n, 1, h, w), small)
         self.radius = np.array([p["radius"] for p in pairs], np.float32)
         if footprint_ref_px:
             self.radius = np.array([net_radius(p["radius"], Camera.of_pair(p).focal_px,
                                                footprint_ref_px) for p in pairs], np.float32)
-        for i, p in enumerate(tqdm(pairs, desc=f"loading {split}", unit="pair",
-                                   disable=not progress, leave=False)):
-            base = self.folder / p["path"]
-            self.depth[i, 0] = exr.read_depth(base / "depth.exr", shape=(h, w))
-            self.normal[i] = exr.read_normal(base / "normal.exr", shape=(h, w)).transpose(2, 0, 1)
-            self.ao[i, 0] = exr.read_ao(base / "ao.exr", shape=(h, w))
+        if compact:
+            self.depth, self.normal, self.ao = _cached_arrays(self.folder, split, pairs,
+                                                              progress)
+        else:
+            self.depth, self.normal, self.ao = _read_arrays(self.folder, split, pairs,
+                                                            np.float32, progress)
         self.scene = [p["scene"] for p in pairs]
         self.prior = None
         if prior is not None:
-            from deepao.engine.prior import PriorRenderer, describe
+            from deepao.engine.prior import describe
+            from deepao.engine.prior_pass import PriorRenderer
 
             pr = PriorRenderer(prior)
-            self.prior = np.zeros_like(self.ao)
+            self.prior = np.zeros(self.ao.shape, self.ao.dtype)
             try:
                 for i, p in enumerate(tqdm(pairs, desc=f"prior {describe(pr.spec)} ({split})",
                                            unit="pair", disable=not progress, leave=False)):
@@ -136,6 +132,65 @@ class PairSet:
         return (torch.from_numpy(np.ascontiguousarray(d)), torch.from_numpy(np.ascontiguousarray(n)),
                 torch.from_numpy(np.ascontiguousarray(a)), torch.from_numpy(self.radius[idx]),
                 prior)
+
+
+def _read_arrays(folder: Path, split: str, pairs: list, small, progress: bool, out=None):
+    """Depth (float32), normal and AO (``small``) of ``pairs``, into ``out`` arrays if given."""
+    from tqdm import tqdm
+
+    d0 = exr.read_depth(folder / pairs[0]["path"] / "depth.exr")
+    h, w = d0.shape
+    n = len(pairs)
+    depth, normal, ao = out or (np.zeros((n, 1, h, w), np.float32),
+                                np.zeros((n, 3, h, w), small), np.zeros((n, 1, h, w), small))
+    for i, p in enumerate(tqdm(pairs, desc=f"loading {split}", unit="pair",
+                               disable=not progress, leave=False)):
+        base = folder / p["path"]
+        depth[i, 0] = exr.read_depth(base / "depth.exr", shape=(h, w))
+        normal[i] = exr.read_normal(base / "normal.exr", shape=(h, w)).transpose(2, 0, 1)
+        ao[i, 0] = exr.read_ao(base / "ao.exr", shape=(h, w))
+    return depth, normal, ao
+
+
+CACHE_VERSION = 1
+
+
+def _cached_arrays(folder: Path, split: str, pairs: list, progress: bool):
+    """Memory-mapped (depth f32, normal f16, AO f16) of ``pairs``: read from the EXRs once into
+    ``folder/.cache/<split>-<key>.*.npy`` (key: a hash of the pairs' paths and checksums)."""
+    import fcntl
+    import hashlib
+    import json
+
+    from deepao.engine.atomic import atomic_target, atomic_write_text
+
+    key = hashlib.sha256(json.dumps([CACHE_VERSION] + [[p["path"], p.get("sha256")]
+                                                       for p in pairs]).encode()).hexdigest()
+    cache = folder / ".cache"
+    cache.mkdir(exist_ok=True)
+    stem = f"{split}-{key[:16]}"
+    names = {k: cache / f"{stem}.{k}.npy" for k in ("depth", "normal", "ao")}
+    done = cache / f"{stem}.json"
+    with open(cache / f"{stem}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)        # one run builds; the others wait, then map it
+        if not done.is_file():
+            d0 = exr.read_depth(folder / pairs[0]["path"] / "depth.exr")
+            h, w = d0.shape
+            n = len(pairs)
+            shapes = {"depth": ((n, 1, h, w), np.float32), "normal": ((n, 3, h, w), np.float16),
+                      "ao": ((n, 1, h, w), np.float16)}
+            with atomic_target(names["depth"]) as td, atomic_target(names["normal"]) as tn, \
+                    atomic_target(names["ao"]) as ta:
+                arrs = [np.lib.format.open_memmap(t, mode="w+", shape=shapes[k][0],
+                                                  dtype=shapes[k][1])
+                        for t, k in ((td, "depth"), (tn, "normal"), (ta, "ao"))]
+                _read_arrays(folder, split, pairs, None, progress, out=arrs)
+                for a in arrs:
+                    a.flush()
+                del arrs
+            atomic_write_text(done, json.dumps({"version": CACHE_VERSION, "pairs": len(pairs),
+                                                "key": key}))
+    return tuple(np.load(names[k], mmap_mode="r") for k in ("depth", "normal", "ao"))
 
 
 def _wide(x: np.ndarray) -> np.ndarray:
