@@ -99,8 +99,18 @@ def _add_infer(sub):
                    help="torch (CPU reference), compute (GL 4.3), fragment (GL 3.1) or auto: "
                         "compute where GL >= 4.3, else fragment (default)")
     p.add_argument("--fp16", action="store_true", help="store GLSL intermediates as RGBA16F")
+    _add_channels(p)
     p.add_argument("--out", required=True, help="output ao.exr")
     p.set_defaults(func=_cmd_infer)
+
+
+def _add_channels(p):
+    p.add_argument("--depth-channel", default=None, metavar="NAME",
+                   help="depth.exr channel (default: Z, else the only channel, else one "
+                        "named like depth; a file with several asks for this)")
+    p.add_argument("--normal-channels", default=None, metavar="A,B,C",
+                   help="normal.exr channels (default: R,G,B, X,Y,Z or N.x,N.y,N.z, whichever "
+                        "the file has)")
 
 
 def _add_pack(sub):
@@ -267,7 +277,7 @@ def _cmd_bench_footprint(args):
 def _cmd_infer(args):
     from deepao import commands
     commands.infer_command(args.model, args.gbuffer, args.radius, args.camera, args.backend,
-                        args.fp16, args.out)
+                           args.fp16, args.out, args.depth_channel, args.normal_channels)
 
 
 def _cmd_export(args):

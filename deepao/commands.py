@@ -190,8 +190,9 @@ def load_frozen(model_path):
     return frozen_from_torch(p)
 
 
-def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out) -> None:
-    depth, normal = exr.read_gbuffer(gbuffer)
+def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
+                  depth_channel=None, normal_channels=None) -> None:
+    depth, normal = exr.read_gbuffer(gbuffer, depth_channel, normal_channels)
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
     focal = cam = None

@@ -18,8 +18,47 @@ def test_round_trip_bit_exact(tmp_path, rng):
 
 def test_missing_channel_names_file(tmp_path):
     exr.write_exr(tmp_path / "normal.exr", {"R": np.zeros((2, 2)), "G": np.zeros((2, 2))})
-    with pytest.raises(InputError, match=r"normal.exr.*missing B"):
+    with pytest.raises(InputError, match=r"normal.exr: normal EXR needs channels R,G,B.*it has "
+                                         r"G, R.*--normal-channels"):
         exr.read_normal(tmp_path / "normal.exr")
+
+
+@pytest.mark.parametrize("name", ["Y", "R", "depth", "V", "whatever.Z"])
+def test_any_single_channel_file_is_depth_or_ao(tmp_path, rng, name):
+    a = rng.random((3, 5)).astype(np.float32)
+    exr.write_exr(tmp_path / "one.exr", {name: a})
+    assert np.array_equal(exr.read_depth(tmp_path / "one.exr"), a)
+    assert np.array_equal(exr.read_ao(tmp_path / "one.exr"), a)
+
+
+@pytest.mark.parametrize("names", [("R", "G", "B"), ("X", "Y", "Z"), ("N.x", "N.y", "N.z"),
+                                   ("N.R", "N.G", "N.B")])
+def test_normals_from_the_usual_channel_triples(tmp_path, rng, names):
+    n = rng.normal(size=(3, 5, 3)).astype(np.float32)
+    chans = {c: n[..., i] for i, c in enumerate(names)}
+    chans["A"] = np.ones((3, 5))                 # an unrelated channel beside them
+    exr.write_exr(tmp_path / "n.exr", chans)
+    assert np.array_equal(exr.read_normal(tmp_path / "n.exr"), n)
+
+
+def test_ambiguous_files_list_their_channels_and_how_to_pick(tmp_path, rng):
+    a, b = rng.random((2, 3, 4)).astype(np.float32)
+    exr.write_exr(tmp_path / "d.exr", {"R": a, "G": b})
+    with pytest.raises(InputError, match=r"d.exr: which channel is the depth\? It has G, R; "
+                                         r"pick one with --depth-channel NAME"):
+        exr.read_depth(tmp_path / "d.exr")
+    assert np.array_equal(exr.read_depth(tmp_path / "d.exr", channel="G"), b)
+    with pytest.raises(InputError, match=r"no channel 'Q' \(--depth-channel\); it has G, R"):
+        exr.read_depth(tmp_path / "d.exr", channel="Q")
+    three = {c: a for c in ("R", "G", "B", "X", "Y", "Z")}
+    exr.write_exr(tmp_path / "n.exr", three)
+    with pytest.raises(InputError, match=r"several channel triples.*R,G,B; X,Y,Z.*"
+                                         r"--normal-channels A,B,C"):
+        exr.read_normal(tmp_path / "n.exr")
+    assert exr.read_normal(tmp_path / "n.exr", channels="X,Y,Z").shape == (3, 4, 3)
+    # a file with the writer's own name keeps reading exactly as before
+    exr.write_exr(tmp_path / "z.exr", {"Z": a, "A": b})
+    assert np.array_equal(exr.read_depth(tmp_path / "z.exr"), a)
 
 
 def test_wrong_size(tmp_path):
