@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deepao.engine.atomic import atomic_write_text
 from deepao.engine.context import create_context, info, make_current
 
 
@@ -239,7 +240,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
             result.setdefault("ratios_fused_compute_over_torch", {})[f"{w}x{h}"] = \
                 cf[0]["wall_ms"] / tr[0]["wall_ms"]
     if out:
-        Path(out).write_text(json.dumps(result, indent=1))
+        atomic_write_text(Path(out), json.dumps(result, indent=1))
     return result
 
 

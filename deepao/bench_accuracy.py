@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from deepao.engine import exr, images
 from deepao.bench import gl_timer_ms
+from deepao.engine import exr, images
+from deepao.engine.atomic import atomic_target, atomic_write_text
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
@@ -256,7 +257,8 @@ def _write(out_dir, report, views, preds):
     ax.legend()
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    fig.savefig(out_dir / "pareto.png", dpi=110)
+    with atomic_target(out_dir / "pareto.png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     lines = [f"Renderer: {report['renderer']} (llvmpipe is a CPU rasteriser: times are not GPU "
              "times)", f"{report['pairs']} {report['split']} views at "
@@ -278,9 +280,9 @@ def _write(out_dir, report, views, preds):
               "ms (GL timer): GL_TIME_ELAPSED around the same frame (empty for CPU methods).",
               "¹ the timer query saw no work: this driver runs compute dispatches outside GL "
               "timer queries (llvmpipe does), so only the wall time measures them."]
-    (out_dir / "report.md").write_text("\n".join(lines) + "\n")
-    (out_dir / "ratios.json").write_text(json.dumps(report["ratios"], indent=1))
-    (out_dir / "accuracy.json").write_text(json.dumps(report, indent=1))
+    atomic_write_text(out_dir / "report.md", "\n".join(lines) + "\n")
+    atomic_write_text(out_dir / "ratios.json", json.dumps(report["ratios"], indent=1))
+    atomic_write_text(out_dir / "accuracy.json", json.dumps(report, indent=1))
     # hard views: the views with the lowest GT mean (most contact occlusion), per method
     order = np.argsort([float(np.mean(v[3])) for v in views])[:3]
     names = [k for k in sorted(pts) if not k.startswith("raytrace") or "1024" in k]
@@ -289,4 +291,4 @@ def _write(out_dir, report, views, preds):
         tiles = [images.to_uint8(views[i][3])] + [images.to_uint8(preds[k][i]) for k in names]
         rows.append(np.concatenate(tiles, axis=1))
     images.write_png(out_dir / "grid.png", np.concatenate(rows, axis=0))
-    (out_dir / "grid.txt").write_text("columns: GT | " + " | ".join(names) + "\n")
+    atomic_write_text(out_dir / "grid.txt", "columns: GT | " + " | ".join(names) + "\n")

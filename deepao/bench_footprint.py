@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from deepao.engine.atomic import atomic_target, atomic_write_text
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
@@ -131,9 +131,7 @@ def _write(out_dir: Path, report: dict) -> None:
     import matplotlib.pyplot as plt
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / ".footprint.json.tmp"
-    tmp.write_text(json.dumps(report, indent=1))
-    os.replace(tmp, out_dir / "footprint.json")
+    atomic_write_text(out_dir / "footprint.json", json.dumps(report, indent=1))
     rows = report["rows"]
     methods = list(dict.fromkeys(t["method"] for t in rows))
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
@@ -154,9 +152,9 @@ def _write(out_dir: Path, report: dict) -> None:
     fig.suptitle(f"{report['views']} {report['split']} views, {report['size'][0]}x"
                  f"{report['size'][1]}, {report['rays']}-ray GT; deepao e: R·r^e", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out_dir / ".footprint.tmp.png", dpi=110)
+    with atomic_target(out_dir / "footprint.png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    os.replace(out_dir / ".footprint.tmp.png", out_dir / "footprint.png")
     lines = [f"Renderer: {report['renderer']} (GTAO/HBAO; the network runs in torch on the CPU)",
              f"{report['views']} {report['split']} views at {report['size'][0]}x"
              f"{report['size'][1]}, GT {report['rays']} rays; model {report['model']} "

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from deepao.engine import exr
+from deepao.engine.atomic import atomic_write_text
 from deepao.engine.ao_pass import CALIBRATION_FILE, PRESETS, AmbientOcclusion
 from deepao.engine.camera import Camera
 from deepao.engine.context import create_context
@@ -123,9 +123,7 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
         for dt, nt in texs:
             dt.release()
             nt.release()
-    tmp = Path(out).with_name(f".{Path(out).name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, out)
+    atomic_write_text(out, json.dumps(result, indent=1))
     from deepao.engine.ao_pass import calibration
     calibration.cache_clear()
     return result

@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from deepao.engine.atomic import atomic_write_text
 from deepao.engine import exr, images
 from deepao.engine.camera import Camera, demo_camera
 from deepao.engine.context import create_context, info
@@ -21,6 +21,7 @@ from deepao.engine.groundtruth import GroundTruthRenderer
 from deepao.engine.inference.model_file import load_frozen as engine_load_frozen
 from deepao.engine.inference.model_file import pick_backend
 from deepao.engine.gbuffer import render_gbuffer
+from deepao.engine.optional import require
 from deepao.engine.scene import load_scene
 
 
@@ -50,6 +51,7 @@ def gbuffer_command(scene_path, camera_path, out, face_normals=False) -> None:
 
 def _trace_with_progress(gt: GroundTruthRenderer, camera, radius, rays, seed):
     total = int(rays) * camera.width * camera.height
+    tqdm = require("tqdm", "progress bars").tqdm
     with tqdm(total=total, unit="ray", unit_scale=True, desc="tracing AO", leave=False) as bar:
         return gt.render(camera, radius, rays, seed, progress=bar.update)
 
@@ -157,7 +159,7 @@ def demo_command(scene_path, out, size=512, rays=256) -> None:
     camera.save(out / "camera.json")
     ao = exr.read_ao(out / "ao_raytrace.exr")
     images.write_png(out / "ao.png", ao)
-    (out / "demo.json").write_text(json.dumps({"renderer": str(info(ctx)), "radius": radius,
+    atomic_write_text(out / "demo.json", json.dumps({"renderer": str(info(ctx)), "radius": radius,
                                                "size": size, "results": results}, indent=1))
     print(format_results(results))
     print(f"wrote {out}/demo.png ({' | '.join(results['_columns'])}), shaded_*.png, EXRs, "

@@ -124,12 +124,8 @@ class Camera:
         return d
 
     def save(self, path) -> None:
-        from .atomic import atomic_path
-        import os
-        path = Path(path)
-        tmp = atomic_path(path)
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        os.replace(tmp, path)
+        from .atomic import atomic_write_text
+        atomic_write_text(path, json.dumps(self.to_dict(), indent=1))
 
     def resized(self, width: int, height: int) -> "Camera":
         d = self.to_dict()

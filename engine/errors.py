@@ -7,7 +7,9 @@ without a traceback. Its kinds:
   ``ValueError``);
 * :class:`ShaderError` — GLSL failed to compile or link (the message names file and line);
 * :class:`ContextError` — no headless OpenGL context of the version needed could be made (EGL,
-  OSMesa, a window) (also a ``RuntimeError``).
+  OSMesa, a window) (also a ``RuntimeError``);
+* :class:`MissingDependency` — a command needs an optional package that is not installed
+  (also an ``ImportError``); the message names the extra to install.
 """
 
 
@@ -25,3 +27,7 @@ class ShaderError(DeepAOError):
 
 class ContextError(DeepAOError, RuntimeError):
     """No OpenGL context of the required version could be created."""
+
+
+class MissingDependency(DeepAOError, ImportError):
+    """An optional package a command needs is not installed (message: what to pip install)."""

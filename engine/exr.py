@@ -17,10 +17,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import OpenEXR
-
 from .atomic import atomic_target
 from .errors import InputError
+from .optional import require
 
 CHANNELS = {"depth": ("Z",), "normal": ("R", "G", "B"), "ao": ("Y",)}
 
@@ -33,6 +32,7 @@ def write_exr(path, channels: dict[str, np.ndarray]) -> None:
         raise InputError(f"{path}: channels must all be 2-D and of one size, got {shapes}")
     # OpenEXR 3.x writes strided views wrongly: always hand it contiguous copies.
     data = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}
+    OpenEXR = require("OpenEXR", "writing EXR files")
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     with atomic_target(path) as tmp:
         OpenEXR.File(header, data).write(str(tmp))
@@ -43,6 +43,7 @@ def read_exr(path) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such EXR file")
+    OpenEXR = require("OpenEXR", "reading EXR files")
     try:
         channels = OpenEXR.File(str(path)).channels()
     except Exception as exc:  # OpenEXR raises bare exceptions for damaged files

@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from deepao.engine.atomic import atomic_write_bytes
 from deepao.engine.errors import InputError
 from deepao.engine.footprint import recorded_focal_px
 
@@ -61,9 +61,7 @@ def save(path, model: FrozenModel) -> None:
                          "meta": model.meta}, sort_keys=True).encode()
     body = MAGIC + struct.pack("<II", FORMAT_VERSION, len(header)) + header + blob
     data = body + hashlib.sha256(body).digest()
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    atomic_write_bytes(path, data)
 
 
 def loads(data: bytes, where: str = "model") -> FrozenModel:

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
-from .atomic import atomic_path
+from .atomic import atomic_target
+from .optional import require
 
 
 def to_uint8(img: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> np.ndarray:
@@ -35,10 +34,6 @@ def write_png(path, img: np.ndarray) -> None:
     """Write uint8 (H×W or H×W×3) or float in [0,1] image atomically."""
     path = Path(path)
     arr = img if img.dtype == np.uint8 else to_uint8(img)
-    tmp = atomic_path(path)
-    try:
-        Image.fromarray(arr).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    image = require("PIL.Image", "writing PNG images")
+    with atomic_target(path) as tmp:
+        image.fromarray(arr).save(tmp, format="PNG")

@@ -20,7 +20,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.ndimage import correlate1d
+
+from .optional import require
 
 WIN, SIGMA, C1, C2 = 11, 1.5, 1e-4, 9e-4
 HALO_PX, EDGE_REL, CREASE_AO = 3, 0.05, 0.7
@@ -35,6 +36,7 @@ def _gauss() -> np.ndarray:
 
 
 def _filter(x: np.ndarray) -> np.ndarray:
+    correlate1d = require("scipy.ndimage", "image metrics (SSIM)").correlate1d
     g, r = _gauss(), WIN // 2
     y = correlate1d(correlate1d(x, g, axis=0, mode="constant"), g, axis=1, mode="constant")
     return y[r:-r, r:-r]   # the "valid" region
@@ -56,8 +58,7 @@ def ssim(x: np.ndarray, y: np.ndarray) -> float:
 
 def edge_band(depth: np.ndarray, px: int = HALO_PX, rel: float = EDGE_REL) -> np.ndarray:
     """H×W bool: geometry pixels within ``px`` pixels (Chebyshev) of a depth discontinuity."""
-    from scipy.ndimage import maximum_filter
-
+    maximum_filter = require("scipy.ndimage", "the halo metric").maximum_filter
     z = np.asarray(depth, np.float64)
     fg = np.isfinite(z) & (z > 0)
     zz = np.where(fg, z, 0.0)

@@ -16,9 +16,11 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import trimesh
 
+from .optional import require
 from .scene import Mesh, Scene
+
+trimesh = require("trimesh", "procedural scenes")
 
 KINDS = ("room", "corridor", "atrium", "stairs", "terrain", "clutter")
 

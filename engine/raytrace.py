@@ -31,6 +31,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import InputError
+from .optional import require
 from .scene import Scene
 
 N_TABLES = 16
@@ -100,8 +101,9 @@ class AOTracer:
     """
 
     def __init__(self, scene: Scene, threads: int | None = None):
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh
+        rtcs = require("embreex.rtcore_scene", "the ground-truth ray tracer")
+        TriangleMesh = require("embreex.mesh_construction", "the ground-truth ray tracer") \
+            .TriangleMesh
 
         self.scene = scene
         tri = scene.triangles()

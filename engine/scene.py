@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .optional import require
 
 SUPPORTED = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
 
@@ -78,7 +79,7 @@ def _authored_normals(mesh) -> np.ndarray | None:
 
 def from_trimesh(obj, name: str = "scene", info: dict | None = None) -> Scene:
     """Convert a ``trimesh.Trimesh`` or ``trimesh.Scene`` (transforms applied) into a Scene."""
-    import trimesh
+    trimesh = require("trimesh", "scene files")
 
     meshes: list[Mesh] = []
     if isinstance(obj, trimesh.Trimesh):
@@ -116,7 +117,7 @@ def load_scene(path) -> Scene:
     Raises:
         InputError: the file is missing, of an unsupported type, unreadable or has no triangles.
     """
-    import trimesh
+    trimesh = require("trimesh", "loading scene files")
 
     path = Path(path)
     if not path.exists():

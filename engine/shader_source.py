@@ -19,6 +19,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from .atomic import atomic_write_text
 from .errors import ShaderError
 
 GLSL_DIR = Path(__file__).resolve().parent.parent / "glsl"
@@ -140,7 +141,7 @@ def _dump(name, stage, src):
     digest = hashlib.sha1(src.encode()).hexdigest()[:10]
     suffix = {"VERTEX_SHADER": "vert", "FRAGMENT_SHADER": "frag", "COMPUTE_SHADER": "comp"}.get(
         stage, "glsl")
-    (Path(folder) / f"{Path(name).stem}.{digest}.{suffix}").write_text(src)
+    atomic_write_text(Path(folder) / f"{Path(name).stem}.{digest}.{suffix}", src)
 
 
 _PROGRAMS: dict = {}

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine import exr
+from deepao.engine.atomic import atomic_path, atomic_write_text
 from deepao.engine.assets import assets_dir
 from deepao.engine.errors import InputError
 from deepao.engine.procedural import SceneSpec, generate
@@ -217,7 +218,7 @@ def build_shard(out, recipe_dict: dict, shard_index: int, assets=None, threads=N
             final = out / rel
             d, n, a = rotate_pair(gt.gbuffer.depth, gt.gbuffer.normal, gt.ao, rot)
             if not final.is_dir():
-                tmp = final.with_name(final.name + f".tmp{os.getpid()}")
+                tmp = atomic_path(final)        # a folder: its files, then one rename
                 if tmp.exists():
                     shutil.rmtree(tmp)
                 tmp.mkdir(parents=True)
@@ -244,9 +245,7 @@ def build_shard(out, recipe_dict: dict, shard_index: int, assets=None, threads=N
               "n_triangles": scene.n_triangles,
               "rays_traced": int(gtr.tracer.stats.rays), "seconds": time.perf_counter() - t0}
     rec_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = rec_path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(record))
-    os.replace(tmp, rec_path)
+    atomic_write_text(rec_path, json.dumps(record))
     return record
 
 
@@ -311,9 +310,7 @@ def build(recipe: Recipe, out, workers: int = 1, engine: str = "local", assets=N
             raise InputError(f"{out}: holds a dataset of another recipe ({old.get('name')}); "
                              "use a new --out folder")
     else:
-        tmp = recipe_file.with_suffix(".tmp")
-        tmp.write_text(json.dumps(recipe.to_dict(), indent=1))
-        os.replace(tmp, recipe_file)
+        atomic_write_text(recipe_file, json.dumps(recipe.to_dict(), indent=1))
     if recipe.resolution and any(r % 180 for r in recipe.rotations) and False:
         pass
     all_shards = shards_of(recipe)
@@ -369,9 +366,7 @@ def write_manifest(out: Path, recipe: Recipe, records: list, summary: dict) -> N
                 "pairs": pairs,
                 "build_seconds_total": sum(r["seconds"] for r in records),
                 "last_run": summary}
-    tmp = out / ".manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1))
-    os.replace(tmp, out / "manifest.json")
+    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1))
 
 
 def load_manifest(folder) -> dict:

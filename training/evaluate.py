@@ -6,13 +6,13 @@ re-rendered here at the dataset's ray count with another seed), to JSON and a si
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from deepao.engine import images
+from deepao.engine.atomic import atomic_write_text
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
@@ -102,9 +102,7 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        tmp = out_dir / ".eval.json.tmp"
-        tmp.write_text(json.dumps(result, indent=1))
-        os.replace(tmp, out_dir / "eval.json")
+        atomic_write_text(out_dir / "eval.json", json.dumps(result, indent=1))
         tiles = []
         for i, p in preds:
             err = np.abs(p - ps.ao[i, 0])
@@ -153,9 +151,7 @@ def evaluate_baselines(data, split: str = "val", methods=("gtao", "hbao", "ssao"
 def write_report(result: dict, out_dir) -> None:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / ".eval.json.tmp"
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, out_dir / "eval.json")
+    atomic_write_text(out_dir / "eval.json", json.dumps(result, indent=1))
 
 
 def format_table(result: dict) -> str:

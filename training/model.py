@@ -217,14 +217,11 @@ class DeepAO(nn.Module):
 
 def save_model(path, model: DeepAO, extra: dict | None = None) -> None:
     """Write a checkpoint-style model file atomically (state dict + config + extra)."""
-    import os
-    from pathlib import Path
+    from deepao.engine.atomic import atomic_target
 
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save({"config": model.cfg.to_dict(), "state_dict": model.state_dict(),
-                "extra": extra or {}}, tmp)
-    os.replace(tmp, path)
+    with atomic_target(path) as tmp:
+        torch.save({"config": model.cfg.to_dict(), "state_dict": model.state_dict(),
+                    "extra": extra or {}}, tmp)
 
 
 def load_model(path) -> DeepAO:

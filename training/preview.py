@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine import exr, images
+from deepao.engine.atomic import atomic_write_text
 
 from .dataset import load_manifest
 from .recipes import SPLITS
@@ -77,5 +78,5 @@ def preview(folder, out=None, columns: int = 8) -> tuple[Path, dict]:
     out = Path(out) if out else folder / "preview.png"
     images.write_png(out, sheet)
     stats = {s: split_stats(folder, manifest, s) for s in splits}
-    (folder / "stats.json").write_text(json.dumps(stats, indent=1))
+    atomic_write_text(folder / "stats.json", json.dumps(stats, indent=1))
     return out, stats

@@ -34,12 +34,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from deepao.engine.atomic import atomic_write_text
 from deepao.engine.errors import InputError
 from deepao.engine.footprint import FOOTPRINT_EXPONENT
 from deepao.engine.format import FrozenModel
@@ -146,7 +146,7 @@ def save_pack(pack: Pack, folder) -> Path:
         files = {}
         for stage, text in p.shaders.items():
             name = f"pass_{i:02d}_{p.name}.{ext[stage]}"
-            (folder / name).write_text(text)
+            atomic_write_text(folder / name, text)
             files[stage] = name
         d = asdict(p)
         d["shaders"] = files
@@ -170,9 +170,7 @@ def save_pack(pack: Pack, folder) -> Path:
                                  "(2 tan(fov_y / 2)) of the image the pack runs on; R as is "
                                  "when train_focal_px is null"},
            "passes": passes, "checksum": _checksum(pack)}
-    tmp = folder / ".pack.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, folder / "pack.json")
+    atomic_write_text(folder / "pack.json", json.dumps(doc, indent=1))
     return folder / "pack.json"
 
 
