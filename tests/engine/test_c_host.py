@@ -16,7 +16,7 @@ from deepao.engine.procedural import SceneSpec, generate
 from deepao.model_export.freeze import freeze
 from deepao.training.model import DeepAO
 
-C_DIR = Path(__file__).resolve().parents[1] / "engine" / "c"
+C_DIR = Path(__file__).resolve().parents[2] / "engine" / "c"
 
 
 @pytest.fixture(scope="module")
