@@ -45,20 +45,55 @@ def network_flops(frozen, width: int, height: int) -> float:
     return total
 
 
+# fp32 FLOP per cycle per core = 2 (an FMA) × fp32 lanes per FMA unit × FMA units, by
+# microarchitecture (vendor, family, model from /proc/cpuinfo). AMD Zen 4 runs AVX-512 on two
+# 256-bit FMA pipes (32, not 64); Intel Xeon Scalable parts with AVX-512 mostly have two 512-bit
+# FMA units (64; some Silver/Bronze SKUs one: 32); client Ice/Tiger Lake one (32).
+def fp32_flop_per_cycle(vendor: str, family: int, model: int, flags: set) -> tuple[int, str]:
+    """(FLOP/cycle/core, the microarchitecture and FMA units assumed)."""
+    if vendor == "AuthenticAMD":
+        if family == 0x1A:
+            return 64, "AMD Zen 5: 2 × 512-bit FMA"
+        if family == 0x19:
+            zen4 = 0x10 <= model <= 0x1F or 0x60 <= model <= 0x7F or 0xA0 <= model <= 0xAF
+            return 32, ("AMD Zen 4: 2 × 256-bit FMA (AVX-512 in two halves)" if zen4
+                        else "AMD Zen 3: 2 × 256-bit FMA")
+        if family == 0x17:
+            return (32, "AMD Zen 2: 2 × 256-bit FMA") if model >= 0x30 else \
+                (16, "AMD Zen/Zen+: 2 × 128-bit FMA")
+    if vendor == "GenuineIntel" and "avx512f" in flags:
+        if family == 6 and model in (126, 140, 141, 167):     # Ice/Tiger/Rocket Lake client
+            return 32, "Intel client AVX-512: 1 × 512-bit FMA"
+        return 64, "Intel Xeon AVX-512: 2 × 512-bit FMA (1-unit SKUs: half)"
+    if "fma" in flags:
+        return 32, "AVX2: 2 × 256-bit FMA"
+    return 8, "SSE: 2 × 128-bit mul+add, no FMA"
+
+
 def cpu_peak_gflops() -> tuple[float, str]:
-    """A nominal single-precision peak: cores × GHz × FLOPs/cycle (AVX-512: 64, AVX2: 32)."""
+    """The single-precision peak: cores × GHz × FLOP/cycle, with the formula and the
+    microarchitecture assumed (:func:`fp32_flop_per_cycle`)."""
     cores = os.cpu_count() or 1
-    ghz, flags = 2.0, ""
+    ghz, flags, vendor, family, model = 2.0, set(), "", 0, 0
     try:
-        text = Path("/proc/cpuinfo").read_text()
-        mhz = [float(l.split(":")[1]) for l in text.splitlines() if l.startswith("cpu MHz")]
-        if mhz:
-            ghz = max(mhz) / 1000
-        flags = next((l for l in text.splitlines() if l.startswith("flags")), "")
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        pass
-    per = 64 if "avx512f" in flags else 32 if "fma" in flags else 8
-    return cores * ghz * per, f"{cores} cores × {ghz:.2f} GHz × {per} FLOP/cycle"
+        lines = []
+
+    def field(name):
+        return next((ln.split(":", 1)[1].strip() for ln in lines
+                     if ln.split(":")[0].strip() == name), "")
+
+    mhz = [float(ln.split(":")[1]) for ln in lines if ln.startswith("cpu MHz")]
+    if mhz:
+        ghz = max(mhz) / 1000
+    flags = set(field("flags").split())
+    vendor = field("vendor_id")
+    family = int(field("cpu family") or 0)
+    model = int(field("model") or 0)
+    per, arch = fp32_flop_per_cycle(vendor, family, model, flags)
+    return cores * ghz * per, (f"{cores} cores × {ghz:.2f} GHz × {per} FLOP/cycle "
+                               f"({field('model name') or 'unknown CPU'}; {arch})")
 
 
 def bench_gt(scene_path=None, size=512, rays=256, repeats=1) -> dict:
@@ -246,7 +281,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
 
 def format_inference(result: dict) -> str:
     lines = [f"renderer: {result['renderer']}",
-             f"CPU nominal peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
+             f"CPU fp32 peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
              f"({result['cpu_peak_estimate']})", "",
              "| backend | fused | fp16 | store | size | GL ms | wall ms (median) | wall ms (min) | "
              "passes | intermediates MiB | GFLOP/s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
