@@ -39,7 +39,7 @@ def network_flops(frozen, width: int, height: int) -> float:
     for op in g.ops:
         if op.kind in ("conv3x3", "conv1x1"):
             t = g.tensor(op.output)
-            taps = 9 if op.kind == "conv3x3" else 1
+            taps = op.taps
             px = (hp >> t.level) * (wp >> t.level)
             total += 2.0 * px * taps * op.params["cin"] * op.params["cout"]
     return total

@@ -8,8 +8,11 @@ import argparse
 import json
 import sys
 
+from deepao.engine.ao_settings import METHODS, PRESETS
 from deepao.engine.errors import DeepAOError, InputError
 from deepao.training.recipes import SPLITS   # plain data, no torch
+
+PRESET_NAMES = tuple(dict.fromkeys(p for presets in PRESETS.values() for p in presets))
 
 
 def _add_gbuffer(sub):
@@ -66,19 +69,20 @@ def _add_ao(sub):
     p.add_argument("scene", help="scene file (OBJ/PLY/STL/OFF/glTF/GLB)")
     p.add_argument("--camera", required=True, help="camera JSON file")
     p.add_argument("--radius", required=True, type=float, help="world-space AO radius R")
-    p.add_argument("--method", default="deepao",
-                   choices=("deepao", "gtao", "hbao", "ssao", "crytek", "raytrace"))
-    p.add_argument("--preset", default="medium", choices=("low", "medium", "high"),
+    p.add_argument("--method", default="deepao", choices=METHODS + ("raytrace",))
+    p.add_argument("--preset", default="medium", choices=PRESET_NAMES,
                    help="classical methods' quality preset")
     p.add_argument("--rays", type=int, default=256, help="rays per pixel for raytrace")
+    p.add_argument("--backend", default="auto", choices=("auto", "compute", "fragment"),
+                   help="deepao: compute (GL 4.3), fragment (GL 3.1) or auto (default)")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_cmd_ao)
 
 
 def _cmd_ao(args):
     from deepao import commands
-    commands.ao_command(args.scene, args.camera, args.radius, args.method, args.out, args.preset,
-                     args.rays)
+    commands.ao_command(args.scene, args.camera, args.radius, args.method, args.out,
+                        args.preset, args.rays, args.backend)
 
 
 def _add_infer(sub):

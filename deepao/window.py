@@ -1,7 +1,7 @@
 """Interactive window (GLFW) for the demos: fly through a scene and switch AO methods.
 
-Keys: 1–5 select deepao/gtao/hbao/ssao/crytek, 0 = no AO, A = AO only / shaded, W/S/A/D and
-arrows move and turn, Esc quits. Needs a display (use ``xvfb-run -a`` headless); ``frames``
+Keys: 1–5 select deepao/gtao/hbao/ssao/crytek, 0 = no AO, Shift+A = AO only / shaded, W/S
+or ↑/↓ move, ←/→ turn, Esc quits. Needs a display (use ``xvfb-run -a`` headless); ``frames``
 and ``screenshot`` make it scriptable for tests.
 """
 

@@ -98,7 +98,7 @@ def loads(data: bytes, where: str = "model") -> FrozenModel:
             if op.weight_offset < 0 or op.weight_vec4s < 0 or \
                     op.weight_offset + op.weight_vec4s > n_vec4:
                 raise InputError(f"{where}: op {op.output!r} weights out of the blob's range")
-            taps = 9 if op.kind == "conv3x3" else 1
+            taps = op.taps
             og = graph.tensor(op.output).groups
             need = taps * og * graph.input_groups(op) * 4 + og
             if op.weight_vec4s != need:

@@ -60,6 +60,11 @@ class Op:
     weight_offset: int = 0
     weight_vec4s: int = 0
 
+    @property
+    def taps(self) -> int:
+        """Kernel taps of a conv: 9 for a 3×3, 1 for a 1×1."""
+        return 9 if self.kind == "conv3x3" else 1
+
 
 @dataclass
 class Graph:

@@ -1,6 +1,6 @@
 #version 430
 // One generated network pass as a compute shader: one invocation per output pixel or per
-// 2×2 pixel block, in 8×8 work groups. The generator supplies the declarations (textures,
+// 2×2 or 4×4 pixel block (pack.json's block), in 8×8 work groups. The generator supplies the declarations (textures,
 // sizes, weights, outputs) and the body, bounds checks included. No shared memory and no
 // barrier() is used, so the bounds check may return early.
 layout(local_size_x = 8, local_size_y = 8) in;

@@ -1,6 +1,7 @@
 #version 140
-// One generated network pass as a full-screen fragment pass (GL 3.1 feature set): UBO
-// weights, texelFetch inputs, one MRT output per channel group.
+// One generated network pass as a full-screen fragment pass (GL 3.1 feature set): weights
+// as literals (or a UBO), inputs by texelFetch or one bilinear texture() read for pooling and
+// ×2 upsampling, one MRT output per channel group.
 #if defined VERTEX_SHADER
 void main() {
     // full-screen triangle from gl_VertexID

@@ -80,6 +80,17 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
+def _walk(a, b, yaw0, yaw1, pitch, frames):
+    """Eyes from ``a`` to ``b`` and unit look directions turning from yaw0 to yaw1 at
+    ``pitch`` (radians), one per frame."""
+    u = np.linspace(0, 1, frames)[:, None]
+    eyes = a + (b - a) * u
+    yaw = yaw0 + (yaw1 - yaw0) * u[:, 0]
+    look = np.stack([np.cos(yaw) * math.cos(pitch), np.full_like(yaw, math.sin(pitch)),
+                     np.sin(yaw) * math.cos(pitch)], -1)
+    return eyes, look
+
+
 def _draw_path(rng, lo, hi, style, frames, scene_diag):
     ext = hi - lo
     centre = (lo + hi) / 2
@@ -93,11 +104,7 @@ def _draw_path(rng, lo, hi, style, frames, scene_diag):
         yaw0 = math.atan2(to_c[2], to_c[0]) + rng.normal(0, 0.9)
         yaw1 = yaw0 + rng.uniform(-0.8, 0.8)
         pitch = rng.uniform(-0.6, 0.15)
-        u = np.linspace(0, 1, frames)[:, None]
-        eyes = a + (b - a) * u
-        yaw = yaw0 + (yaw1 - yaw0) * u[:, 0]
-        look = np.stack([np.cos(yaw) * math.cos(pitch), np.full_like(yaw, math.sin(pitch)),
-                         np.sin(yaw) * math.cos(pitch)], -1)
+        eyes, look = _walk(a, b, yaw0, yaw1, pitch, frames)
         targets = eyes + look * 0.1 * scene_diag
     else:
         poi = lo + ext * rng.uniform([0.3, 0.0, 0.3], [0.7, 0.4, 0.7])
@@ -138,11 +145,7 @@ def _draw_eye_path(tracer, rng, lo, hi, frames, eye_height, interior):
                              math.sin(yaw0 + rng.normal(0, 0.5))])
     yaw1 = yaw0 + rng.uniform(-0.7, 0.7)
     pitch = rng.uniform(-0.55, 0.12)
-    u = np.linspace(0, 1, frames)[:, None]
-    eyes = a + (b - a) * u
-    yaw = yaw0 + (yaw1 - yaw0) * u[:, 0]
-    look = np.stack([np.cos(yaw) * math.cos(pitch), np.full_like(yaw, math.sin(pitch)),
-                     np.sin(yaw) * math.cos(pitch)], -1)
+    eyes, look = _walk(a, b, yaw0, yaw1, pitch, frames)
     return PathSpec("eye", eyes, eyes + look * h)
 
 

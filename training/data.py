@@ -16,7 +16,7 @@ from deepao.engine import exr
 from deepao.engine.camera import Camera
 from deepao.engine.footprint import net_radius
 
-from .dataset import load_manifest
+from .dataset import load_manifest, rot90
 
 
 def flip(depth, normal, ao, horizontal: bool):
@@ -196,15 +196,3 @@ def _cached_arrays(folder: Path, split: str, pairs: list, progress: bool):
 def _wide(x: np.ndarray) -> np.ndarray:
     """float16 storage (``compact``) back to float32; other arrays as they are."""
     return x.astype(np.float32) if x.dtype == np.float16 else x
-
-
-def rot90(depth, normal, ao, k: int):
-    """Rotate (…,H,W) content counter-clockwise by 90°·k, turning normals with it."""
-    d = np.rot90(depth, k, axes=(-2, -1))
-    a = np.rot90(ao, k, axes=(-2, -1))
-    n = np.rot90(normal, k, axes=(-2, -1)).copy()
-    x, y = n[..., 0, :, :].copy(), n[..., 1, :, :].copy()
-    for _ in range(k % 4):
-        x, y = -y, x
-    n[..., 0, :, :], n[..., 1, :, :] = x, y
-    return d.copy(), n, a.copy()

@@ -153,17 +153,24 @@ def _scene_cached(entry_json: str, assets):
 
 
 # ------------------------------------------------------------------------------- shards
-def rotate_pair(depth, normal, ao, degrees: int):
-    """Rotate a view's buffers counter-clockwise by ``degrees`` (a multiple of 90)."""
-    k = (degrees // 90) % 4
-    d = np.rot90(depth, k)
-    a = np.rot90(ao, k)
-    n = np.rot90(normal, k).copy()
-    x, y = n[..., 0].copy(), n[..., 1].copy()
-    for _ in range(k):  # content turns CCW: (x, y) -> (-y, x)
+def rot90(depth, normal, ao, k: int):
+    """Rotate (…,H,W) content counter-clockwise by 90°·k, turning the (…,3,H,W) normals with
+    it: (x, y) → (−y, x) per quarter turn. Returns contiguous copies."""
+    d = np.rot90(depth, k, axes=(-2, -1))
+    a = np.rot90(ao, k, axes=(-2, -1))
+    n = np.rot90(normal, k, axes=(-2, -1)).copy()
+    x, y = n[..., 0, :, :].copy(), n[..., 1, :, :].copy()
+    for _ in range(k % 4):
         x, y = -y, x
-    n[..., 0], n[..., 1] = x, y
-    return np.ascontiguousarray(d), np.ascontiguousarray(n), np.ascontiguousarray(a)
+    n[..., 0, :, :], n[..., 1, :, :] = x, y
+    return d.copy(), n, a.copy()
+
+
+def rotate_pair(depth, normal, ao, degrees: int):
+    """Rotate a view's H×W buffers (normals H×W×3) counter-clockwise by ``degrees`` (a
+    multiple of 90)."""
+    d, n, a = rot90(depth, np.moveaxis(normal, -1, 0), ao, (degrees // 90) % 4)
+    return d, np.ascontiguousarray(np.moveaxis(n, 0, -1)), a
 
 
 def sha256(path: Path) -> str:
@@ -311,8 +318,6 @@ def build(recipe: Recipe, out, workers: int = 1, engine: str = "local", assets=N
                              "use a new --out folder")
     else:
         atomic_write_text(recipe_file, json.dumps(recipe.to_dict(), indent=1))
-    if recipe.resolution and any(r % 180 for r in recipe.rotations) and False:
-        pass
     all_shards = shards_of(recipe)
     done = {int(p.stem) for p in (out / "shards").glob("*.json")} if (out / "shards").is_dir() \
         else set()

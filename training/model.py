@@ -27,6 +27,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from deepao.engine.inference.reference import FLT_MIN, padded_size  # one definition each
+
 from .distributed import BatchNorm2d
 
 
@@ -92,8 +94,6 @@ class UNetConfig:
             raise ValueError(f"unknown UNetConfig field(s): {', '.join(sorted(unknown))}")
         return cls(**d)
 
-
-FLT_MIN = 1.1754943508222875e-38
 
 
 def normalise_inputs(depth: torch.Tensor, normal: torch.Tensor, radius: torch.Tensor,
@@ -200,7 +200,7 @@ class DeepAO(nn.Module):
             x = torch.cat([x, normalise_prior(prior.to(x.dtype), mask)], dim=1)
         h, w = x.shape[-2:]
         m = self.cfg.multiple
-        ph, pw = (-h) % m, (-w) % m
+        ph, pw = (n - k for n, k in zip(padded_size(h, w, m), (h, w)))
         if ph or pw:
             bg = torch.zeros(x.shape[0], x.shape[1], h + ph, w + pw, dtype=x.dtype,
                              device=x.device)

@@ -50,7 +50,7 @@ def weight_mat4(model: FrozenModel, op, tap: int, out_group: int, in_group: int)
 
 def bias_vec4(model: FrozenModel, op, out_group: int) -> np.ndarray:
     g = model.graph
-    taps = 9 if op.kind == "conv3x3" else 1
+    taps = op.taps
     og, ig = g.tensor(op.output).groups, g.input_groups(op)
     return model.conv_block(op)[taps * og * ig * 4 + out_group]
 

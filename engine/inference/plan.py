@@ -29,7 +29,9 @@ from deepao.engine.graph import Graph
 
 
 @dataclass
-class Source:
+class PassInput:
+    """One input of a network pass: what it reads (a materialised tensor, or the host's input
+    or prior texture) and how (directly, pooled, upsampled, or upsampled then pooled)."""
     kind: str           # "input" | "prior" | "direct" | "pool" | "upsample" | "up_pool"
     tensor: str         # materialised tensor read ("" for input)
     groups: int
@@ -47,7 +49,7 @@ class Limits:
 class Pass:
     name: str
     level: int
-    sources: list                     # list[Source], in input-group order
+    sources: list                     # list[PassInput], in input-group order
     output: str                       # materialised tensor name, or "ao"
     out_groups: list                  # output group indices this pass writes
     conv: object = None               # graph Op or None (copy pass)
@@ -88,22 +90,22 @@ def _groups_used(src, g0, in_groups):
     return sum(1 for g in range(g0, g0 + src.groups) if g in in_groups)
 
 
-def _source_of(graph: Graph, name: str, materialised: set) -> Source:
+def _source_of(graph: Graph, name: str, materialised: set) -> PassInput:
     t = graph.tensor(name)
     op = graph.producer(name)
     if op.kind in HOST_SOURCES and name not in materialised:
-        return Source(op.kind, "", 1, t.level)
+        return PassInput(op.kind, "", 1, t.level)
     if name in materialised:
-        return Source("direct", name, t.groups, t.level)
+        return PassInput("direct", name, t.groups, t.level)
     if op.kind == "avgpool2" and op.inputs[0] in materialised:
-        return Source("pool", op.inputs[0], t.groups, t.level)
+        return PassInput("pool", op.inputs[0], t.groups, t.level)
     if op.kind == "upsample2" and op.inputs[0] in materialised:
-        return Source("upsample", op.inputs[0], t.groups, t.level)
+        return PassInput("upsample", op.inputs[0], t.groups, t.level)
     if op.kind == "upsample2":
         inner = graph.producer(op.inputs[0])
         if inner.kind == "avgpool2" and inner.inputs[0] in materialised:
             # the bottleneck: upsample of a pooled tensor, both read inside the consumer
-            return Source("up_pool", inner.inputs[0], t.groups, t.level)
+            return PassInput("up_pool", inner.inputs[0], t.groups, t.level)
     raise ValueError(f"tensor {name!r} ({op.kind}) is neither materialised nor fusable")
 
 
@@ -156,30 +158,30 @@ def unfused_plan(model: FrozenModel) -> list:
     for op in g.ops:
         t = g.tensor(op.output)
         if op.kind in HOST_SOURCES:
-            passes.append(Pass(op.kind, 0, [Source(op.kind, "", 1, 0)], op.output, [0]))
+            passes.append(Pass(op.kind, 0, [PassInput(op.kind, "", 1, 0)], op.output, [0]))
         elif op.kind in ("conv3x3", "conv1x1"):
-            srcs = [Source("direct", p, g.tensor(p).groups, t.level)
+            srcs = [PassInput("direct", p, g.tensor(p).groups, t.level)
                     for inp in op.inputs for p in g.parts(inp)]
             passes.append(Pass(f"conv_{op.output}", t.level, srcs, op.output,
                                list(range(t.groups)), conv=op))
         elif op.kind == "leaky_relu":
             passes.append(Pass(f"act_{op.output}", t.level,
-                               [Source("direct", op.inputs[0], t.groups, t.level)], op.output,
+                               [PassInput("direct", op.inputs[0], t.groups, t.level)], op.output,
                                list(range(t.groups)), act=op.params["slope"]))
         elif op.kind == "avgpool2":
             passes.append(Pass(f"pool_{op.output}", t.level,
-                               [Source("pool", op.inputs[0], t.groups, t.level)], op.output,
+                               [PassInput("pool", op.inputs[0], t.groups, t.level)], op.output,
                                list(range(t.groups))))
         elif op.kind == "upsample2":
             passes.append(Pass(f"up_{op.output}", t.level,
-                               [Source("upsample", op.inputs[0], t.groups, t.level)], op.output,
+                               [PassInput("upsample", op.inputs[0], t.groups, t.level)], op.output,
                                list(range(t.groups))))
         elif op.kind in ("sigmoid", "clamp01"):
             passes.append(Pass(f"{op.kind}_{op.output}", t.level,
-                               [Source("direct", op.inputs[0], t.groups, t.level)], op.output,
+                               [PassInput("direct", op.inputs[0], t.groups, t.level)], op.output,
                                list(range(t.groups)), squash=op.kind))
         elif op.kind == "output":
-            passes.append(Pass("output", 0, [Source("direct", op.inputs[0], 1, 0)], "ao", [0],
+            passes.append(Pass("output", 0, [PassInput("direct", op.inputs[0], 1, 0)], "ao", [0],
                                mask=True, crop=True))
         elif op.kind == "concat":
             continue
@@ -190,7 +192,7 @@ def unfused_plan(model: FrozenModel) -> list:
 def _mat4s(p: Pass, graph: Graph) -> int:
     if p.conv is None:
         return 0
-    taps = 9 if p.conv.kind == "conv3x3" else 1
+    taps = p.conv.taps
     n_in = len(p.in_groups) if p.in_groups is not None else sum(s.groups for s in p.sources)
     return taps * len(p.out_groups) * n_in
 
@@ -220,7 +222,7 @@ def split(passes: list, graph: Graph, limits: Limits) -> list:
                 continue
             # split the input groups into chunks accumulated through a partial sum
             n_in = sum(s.groups for s in p.sources)
-            taps = 9 if p.conv.kind == "conv3x3" else 1
+            taps = p.conv.taps
             per = max(1, min(limits.max_textures - len(oc) - 2,
                              max_mat4 // (taps * len(oc))))
             chunks = [list(range(i, min(i + per, n_in))) for i in range(0, n_in, per)]

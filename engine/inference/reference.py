@@ -18,6 +18,8 @@ FLT_MIN = 1.1754943508222875e-38  # smaller (denormal) depths are background, as
 
 
 def padded_size(h: int, w: int, multiple: int) -> tuple[int, int]:
+    """(H, W) rounded up to a multiple of ``multiple`` (2^levels): the size the network runs
+    at, the image in its top-left corner."""
     return h + (-h) % multiple, w + (-w) % multiple
 
 
@@ -130,7 +132,7 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
         elif op.kind in ("conv3x3", "conv1x1"):
             x = np.concatenate([env[p] for i in op.inputs for p in g.parts(i)], axis=0)
             env[op.output] = conv(x, model.conv_block(op), t.groups,
-                                  9 if op.kind == "conv3x3" else 1)
+                                  op.taps)
         elif op.kind == "leaky_relu":
             env[op.output] = leaky_relu(env[op.inputs[0]], op.params["slope"])
         elif op.kind == "avgpool2":

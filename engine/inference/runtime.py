@@ -30,6 +30,7 @@ from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
 from deepao.engine.prior import check_given
 
 from . import codegen, plan as planner
+from .reference import padded_size
 
 
 def _limits(ctx, target) -> planner.Limits:
@@ -186,7 +187,7 @@ class NeuralAO:
         ctx = self.ctx
         self._release_targets()
         m = self.pack.multiple
-        self._padded = (h + (-h) % m, w + (-w) % m)
+        self._padded = padded_size(h, w, m)
         self._size = (w, h)
         staged = self.backend == "compute" and self.pack.store == "buffer"
         slots = ({t: k for k, t in enumerate(self.pack.textures)} if self.keep_intermediates
