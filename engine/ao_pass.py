@@ -64,6 +64,16 @@ def _kernel(n: int, hemisphere: bool, seed: int = 7) -> bytes:
     return np.asarray(pts, np.float32).tobytes()
 
 
+_READ_AS = {"f4": (np.float32, 1.0), "f2": (np.float16, 1.0), "ni1": (np.int8, 127.0),
+            "ni2": (np.int16, 32767.0)}
+
+
+def _read_floats(tex) -> np.ndarray:
+    """A texture's texels as float32 (the formats :mod:`.textures` accepts)."""
+    kind, scale = _READ_AS[getattr(tex, "dtype", "f4")]
+    return (np.frombuffer(tex.read(), kind).astype(np.float32) / scale)
+
+
 class AmbientOcclusion:
     """A drop-in screen-space AO pass in the host's moderngl context.
 
@@ -85,6 +95,9 @@ class AmbientOcclusion:
         self._prior_settings = None
         self._targets = {}
         self._size = None
+        self._facing_checked = False
+        self._projection_key = None
+        self._projection_camera = None
         self.passes_last_frame = 0
         self.configure(**settings)
 
@@ -120,6 +133,8 @@ class AmbientOcclusion:
         if s.resolution not in (1.0, 0.5):
             raise InputError(f"resolution={s.resolution!r}: expected 1.0 (full) or 0.5 (half)")
         check_exponent(s.footprint_exponent)
+        if s.normal_space not in ("view", "world"):
+            raise InputError(f"normal_space={s.normal_space!r}: expected 'view' or 'world'")
         if s.depth_mode not in ("linear", "hardware"):
             raise InputError(f"depth_mode={s.depth_mode!r}: expected 'linear' or 'hardware'")
 
@@ -183,15 +198,20 @@ class AmbientOcclusion:
         return tex
 
     # ------------------------------------------------------------------------ run
-    def render(self, depth, normal, camera: Camera):
-        """AO of the host's buffers, as an R32F texture owned by this pass (reused per frame)."""
+    def render(self, depth, normal, camera: Camera | None = None, *, projection=None,
+               view=None):
+        """AO of the host's buffers, as an R32F texture owned by this pass (reused per frame).
+
+        Pass either a deepao ``camera`` or the host's ``projection`` matrix (PyGLM ``mat4``,
+        numpy 4×4 or 16 numbers in OpenGL order; :mod:`.projection`). ``view`` (the same kinds)
+        is needed with ``normal_space="world"`` unless ``camera`` gives it."""
         s = self.settings
         ctx = self.ctx
         make_current(ctx)
         depth = self._wrap(depth, "depth", 1)
         normal = self._wrap(normal, "normal", 3)
-        if not isinstance(camera, Camera):
-            raise InputError(f"camera: expected a deepao Camera, got {type(camera).__name__}")
+        camera = self._camera_of(camera, projection, view, depth.size)
+        view_rot = self._view_rotation(camera, view) if s.normal_space == "world" else None
         w, h = depth.size
         if normal is not None and tuple(normal.size) != (w, h):
             raise InputError(f"normal texture is {normal.size[0]}x{normal.size[1]}, depth "
@@ -219,7 +239,8 @@ class AmbientOcclusion:
         # ---- pre-pass only when needed
         need_linear = s.depth_mode == "hardware"
         need_normals = normal is None
-        if need_linear or need_normals:
+        need_rotate = view_rot is not None and not need_normals
+        if need_linear or need_normals or need_rotate:
             defines = {}
             if need_linear:
                 defines["LINEARIZE"] = True
@@ -227,15 +248,24 @@ class AmbientOcclusion:
                     defines["REVERSED_Z"] = True
             if need_normals:
                 defines["RECONSTRUCT_NORMALS"] = True
+            if need_rotate:
+                defines["WORLD_NORMALS"] = True
             prog, vao = self._program("depth_prepass.glsl", defines)
             (dtex, ntex), fbo = self._target("prepass", (w, h), 1, 4)
             depth.use(0)
-            self._set(prog, dict(common, u_depth=0, u_near=camera.near, u_far=camera.far))
+            values = dict(common, u_depth=0, u_near=camera.near, u_far=camera.far)
+            if need_rotate:
+                normal.use(1)
+                values.update(u_normal=1, u_view_rot=tuple(view_rot.T.ravel()))  # column-major
+            self._set(prog, values)
             self._draw(vao, fbo, (w, h))
             passes += 1
             depth = dtex
-            if need_normals:
+            if need_normals or need_rotate:
                 normal = ntex
+        if not self._facing_checked and normal is not None:
+            self._facing_checked = True
+            self._warn_if_facing_away(depth, normal, camera)
         # ---- half resolution: nearest-geometry 2×2 downsample (aspect and FOV unchanged)
         if s.resolution != 1.0:         # (normals exist here: reconstructed above if absent)
             full_depth = depth
@@ -320,7 +350,78 @@ class AmbientOcclusion:
         self._draw(dvao, dfbo, (w, h))
         return out, 2
 
-    def render_arrays(self, depth: np.ndarray, normal: np.ndarray | None, camera: Camera):
+    def _camera_of(self, camera, projection, view, size) -> Camera:
+        w, h = size
+        if (camera is None) == (projection is None):
+            raise InputError("render: pass either camera= (a deepao Camera) or projection= (the "
+                             "host's 4×4 projection matrix), not both or neither")
+        if camera is None:
+            key = (np.asarray(projection if type(projection).__module__ != "glm"
+                              else np.array(projection), dtype=np.float64).tobytes(), w, h)
+            if self._projection_key != key:
+                from .projection import camera_from_matrices
+                self._projection_camera = camera_from_matrices(projection, w, h)
+                self._projection_key = key
+            camera = self._projection_camera
+        if not isinstance(camera, Camera):
+            raise InputError(f"camera: expected a deepao Camera, got {type(camera).__name__}")
+        return camera
+
+    def _view_rotation(self, camera: Camera, view) -> np.ndarray:
+        from .projection import view_rotation
+        if view is not None:
+            return view_rotation(view)
+        if self._projection_camera is camera:
+            raise InputError("normal_space='world' needs the view matrix: render(..., view=V)")
+        return camera.basis()
+
+    def _warn_if_facing_away(self, depth, normal, camera: Camera) -> None:
+        """Once per pass: warn when most normals face away from the camera (world-space
+        normals passed as view-space ones give dark halos along silhouettes)."""
+        import warnings
+        try:
+            w, h = normal.size
+            n, d = _read_floats(normal), _read_floats(depth).reshape(h, w, -1)[..., 0]
+        except Exception:  # noqa: BLE001 - an unreadable host texture: no check, no harm
+            return
+        n = n.reshape(h, w, -1)[..., :3]
+        if self.settings.flip_y:                # GL layout: row 0 at the bottom
+            n, d = n[::-1], d[::-1]
+        rays = camera.resized(w, h).view_rays()
+        valid = (d > 0) & np.isfinite(d) & np.any(n != 0, axis=-1)
+        if valid.sum() < 16:
+            return
+        away = float((np.sum(n * rays, axis=-1)[valid] > 0).mean())
+        if away > 0.5:
+            warnings.warn(f"AmbientOcclusion: {away:.0%} of the normals face away from the "
+                          "camera; world-space normals? Pass normal_space='world' and "
+                          "render(..., view=V) (view-space normals are expected by default)",
+                          stacklevel=3)
+
+    def warmup(self, size) -> None:
+        """Compile every shader and allocate every target this configuration uses at
+        ``size`` (w, h), so the host's first real frame does not stall (a cold compile takes
+        seconds on some drivers)."""
+        w, h = (int(x) for x in size)
+        ctx = self.ctx
+        make_current(ctx)
+        s = self.settings
+        depth = np.full((h, w), 0.5 if s.depth_mode == "hardware" else 1.0, np.float32)
+        normal = np.zeros((h, w, 3), np.float32)
+        normal[..., 2] = 1.0
+        dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
+        nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
+        checked, self._facing_checked = self._facing_checked, True
+        try:
+            self.render(dt, nt, Camera(width=w, height=h))
+            ctx.finish()
+        finally:
+            self._facing_checked = checked
+            dt.release()
+            nt.release()
+
+    def render_arrays(self, depth: np.ndarray, normal: np.ndarray | None,
+                      camera: Camera | None = None, *, projection=None, view=None):
         """Convenience: H×W depth and H×W×3 normals (row 0 at the top) → H×W AO array."""
         ctx = self.ctx
         make_current(ctx)
@@ -332,7 +433,7 @@ class AmbientOcclusion:
         nt = None if normal is None else ctx.texture(
             (w, h), 3, np.ascontiguousarray(normal, np.float32).tobytes(), dtype="f4")
         try:
-            out = self.render(dt, nt, camera)
+            out = self.render(dt, nt, camera, projection=projection, view=view)
             ao = np.frombuffer(out.read(), np.float32).reshape(h, w).copy()
         finally:
             self.settings.flip_y = flip

@@ -54,3 +54,4 @@ class AOSettings:
     depth_mode: str = "linear"          # linear | hardware
     reversed_z: bool = False
     flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
+    normal_space: str = "view"          # view | world (rotated into view space: render(view=V))

@@ -127,6 +127,13 @@ class Camera:
         from .atomic import atomic_write_text
         atomic_write_text(path, json.dumps(self.to_dict(), indent=1))
 
+    @classmethod
+    def from_glm(cls, view, projection, width: int, height: int) -> "Camera":
+        """The camera of a host's view and projection matrices (PyGLM ``mat4``, numpy 4×4, or
+        16 numbers in OpenGL order; :mod:`deepao.engine.projection`)."""
+        from .projection import camera_from_matrices
+        return camera_from_matrices(projection, width, height, view)
+
     def resized(self, width: int, height: int) -> "Camera":
         d = self.to_dict()
         d.update(width=width, height=height)

@@ -2,7 +2,8 @@
 // Optional pre-pass: hardware depth -> linear view depth, and/or normals from depth.
 // LINEARIZE: u_depth holds window-space depth in [0, 1] (REVERSED_Z: 1 = near);
 // RECONSTRUCT_NORMALS: writes view-space normals from depth (central differences picking the
-// smaller-difference side, so silhouettes do not smear).
+// smaller-difference side, so silhouettes do not smear);
+// WORLD_NORMALS: u_normal holds world-space normals, rotated into view space by u_view_rot.
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -13,6 +14,10 @@ uniform float u_far;
 uniform float u_tan_half_fov;
 uniform float u_aspect;
 uniform int u_flip_y;
+#ifdef WORLD_NORMALS
+uniform sampler2D u_normal;
+uniform mat3 u_view_rot;
+#endif
 layout(location = 0) out vec4 o_depth;
 layout(location = 1) out vec4 o_normal;
 #include "geometry.glsl"
@@ -57,6 +62,10 @@ void main() {
         n = normal_of_edges(best[0], best[1]);
         if (dot(n, p) > 0.0) n = -n;
     }
+#endif
+#ifdef WORLD_NORMALS
+    vec3 nw = texelFetch(u_normal, t, 0).xyz;
+    n = dot(nw, nw) > 0.0 ? normalize(u_view_rot * nw) : vec3(0.0);
 #endif
     o_normal = vec4(n, 1.0);
 }

@@ -19,6 +19,7 @@ RUN = textwrap.dedent("""
     from deepao.engine.camera import Camera
     from deepao.engine.context import create_context
     assert "site-packages" in deepao.__file__, deepao.__file__
+    import glm                                   # a runtime dependency: hosts hold mat4s
     for absent in ("torch", "trimesh", "embreex", "OpenEXR", "scipy", "PIL", "tqdm"):
         assert importlib.util.find_spec(absent) is None, absent + " is installed"
     ctx = create_context()
