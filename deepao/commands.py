@@ -97,7 +97,7 @@ def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
         write_gbuffer(out, gt.gbuffer.depth, gt.gbuffer.normal)
     exr.write_ao(out / f"{prefix}ao_raytrace.exr", gt.ao)
     results = {"raytrace": {"ms": t_gt * 1e3, "note": f"{rays} rays, CPU Embree"}}
-    tiles = [("raytrace", gt.ao)]
+    tiles = [("raytrace", gt.ao, [f"ray traced ({rays} rays)", f"{t_gt * 1e3:.0f} ms (CPU)"])]
     depth_tex, normal_tex = gtr.gbuffer.draw(camera)    # host-style GL-layout textures
     shade = Composite(ctx)
     for method in methods or METHODS:
@@ -118,12 +118,13 @@ def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
         exr.write_ao(out / f"{prefix}ao_{method}.exr", ao)
         m = image_metrics(ao, gt.ao)
         results[method] = {"ms": ms, "passes": pas.passes_last_frame, **m}
-        tiles.append((method, ao))
+        tiles.append((method, ao, [method, f"SSIM {m['ssim']:.3f}", f"{ms:.1f} ms (GL)"]))
         pas.release()
     shade.release()
-    sheet = np.concatenate([images.to_uint8(a) for _, a in tiles], axis=1)
+    scale = max(1, 256 // max(size[1], 1))          # small views: labels stay readable
+    sheet = np.concatenate([images.label(a, text, scale) for _, a, text in tiles], axis=1)
     images.write_png(out / f"{prefix}demo.png", sheet)
-    results["_columns"] = [k for k, _ in tiles]
+    results["_columns"] = [k for k, _, _ in tiles]
     return results
 
 

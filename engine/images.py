@@ -37,3 +37,22 @@ def write_png(path, img: np.ndarray) -> None:
     image = require("PIL.Image", "writing PNG images")
     with atomic_target(path) as tmp:
         image.fromarray(arr).save(tmp, format="PNG")
+
+
+def label(img: np.ndarray, lines, scale: int = 1) -> np.ndarray:
+    """An RGB uint8 copy of ``img`` (H×W or H×W×3, uint8 or float in [0, 1]) with ``lines`` of
+    text in a dark box at its top-left corner: tiles people look at say what they show."""
+    pil = require("PIL.Image", "labelled images")
+    draw_mod = require("PIL.ImageDraw", "labelled images")
+    arr = img if img.dtype == np.uint8 else to_uint8(img)
+    if arr.ndim == 2:
+        arr = np.repeat(arr[..., None], 3, -1)
+    im = pil.fromarray(np.ascontiguousarray(arr))
+    if scale > 1:
+        im = im.resize((im.width * scale, im.height * scale), pil.NEAREST)
+    draw = draw_mod.Draw(im)
+    lines = [lines] if isinstance(lines, str) else list(lines)
+    box = draw.multiline_textbbox((3, 2), "\n".join(lines))
+    draw.rectangle((0, 0, box[2] + 3, box[3] + 3), fill=(0, 0, 0))
+    draw.multiline_text((3, 2), "\n".join(lines), fill=(255, 255, 255))
+    return np.asarray(im)

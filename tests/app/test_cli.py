@@ -61,6 +61,22 @@ def test_demo_small(tmp_path):
     res = json.load(open(tmp_path / "demo" / "demo.json"))["results"]
     assert {"raytrace", "gtao", "hbao", "ssao", "crytek"} <= set(res)
     assert all(0 <= r["ssim"] <= 1 for k, r in res.items() if k not in ("raytrace", "_columns"))
+    # the figure is labelled: one tile per column, scaled up so its name, SSIM and ms read
+    from PIL import Image
+    sheet = np.asarray(Image.open(tmp_path / "demo" / "demo.png"))
+    cols = json.load(open(tmp_path / "demo" / "demo.json"))["results"]["_columns"]
+    assert sheet.shape[:2] == (256, 256 * len(cols))
+    assert (sheet[2:10, 2:40] < 40).mean() > 0.5          # the dark label box on tile one
+
+
+def test_label_writes_text_on_a_copy():
+    from deepao.engine.images import label
+    img = np.ones((60, 120), np.float32)
+    out = label(img, ["gtao", "SSIM 0.951"])
+    assert out.shape == (60, 120, 3) and out.dtype == np.uint8 and img.min() == 1.0
+    box = out[:28, :58]
+    assert (box == 0).any() and (box == 255).any()        # dark box, white text
+    assert (out[40:, :] == 255).all() and (out[:, 90:] == 255).all()   # the rest untouched
 
 
 def test_bench_inference_small(tmp_path, capsys):
