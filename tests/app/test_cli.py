@@ -75,7 +75,7 @@ def test_label_writes_text_on_a_copy():
     out = label(img, ["gtao", "SSIM 0.951"])
     assert out.shape == (60, 120, 3) and out.dtype == np.uint8 and img.min() == 1.0
     box = out[:28, :58]
-    assert (box == 0).any() and (box == 255).any()        # dark box, white text
+    assert (box == 0).any() and (box > 200).any()         # dark box, light (antialiased) text
     assert (out[40:, :] == 255).all() and (out[:, 90:] == 255).all()   # the rest untouched
 
 
