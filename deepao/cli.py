@@ -63,11 +63,20 @@ def _add_demo(sub):
 
 
 def _add_ao(sub):
-    p = sub.add_parser("ao", help="AO of a scene by one method (neural, classical or traced)",
-                       description="Render SCENE's G-buffer and its AO with METHOD into DIR "
-                                   "(ao.exr, ao.png, depth.exr, normal.exr).")
-    p.add_argument("scene", help="scene file (OBJ/PLY/STL/OFF/glTF/GLB)")
-    p.add_argument("--camera", required=True, help="camera JSON file")
+    p = sub.add_parser("ao", help="AO of a scene or of your G-buffer by one method",
+                       description="AO with METHOD into DIR (ao.exr, ao.png, depth.exr, "
+                                   "normal.exr): of SCENE (its G-buffer rendered from --camera), "
+                                   "or of a G-buffer folder you have (--gbuffer DIR with "
+                                   "depth.exr and normal.exr; the camera from --camera or "
+                                   "DIR/camera.json: the passes need its field of view).")
+    p.add_argument("scene", nargs="?", default=None,
+                   help="scene file (OBJ/PLY/STL/OFF/glTF/GLB); or use --gbuffer")
+    p.add_argument("--gbuffer", default=None, metavar="DIR",
+                   help="a G-buffer folder (depth.exr, normal.exr) instead of a scene; every "
+                        "method but raytrace")
+    p.add_argument("--camera", default=None,
+                   help="camera JSON file (required with a scene; with --gbuffer, default "
+                        "DIR/camera.json)")
     p.add_argument("--radius", required=True, type=float, help="world-space AO radius R")
     p.add_argument("--method", default="deepao", choices=METHODS + ("raytrace",))
     p.add_argument("--preset", default="medium", choices=PRESET_NAMES,
@@ -75,6 +84,7 @@ def _add_ao(sub):
     p.add_argument("--rays", type=int, default=256, help="rays per pixel for raytrace")
     p.add_argument("--backend", default="auto", choices=("auto", "compute", "fragment"),
                    help="deepao: compute (GL 4.3), fragment (GL 3.1) or auto (default)")
+    _add_channels(p)
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_cmd_ao)
 
@@ -82,7 +92,9 @@ def _add_ao(sub):
 def _cmd_ao(args):
     from deepao import commands
     commands.ao_command(args.scene, args.camera, args.radius, args.method, args.out,
-                        args.preset, args.rays, args.backend)
+                        args.preset, args.rays, args.backend, gbuffer=args.gbuffer,
+                        depth_channel=args.depth_channel,
+                        normal_channels=args.normal_channels)
 
 
 def _add_infer(sub):

@@ -264,8 +264,9 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
 
 
 def ao_command(scene_path, camera_path, radius, method, out, preset="medium", rays=256,
-               backend="auto") -> None:
-    """``deepao ao``: G-buffer of SCENE plus AO by one method (or ray traced) into OUT."""
+               backend="auto", gbuffer=None, depth_channel=None, normal_channels=None) -> None:
+    """``deepao ao``: AO by one method (or ray traced) into OUT, of SCENE (its G-buffer
+    rendered from the camera) or of a user's G-buffer folder."""
     from deepao.engine.ao_pass import METHODS, AmbientOcclusion
 
     if method not in METHODS + ("raytrace",):
@@ -273,6 +274,34 @@ def ao_command(scene_path, camera_path, radius, method, out, preset="medium", ra
                          f"{', '.join(METHODS + ('raytrace',))}")
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
+    if (scene_path is None) == (gbuffer is None):
+        raise InputError("give either SCENE or --gbuffer DIR (not both, not neither)")
+    if gbuffer is not None:
+        if method == "raytrace":
+            raise InputError("--method raytrace needs the scene's geometry: pass SCENE, not "
+                             "--gbuffer")
+        depth, normal = exr.read_gbuffer(gbuffer, depth_channel, normal_channels)
+        cam_file = Path(camera_path) if camera_path else Path(gbuffer) / "camera.json"
+        if not cam_file.is_file():
+            raise InputError(f"--camera: {cam_file} does not exist; the AO passes need the "
+                             "G-buffer's camera (its field of view): pass --camera CAM.json")
+        camera = Camera.load(cam_file)
+        if (camera.height, camera.width) != depth.shape:
+            raise InputError(f"--camera {cam_file}: {camera.width}x{camera.height} does not "
+                             f"match the G-buffer's {depth.shape[1]}x{depth.shape[0]}")
+        out = _out_dir(out)
+        ctx = create_context()
+        kw = {"backend": backend} if method == "deepao" else {"preset": preset}
+        pas = AmbientOcclusion(ctx, method, radius=radius, **kw)
+        ao = pas.render_arrays(depth, normal, camera)
+        pas.release()
+        exr.write_ao(out / "ao.exr", ao)
+        images.write_png(out / "ao.png", ao)
+        print(f"wrote {out}/ao.exr, ao.png (method {method}, R={radius:g}, G-buffer {gbuffer}; "
+              f"renderer: {info(ctx)})")
+        return
+    if camera_path is None:
+        raise InputError("--camera is required with a scene")
     scene = load_scene(scene_path)
     camera = Camera.load(camera_path)
     out = _out_dir(out)

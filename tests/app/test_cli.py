@@ -115,3 +115,32 @@ def test_no_gl_context_is_one_line_without_a_traceback(tmp_path):
     assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
     assert lines[0].startswith("deepao demo: error: could not create a headless OpenGL")
     assert "egl" in lines[0] and "osmesa" in lines[0]
+
+
+@pytest.mark.parametrize("method", ["deepao", "gtao", "hbao", "ssao", "crytek"])
+def test_ao_on_a_users_gbuffer_folder(tmp_path, scene_and_camera, method):
+    """deepao ao --gbuffer: every method on a G-buffer folder, the same AO as from the scene."""
+    scene, cam = scene_and_camera
+    g = tmp_path / "g"
+    assert main(["gbuffer", str(scene), "--camera", str(cam), "--out", str(g)]) == 0
+    assert main(["ao", str(scene), "--camera", str(cam), "--radius", "1", "--method", method,
+                 "--out", str(tmp_path / "a")]) == 0
+    assert main(["ao", "--gbuffer", str(g), "--camera", str(cam), "--radius", "1",
+                 "--method", method, "--out", str(tmp_path / "b")]) == 0
+    a = exr.read_ao(tmp_path / "a" / "ao.exr")
+    b = exr.read_ao(tmp_path / "b" / "ao.exr")
+    assert a.shape == (20, 24) and (a < 1).any()
+    np.testing.assert_array_equal(a, b)
+
+
+def test_ao_gbuffer_errors(tmp_path, scene_and_camera, capsys):
+    scene, cam = scene_and_camera
+    g = tmp_path / "g"
+    main(["gbuffer", str(scene), "--camera", str(cam), "--out", str(g)])
+    assert main(["ao", "--gbuffer", str(g), "--radius", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "camera.json does not exist" in capsys.readouterr().err
+    assert main(["ao", "--gbuffer", str(g), "--camera", str(cam), "--radius", "1",
+                 "--method", "raytrace", "--out", str(tmp_path / "o")]) == 2
+    assert "needs the scene's geometry" in capsys.readouterr().err
+    assert main(["ao", "--radius", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "either SCENE or --gbuffer" in capsys.readouterr().err
