@@ -1,4 +1,5 @@
-"""Test fixtures. This is the only place the tests create GL contexts.
+"""Test fixtures. Contexts come from the package's own pytest plugin (:mod:`deepao.testing`,
+one per backend for the session), the one hosts use for their tests.
 
 ``ctx`` is parametrised over both headless backends (EGL and OSMesa), and fails a test when a GL
 error is pending before or after it.
@@ -10,18 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deepao.engine.context import create_context
+from deepao.testing import gl_context
 
 ASSETS = Path(os.environ.get("DEEPAO_ASSETS", Path(__file__).resolve().parents[1].parent
                              / "shared" / "assets"))
 
-_CONTEXTS = {}
-
-
 def _context(backend):
-    if backend not in _CONTEXTS:
-        _CONTEXTS[backend] = create_context(backend, require=330)
-    return _CONTEXTS[backend]
+    return gl_context(backend, require=330)
 
 
 @pytest.fixture(params=["egl", "osmesa"])
