@@ -97,6 +97,24 @@ def _cmd_ao(args):
                         normal_channels=args.normal_channels)
 
 
+def _add_render(sub):
+    p = sub.add_parser("render", help="run a scene file's effects (only their passes run)",
+                       description="Render one frame of SCENE_FILE (JSON: scene, camera, "
+                                   "effects: ao, blur, composite, debug) into DIR and print the "
+                                   "passes that ran; effects the file does not name run no "
+                                   "pass. Samples: samples/scenes/*.json.")
+    p.add_argument("scene_file", help="scene file (JSON, or YAML with PyYAML)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--size", type=int, default=None,
+                   help="image side in pixels (default: the file's camera, else 256)")
+    p.set_defaults(func=_cmd_render)
+
+
+def _cmd_render(args):
+    from deepao import commands
+    commands.render_command(args.scene_file, args.out, args.size)
+
+
 def _add_infer(sub):
     p = sub.add_parser("infer", help="neural AO for a G-buffer folder",
                        description="Run the DeepAO network on DIR/depth.exr + DIR/normal.exr "
@@ -458,7 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="deepao", description="DeepAO-GL: neural screen-space ambient occlusion for OpenGL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for add in (_add_demo, _add_gbuffer, _add_gt, _add_ao, _add_infer, _add_export,
+    for add in (_add_demo, _add_gbuffer, _add_gt, _add_ao, _add_render, _add_infer, _add_export,
                 _add_pack, _add_calibrate, _add_bench, _add_training):
         add(sub)
     return parser

@@ -334,3 +334,47 @@ def export_command(model, out) -> None:
     n = sum(op.weight_vec4s for op in frozen.graph.ops)
     print(f"wrote {out}: format v{fmt.FORMAT_VERSION}, {len(frozen.graph.ops)} ops, "
           f"{n * 16} weight bytes ({len(frozen.weights) * 16} with UBO alignment)")
+
+
+def render_command(scene_file, out, size=None) -> list:
+    """``deepao render``: one frame of a scene file's effects (:mod:`deepao.engine.pipeline`)
+    into OUT — ao.exr/ao.png for an AO effect, shaded.png for a composite, debug_<view>.png for
+    debug views — and the list of passes that ran (printed)."""
+    from deepao.engine.pipeline import Pipeline, load_scene_file
+
+    spec = load_scene_file(scene_file)
+    out = _out_dir(out)
+    ctx = create_context()
+    pipe = Pipeline(ctx, spec, size=size)
+    try:
+        tex = pipe.frame()
+        w, h = tex["depth"].size
+
+        def rows(t, comps=1):                       # GL layout → row 0 at the top
+            a = np.frombuffer(t.read(), np.float32).reshape(h, w, -1)[::-1, :, :comps]
+            return a[..., 0].copy() if comps == 1 else a.copy()
+
+        written = []
+        if "ao" in tex:
+            ao = rows(tex["ao"])
+            exr.write_ao(out / "ao.exr", ao)
+            images.write_png(out / "ao.png", ao)
+            written += ["ao.exr", "ao.png"]
+        if "shaded" in tex:
+            images.write_png(out / "shaded.png", pipe.composite.read())
+            written.append("shaded.png")
+        for view in pipe.debug:
+            if view == "ao" and "ao" not in tex:
+                continue
+            img = {"ao": lambda: rows(tex["ao"]),
+                   "depth": lambda: images.depth_to_rgb(rows(tex["depth"])),
+                   "normal": lambda: images.normal_to_rgb(rows(tex["normal"], 3))}[view]()
+            images.write_png(out / f"debug_{view}.png", images.label(img, [view]))
+            written.append(f"debug_{view}.png")
+        ran = list(pipe.ran)
+    finally:
+        pipe.release()
+    print(f"passes that ran: {', '.join(f'{n} ({k})' for n, k in ran)} = "
+          f"{sum(k for _, k in ran)} (renderer: {info(ctx)})")
+    print(f"wrote {', '.join(str(out / f) for f in written) or 'nothing (no output effect)'}")
+    return ran

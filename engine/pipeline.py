@@ -72,6 +72,9 @@ def validate(d, where: str, base: Path = Path(".")) -> dict:
     cam = d.get("camera")
     if isinstance(cam, str):
         d["camera"] = Camera.load(base / cam).to_dict()
+    src = d.get("scene", "builtin:room")
+    if src != "builtin:room" and not Path(src).is_absolute():
+        d["scene"] = str(base / src)        # a model path is relative to the scene file
     return d
 
 
@@ -112,24 +115,27 @@ class Pipeline:
             if fx.get("composite") is not None and fx.get("composite") is not False else None
         self.debug = list(fx.get("debug") or [])
         self.passes_last_frame = 0
+        self.ran = []
 
     def frame(self) -> dict:
-        """Render one frame; returns the textures of the effects that were asked for."""
-        passes = 1
+        """Render one frame; returns the textures of the effects that were asked for.
+        ``ran`` lists (pass, count) of what ran, ``passes_last_frame`` their sum."""
+        ran = [("gbuffer", 1)]
         depth, normal = self.gbuffer.draw(self.camera)
         out = {"depth": depth, "normal": normal}
         ao = None
         if self.ao is not None:
             ao = self.ao.render(depth, normal, self.camera)
-            passes += self.ao.passes_last_frame
+            ran.append((f"ao {self.ao.settings.method}", self.ao.passes_last_frame))
             if self.blur is not None:
                 ao = self._blur(ao, depth)
-                passes += 1
+                ran.append(("blur", 1))
             out["ao"] = ao
         if self.composite is not None:
             out["shaded"] = self.composite.render(ao, depth, normal)
-            passes += 1
-        self.passes_last_frame = passes
+            ran.append(("composite", 1))
+        self.ran = ran
+        self.passes_last_frame = sum(n for _, n in ran)
         return out
 
     def _blur(self, ao, depth):
@@ -150,3 +156,14 @@ class Pipeline:
         self._blur_fbo.viewport = (0, 0) + ao.size
         self._blur_vao.render(moderngl.TRIANGLES, vertices=3)
         return self._blur_tex
+
+    def release(self) -> None:
+        make_current(self.ctx)
+        for part in (self.ao, self.composite, self.gbuffer):
+            if part is not None:
+                part.release()
+        if self.blur is not None:
+            if self._blur_fbo is not None:
+                release_framebuffers(self.ctx, self._blur_fbo, self._blur_tex)
+            self._blur_vao.release()
+            self._blur_prog.release()

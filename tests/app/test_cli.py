@@ -1,5 +1,6 @@
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,3 +145,24 @@ def test_ao_gbuffer_errors(tmp_path, scene_and_camera, capsys):
     assert "needs the scene's geometry" in capsys.readouterr().err
     assert main(["ao", "--radius", "1", "--out", str(tmp_path / "o")]) == 2
     assert "either SCENE or --gbuffer" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name,ran,files", [
+    ("no_ao", ["gbuffer", "composite"], ["shaded.png", "debug_depth.png"]),
+    ("ao_only", ["gbuffer", "ao gtao"], ["ao.exr", "ao.png", "debug_ao.png"]),
+    ("ao_composite", ["gbuffer", "ao deepao", "composite"],
+     ["ao.exr", "shaded.png", "debug_ao.png", "debug_depth.png", "debug_normal.png"]),
+])
+def test_render_runs_only_the_effects_a_scene_file_names(tmp_path, capsys, name, ran, files):
+    from deepao.commands import render_command
+    scene_file = Path(__file__).resolve().parents[2] / "samples" / "scenes" / f"{name}.json"
+    got = render_command(scene_file, tmp_path / "o", size=32)
+    assert [n for n, _ in got] == ran                      # nothing else ran
+    assert all(k > 0 for _, k in got)
+    printed = capsys.readouterr().out
+    assert printed.startswith("passes that ran: gbuffer (1)")
+    for f in files:
+        assert (tmp_path / "o" / f).is_file(), f
+    if "ao gtao" not in ran and "ao deepao" not in ran:
+        assert not (tmp_path / "o" / "ao.exr").exists()
+    assert main(["render", str(scene_file), "--out", str(tmp_path / "cli"), "--size", "16"]) == 0
