@@ -1,0 +1,60 @@
+"""Generated GLSL is byte-identical to the recorded sources: every pass of the packs of a fixed
+network (the shipped architecture with its GTAO prior and seeded weights, so shipping a new
+model changes nothing here) in every configuration hashes to ``codegen_hashes.json``. A refactor of the planner or
+the generator must keep these; a deliberate change of the generated code regenerates the file
+(``python tests/engine/test_codegen_golden.py``) in the same commit, saying why."""
+
+import hashlib
+import itertools
+import json
+import sys
+from pathlib import Path
+
+from deepao.engine.inference.pack import build_pack
+
+
+# the shipped architecture when this file was written (widths, up convs, GTAO-low prior)
+ARCH = {"widths": [4, 8, 16, 32], "up_widths": [32, 16, 4, 2], "slope": 0.01, "batchnorm": True,
+        "bn_eps": 1e-05, "depth_clamp": 32.0, "depth_scale": 0.25, "output": "clamp",
+        "prior": {"method": "gtao", "preset": "low", "radius_scale": 1.275, "power": 1.15,
+                  "bias": 0.02, "angle_bias": 0.1, "falloff": 0.3, "denoise": True,
+                  "denoise_sharpness": 0.05}}
+
+
+def fixed_model():
+    import torch
+
+    from deepao.model_export.freeze import freeze
+    from deepao.training.model import DeepAO, UNetConfig
+    cfg = UNetConfig.from_dict(ARCH)
+    torch.manual_seed(1234)
+    return freeze(DeepAO(cfg).eval())
+
+GOLDEN = Path(__file__).with_name("codegen_hashes.json")
+CONFIGS = [c for c in itertools.product(("compute", "fragment"), (True, False), (False, True),
+                                        ("literal", "ubo"), ("image", "buffer"))
+           if not (c[0] == "fragment" and c[4] == "buffer")]
+
+
+def hashes() -> dict:
+    model = fixed_model()
+    out = {}
+    for target, fused, fp16, weights, store in CONFIGS:
+        pack = build_pack(model, target, fused, fp16, weights=weights, store=store)
+        key = f"{target} fused={fused} fp16={fp16} {weights} {store}"
+        out[key] = [hashlib.sha256(json.dumps(p.shaders, sort_keys=True).encode()).hexdigest()
+                    for p in pack.passes]
+    return out
+
+
+def test_generated_sources_are_unchanged():
+    want = json.loads(GOLDEN.read_text())
+    got = hashes()
+    assert set(got) == set(want)
+    changed = [k for k in got if got[k] != want[k]]
+    assert not changed, f"generated GLSL changed in: {changed}"
+
+
+if __name__ == "__main__":
+    GOLDEN.write_text(json.dumps(hashes(), indent=1) + "\n")
+    print(f"wrote {GOLDEN}", file=sys.stderr)
