@@ -227,6 +227,10 @@ def _add_bench(sub):
                    "1280x720 1920x1080)")
     i.add_argument("--repeats", type=int, default=5)
     i.add_argument("--out", default=None, help="also write the results as JSON")
+    i.add_argument("--gpu-model", action="store_true",
+                   help="print the GPU cost model instead (per pass FLOPs, bytes, arithmetic "
+                        "intensity, roofline ms on stated GPUs; at the first --res, default "
+                        "1920x1080); runs nothing")
     i.set_defaults(func=_cmd_bench_inference)
     a = bsub.add_parser("accuracy", help="accuracy vs time of every method (needs torch)",
                         description="Every AO method at several settings on the same G-buffers "
@@ -287,6 +291,12 @@ def _cmd_bench_gt(args):
 
 def _cmd_bench_inference(args):
     from deepao.bench import RESOLUTIONS, bench_inference, format_inference
+    if args.gpu_model:
+        from deepao.commands import load_frozen
+        from deepao.gpu_model import format_gpu_model
+        w, h = _parse_res(args.res)[0] if args.res else (1920, 1080)
+        print(format_gpu_model(load_frozen(args.model), w, h))
+        return
     res = _parse_res(args.res) if args.res else RESOLUTIONS
     r = bench_inference(args.model, res, repeats=args.repeats, out=args.out)
     print(format_inference(r))
