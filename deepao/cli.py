@@ -398,6 +398,8 @@ def _add_training(sub) -> None:
                         "lr_schedule, l1_weight, l2_weight, init (a model to fine-tune), ...)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--epochs", type=int, default=None, help="override the config's epochs")
+    t.add_argument("--max-minutes", type=float, default=None,
+                   help="stop (resumably, after an epoch) once training has taken this long")
     t.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
                    help="auto (default): CUDA when torch sees a GPU, else the CPU. Under "
                         "`torchrun --nproc_per_node N` the N processes train data-parallel "
@@ -424,12 +426,19 @@ def _add_training(sub) -> None:
 def _cmd_train(args):
     from deepao.training.train import TrainConfig, train
 
+    from pathlib import Path
+
     cfg = TrainConfig.load(args.config) if args.config else None
+    if cfg is None and (args.epochs is not None or args.max_minutes is not None):
+        # an override on its own: of the run's own config when resuming, else the default
+        saved = Path(args.out) / "config.json"
+        cfg = TrainConfig.load(saved) if args.resume and saved.is_file() else TrainConfig()
     if args.epochs is not None:
-        cfg = cfg or TrainConfig()
         cfg.epochs = args.epochs
+    if args.max_minutes is not None:
+        cfg.max_minutes = args.max_minutes
     r = train(args.data, args.out, cfg, resume=args.resume, device=args.device)
-    if r.get("rank", 0) == 0:
+    if r["rank"] == 0:                  # under torchrun: one summary, from rank 0
         print(json.dumps(r, indent=1))
 
 

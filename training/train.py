@@ -320,4 +320,4 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             stopped_early = epoch + 1 < config.epochs
             break
     return {"last": last, "best_val_ssim": best, "stopped_early": stopped_early,
-            "run": str(run)}
+            "run": str(run), "rank": world.rank, "world_size": world.size}

@@ -400,3 +400,18 @@ def test_compact_cache_holds_the_same_pairs(tiny_data):
         np.testing.assert_allclose(x.ao, plain.ao, atol=5e-4, rtol=0)
     d, n, ao, r, _ = b.batch(np.arange(3))
     assert d.dtype == n.dtype == ao.dtype == torch.float32
+
+
+def test_cli_resume_with_only_a_time_limit(tiny_data, tmp_path, capsys):
+    """`deepao train --resume --out RUN --max-minutes M` continues the run's own config."""
+    from deepao.cli import main
+    import json as _json
+    run = tmp_path / "run"
+    cfg = tmp_path / "c.json"
+    cfg.write_text(_json.dumps({"epochs": 1, "batch": 4, "crop": None, "seed": 2}))
+    assert main(["train", "--data", str(tiny_data), "--out", str(run), "--config", str(cfg)]) == 0
+    assert main(["train", "--data", str(tiny_data), "--out", str(run), "--resume",
+                 "--epochs", "2", "--max-minutes", "30"]) == 0
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [r["epoch"] for r in rows] == ["1", "2"]
+    assert _json.loads((run / "config.json").read_text())["max_minutes"] == 30
