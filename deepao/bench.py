@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import warnings
 import time
 from pathlib import Path
 
@@ -150,9 +151,48 @@ def _torch_runner(model_path, depth, normal, prior=None):
     return run
 
 
+FRAME_METHODS = [("deepao", None), ("gtao", "low"), ("gtao", "medium"), ("gtao", "high"),
+                 ("hbao", "low"), ("hbao", "medium"), ("hbao", "high"), ("ssao", "medium"),
+                 ("crytek", "medium")]
+
+
+class _Frame:
+    """One method's whole frame (every pass it runs: a prior model's classical pass too) on
+    the built-in room's G-buffer at the benchmark's size: real geometry, so far taps hit the
+    cache as they do in a renderer (random depth would not)."""
+
+    def __init__(self, ctx, frozen, method, preset, gbuffer, camera, radius):
+        from deepao.engine.ao_pass import AmbientOcclusion
+        kw = {"model": frozen} if method == "deepao" else {"preset": preset}
+        self.name = "deepao (shipped: prior + network)" if method == "deepao" else \
+            f"{method} {preset}"
+        self.ao = AmbientOcclusion(ctx, method, radius=radius, **kw)
+        self.depth, self.normal, self.camera = gbuffer + (camera,)
+
+    def run(self):
+        self.ao.render(self.depth, self.normal, self.camera)
+
+    def release(self):
+        self.ao.release()
+
+
+def _frame_passes(ctx, frozen, w, h) -> list:
+    from deepao.engine.camera import demo_camera
+    from deepao.engine.gbuffer import GBufferRenderer
+    from deepao.engine.groundtruth import default_radius
+    from deepao.engine.procedural import default_scene
+    scene = default_scene()
+    cam = demo_camera(scene, max(w, h)).resized(w, h)
+    gbr = GBufferRenderer(ctx, scene)
+    textures = gbr.draw(cam)             # GL-layout textures, as a host hands them over
+    radius = default_radius(scene, 0.1)
+    return [_Frame(ctx, frozen, m, p, textures, cam, radius) for m, p in FRAME_METHODS]
+
+
 def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=5,
-                    torch_too=True, variants=None, out=None) -> dict:
-    """Time every backend variant and torch on the CPU, per resolution.
+                    torch_too=True, variants=None, out=None, whole_frames=True) -> dict:
+    """Time every backend variant and torch on the CPU, per resolution, and (``whole_frames``)
+    the whole frame of every method on the built-in room (``frame: …`` rows).
 
     After warm-up, each repeat runs torch once and then every GL variant once (interleaved,
     so a machine that slows down or speeds up during the run affects all of them alike); each
@@ -197,13 +237,19 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
             prior_cam = Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), width=w, height=h)
             prior_ms = []
         run_torch = _torch_runner(model_path, depth, normal, prior) if torch_too else None
+        frames = _frame_passes(ctx, frozen, w, h) if whole_frames else []
+        frame_ms = [[] for _ in frames]
         for _ in range(warmup):
             if run_torch:
                 run_torch()
             for nao in naos:
                 nao.run(dt, nt, 1.0, prior_tex=pt)
             if prior_pass:
-                prior_pass.render(dt, nt, prior_cam)
+                with warnings.catch_warnings():     # random normals: facing away is intended
+                    warnings.simplefilter("ignore")
+                    prior_pass.render(dt, nt, prior_cam)
+            for fr in frames:
+                fr.run()
             ctx.finish()
         gl_ms = [[] for _ in naos]
         wall_ms = [[] for _ in naos]
@@ -234,6 +280,13 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 prior_pass.render(dt, nt, prior_cam)
                 ctx.finish()
                 prior_ms.append((time.perf_counter() - t0) * 1e3)
+            for k, fr in enumerate(frames):
+                fr.run()
+                ctx.finish()
+                t0 = time.perf_counter()
+                fr.run()
+                ctx.finish()
+                frame_ms[k].append((time.perf_counter() - t0) * 1e3)
         for k, ((backend, fused, fp16, _), nao) in enumerate(zip(variants, naos)):
             wall = float(np.median(wall_ms[k]))
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
@@ -263,6 +316,14 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                          "gflops": 0.0})
             prior_pass.release()
             pt.release()
+        for fr, ms in zip(frames, frame_ms):
+            wall = float(np.median(ms))
+            rows.append({"backend": f"frame: {fr.name}", "fused": None, "fp16": False,
+                         "width": w, "height": h, "store": None, "default": False,
+                         "gl_ms": None, "wall_ms": wall, "wall_ms_min": float(np.min(ms)),
+                         "passes": fr.ao.passes_last_frame, "intermediate_mib": None,
+                         "gflops": 0.0, "frame": True})
+            fr.release()
         dt.release()
         nt.release()
     result = {"renderer": str(info(ctx)), "prior": spec, "cpu_peak_gflops": peak,
@@ -285,7 +346,7 @@ def format_inference(result: dict) -> str:
              f"({result['cpu_peak_estimate']})", "",
              "| backend | fused | fp16 | store | size | GL ms | wall ms (median) | wall ms (min) | "
              "passes | intermediates MiB | GFLOP/s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in result["rows"]:
+    for r in [r for r in result["rows"] if not r.get("frame")]:
         def f(v, fmt):
             return "" if v is None else format(v, fmt)
         lines.append(f"| {r['backend']} | {'' if r['fused'] is None else r['fused']} | "
@@ -309,4 +370,13 @@ def format_inference(result: dict) -> str:
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
         lines.append(f"\nfused compute (default path) / torch CPU median wall time at {k}: "
                      f"{v:.2f}")
+    frames = [r for r in result["rows"] if r.get("frame")]
+    if frames:
+        lines += ["", "What a frame costs (every pass of each method, on the built-in room's "
+                  "G-buffer, R = 0.1 × scene diagonal; interleaved with the rows above):", "",
+                  "| frame | size | passes | wall ms (median) | wall ms (min) |",
+                  "|---|---|---|---|---|"]
+        for r in frames:
+            lines.append(f"| {r['backend'][7:]} | {r['width']}x{r['height']} | {r['passes']} | "
+                         f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} |")
     return "\n".join(lines)

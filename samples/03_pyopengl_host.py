@@ -17,6 +17,14 @@ import numpy as np  # noqa: E402
 if not hasattr(np, "infty"):
     np.infty = np.inf  # pyrender 0.1.45 uses the alias numpy 2 removed
 
+import OpenGL  # noqa: E402
+
+OSMESA_PYOPENGL = (3, 1, 10)     # OSMesaCreateContextAttribs; pyrender 0.1.45 pins 3.1.0
+if tuple(int(x) for x in OpenGL.__version__.split(".")[:3]) < OSMESA_PYOPENGL:
+    raise SystemExit(f"this sample needs PyOpenGL >= 3.1.10 for OSMesa (installed: "
+                     f"{OpenGL.__version__}, pinned by pyrender): pip install --no-deps "
+                     "PyOpenGL==3.1.10 (install.sh does)")
+
 import pyrender  # noqa: E402
 import trimesh  # noqa: E402
 from OpenGL import GL  # noqa: E402

@@ -97,6 +97,13 @@ def test_bench_inference_small(tmp_path, capsys):
     assert r["ratios_fused_compute_over_torch"]["40x24"] == \
         pytest.approx(rows[0]["wall_ms"] / torch_row["wall_ms"])
     assert all(x["wall_ms"] > 0 and x["passes"] for x in rows if x["backend"] != "torch-cpu")
+    # what a frame costs: every method's whole frame, the shipped one with its prior's passes
+    frames = {x["backend"][7:]: x for x in rows if x.get("frame")}
+    assert {"gtao low", "gtao medium", "gtao high", "hbao medium", "ssao medium",
+            "crytek medium"} <= set(frames)
+    shipped = next(v for k, v in frames.items() if k.startswith("deepao"))
+    assert shipped["passes"] > frames["gtao low"]["passes"] == 2
+    assert "What a frame costs" in text
 
 
 def test_no_gl_context_is_one_line_without_a_traceback(tmp_path):

@@ -33,6 +33,10 @@ def test_01_gbuffer_and_ao(tmp_path):
 
 def test_03_pyopengl_host(tmp_path):
     pytest.importorskip("pyrender")
+    import OpenGL
+    if tuple(int(x) for x in OpenGL.__version__.split(".")[:3]) < (3, 1, 10):
+        pytest.skip(f"PyOpenGL {OpenGL.__version__} (pyrender's pin) lacks OSMesa context "
+                    "attributes; install.sh installs 3.1.10 after it")
     out = run("03_pyopengl_host.py", "--size", "48", "--out", "p.png", cwd=tmp_path)
     from PIL import Image
     import numpy as np
