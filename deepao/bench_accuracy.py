@@ -24,6 +24,7 @@ from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
 from deepao.engine.metrics import mean_metrics
+from deepao.engine.prior import CLASSICAL
 from deepao.training.dataset import build_scene, load_manifest
 
 from deepao.training.metrics import image_metrics
@@ -39,7 +40,7 @@ def _points(quick: bool, variants=()):
     for path in variants:       # width variants: other trained configs, same settings
         frozen, label = _variant(path)
         pts.append(("deepao", {"backend": "compute", "model": frozen}, f"compute fp32 {label}"))
-    for m in ("gtao", "hbao", "ssao", "crytek"):
+    for m in CLASSICAL:
         for preset in (("medium",) if quick else ("low", "medium", "high")):
             pts.append((m, {"preset": preset}, preset))
     if not quick:
@@ -241,6 +242,7 @@ def _write(out_dir, report, views, preds):
     report["pareto_front"] = sorted(front, key=lambda k: pts[k]["ms"])
     fig, ax = plt.subplots(figsize=(8, 5))
     colors = {"deepao": "C3", "gtao": "C0", "hbao": "C1", "ssao": "C2", "crytek": "C4",
+              "vbao": "C5",
               "raytrace": "C7"}
     for k, v in pts.items():
         ax.scatter(v["ms"], v["ssim"], color=colors.get(v["method"], "k"),

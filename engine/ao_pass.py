@@ -41,7 +41,8 @@ from . import shader_source, textures
 from .camera import Camera, focal_length_px
 from .context import make_current, release_framebuffers
 from .errors import InputError
-from .ao_settings import CALIBRATION_FILE, METHODS, PRESETS, AOSettings, calibration
+from .ao_settings import (CALIBRATION_FILE, DENOISED, METHODS, PRESETS, AOSettings,
+                          calibration)
 from .footprint import check_exponent
 
 __all__ = ["AmbientOcclusion", "AOSettings", "CALIBRATION_FILE", "METHODS", "PRESETS",
@@ -133,6 +134,10 @@ class AmbientOcclusion:
         if s.resolution not in (1.0, 0.5):
             raise InputError(f"resolution={s.resolution!r}: expected 1.0 (full) or 0.5 (half)")
         check_exponent(s.footprint_exponent)
+        if not (isinstance(s.thickness, (int, float)) and math.isfinite(s.thickness)
+                and s.thickness > 0):
+            raise InputError(f"thickness must be a finite number > 0 (a fraction of R), got "
+                             f"{s.thickness!r}")
         if s.normal_space not in ("view", "world"):
             raise InputError(f"normal_space={s.normal_space!r}: expected 'view' or 'world'")
         if s.depth_mode not in ("linear", "hardware"):
@@ -334,12 +339,12 @@ class AmbientOcclusion:
         values = dict(common, u_depth=0, u_normal=1,
                       u_radius=float(s.radius) * self._calibrated("radius_scale", s),
                       u_power=self._calibrated("power", s), u_bias=s.bias, u_falloff=s.falloff,
-                      u_angle_bias=s.angle_bias)
+                      u_angle_bias=s.angle_bias, u_thickness=s.thickness)
         self._set(prog, values)
         if "SAMPLES" in defines and "u_kernel" in prog:
             prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao"))
         self._draw(vao, fbo, (w, h))
-        if s.method != "gtao" or not s.denoise:
+        if s.method not in DENOISED or not s.denoise:
             return raw, 1
         dprog, dvao = self._program("ao_denoise.glsl", {})
         (out,), dfbo = self._target("ao_denoised", (w, h))

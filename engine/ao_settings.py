@@ -12,7 +12,7 @@ from pathlib import Path
 
 from .footprint import FOOTPRINT_EXPONENT
 
-METHODS = ("deepao", "gtao", "hbao", "ssao", "crytek")
+METHODS = ("deepao", "gtao", "hbao", "ssao", "crytek", "vbao")
 PRESETS = {
     "ssao": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
     "crytek": {"low": {"SAMPLES": 8}, "medium": {"SAMPLES": 16}, "high": {"SAMPLES": 32}},
@@ -20,7 +20,11 @@ PRESETS = {
              "high": {"DIRECTIONS": 16, "STEPS": 8}},
     "gtao": {"low": {"SLICES": 2, "STEPS": 6}, "medium": {"SLICES": 4, "STEPS": 8},
              "high": {"SLICES": 8, "STEPS": 12}},
+    # visibility bitmasks (Therrien et al. 2023): GTAO's slices, 32 sectors per slice
+    "vbao": {"low": {"SLICES": 2, "STEPS": 6}, "medium": {"SLICES": 3, "STEPS": 8},
+             "high": {"SLICES": 6, "STEPS": 12}},
 }
+DENOISED = ("gtao", "vbao")        # methods followed by the depth-aware spatial denoise
 CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
 
 
@@ -43,8 +47,9 @@ class AOSettings:
     power: float | None = None          # None: calibrated default
     bias: float = 0.02                  # ssao depth bias, fraction of R
     angle_bias: float = 0.1             # hbao: sin of the angle bias above the tangent plane
-    falloff: float = 0.3                # gtao fade range, fraction of R
-    denoise: bool = True                # gtao spatial denoise
+    falloff: float = 0.3                # gtao/vbao fade range, fraction of R
+    thickness: float = 0.5              # vbao: assumed surface thickness, fraction of R
+    denoise: bool = True                # gtao/vbao spatial denoise
     denoise_sharpness: float = 0.05
     backend: str = "auto"               # deepao: auto | compute | fragment
     fp16: bool = False

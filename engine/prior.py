@@ -19,7 +19,7 @@ import math
 from .ao_settings import PRESETS, AOSettings, calibration
 from .errors import InputError
 
-CLASSICAL = ("gtao", "hbao", "ssao", "crytek")
+CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
 # spec field -> type; "radius_scale"/"power" default to the calibrated values
 SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,

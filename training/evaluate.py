@@ -15,11 +15,12 @@ from deepao.engine import images
 from deepao.engine.atomic import atomic_write_text
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
+from deepao.engine.metrics import (CREASE_AO, EDGE_REL, HALO_PX, REGION_KEYS,
+                                   mean_metrics)
+from deepao.engine.prior import CLASSICAL
 
 from .data import PairSet
 from .dataset import build_scene, load_manifest
-from deepao.engine.metrics import (CREASE_AO, EDGE_REL, HALO_PX, REGION_KEYS,
-                                   mean_metrics)
 
 from .metrics import image_metrics
 from .recipes import SPLITS
@@ -117,7 +118,7 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
     return result
 
 
-def evaluate_baselines(data, split: str = "val", methods=("gtao", "hbao", "ssao", "crytek"),
+def evaluate_baselines(data, split: str = "val", methods=CLASSICAL,
                        preset: str = "medium", progress=True) -> dict:
     """The calibrated classical methods on the same pairs and metrics as :func:`evaluate`."""
     from tqdm import tqdm

@@ -1,0 +1,100 @@
+#version 330
+// Screen-space AO with visibility bitmasks (Therrien, Levesque, Gilet 2023): GTAO's slices,
+// but instead of one horizon per side each sample occludes the range of angles between its
+// front face and its back face (the surface pushed back by a thickness along the view ray),
+// marked in a 32-sector bitmask over the slice's hemisphere; so thin geometry (poles, leaves,
+// railings) occludes only what it covers and light passes behind it. Sectors are uniform in
+// sin(angle from the projected normal), i.e. cosine-weighted within the slice, and each slice
+// is weighted by the projected normal's length, as GTAO does. R bounds the search; u_thickness
+// is the assumed depth of every surface, a fraction of R. Defines: SLICES, STEPS.
+#if defined VERTEX_SHADER
+#include "fullscreen.glsl"
+#elif defined FRAGMENT_SHADER
+#include "ao_common.glsl"
+uniform float u_power;
+uniform float u_falloff;     // fraction of R over which occluders fade out
+uniform float u_thickness;   // assumed surface thickness, fraction of R
+out vec4 o_ao;
+
+const int SECTORS = 32;
+
+// the sectors whose centres lie in [a0, b0] (fractions of the hemisphere, 0 <= a0 <= b0 <= 1):
+// centres, not any overlap, so a plane seen edge-on (both ends at 0 or 1) occludes nothing
+uint sector_bits(float a0, float b0) {
+    int a = int(clamp(ceil(a0 * float(SECTORS) - 0.5), 0.0, float(SECTORS)));
+    int b = int(clamp(floor(b0 * float(SECTORS) - 0.5) + 1.0, 0.0, float(SECTORS)));
+    if (b <= a) return 0u;
+    uint hi = b >= SECTORS ? 0xFFFFFFFFu : ((1u << uint(b)) - 1u);
+    uint lo = (1u << uint(a)) - 1u;
+    return hi & ~lo;
+}
+
+// set bits of x (bitCount needs GLSL 4.00; these passes are GLSL 3.30)
+int popcount32(uint x) {
+    x = x - ((x >> 1u) & 0x55555555u);
+    x = (x & 0x33333333u) + ((x >> 2u) & 0x33333333u);
+    x = (x + (x >> 4u)) & 0x0F0F0F0Fu;
+    return int((x * 0x01010101u) >> 24u);
+}
+
+void main() {
+    ivec2 t = ivec2(gl_FragCoord.xy);
+    float d;
+    vec3 p, n;
+    if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
+    vec3 v = normalize(-p);
+    float rad_px = u_radius * texels_per_unit(d);
+    float step_px = max(rad_px / float(STEPS), 1.0);
+    float jitter = ign(t);
+    float jitter2 = fract(jitter * 7.31 + 0.5);
+    float thick = u_thickness * u_radius;
+    float vis = 0.0, weight = 0.0;
+    for (int i = 0; i < SLICES; ++i) {
+        float phi = (float(i) + jitter) * (PI / float(SLICES));
+        vec2 dir = texel_dir(vec2(cos(phi), sin(phi)));
+        vec3 dv = normalize(view_pos(vec2(t) + dir, d) - p);
+        vec3 axis = normalize(cross(dv, v));
+        vec3 ortho = cross(v, axis);          // in-slice direction, ⟂ v, towards +dir
+        vec3 np = n - axis * dot(n, axis);
+        float np_len = length(np);
+        if (np_len < 1e-6) continue;
+        // angles in the slice are measured from v, positive towards +dir (as GTAO's
+        // horizons); gamma is the projected normal's, so the hemisphere is gamma ± pi/2
+        float cos_n = clamp(dot(np, v) / np_len, -1.0, 1.0);
+        float gamma = sign(dot(np, ortho)) * acos(cos_n);
+        uint mask = 0u;
+        for (int side = 0; side < 2; ++side) {
+            float sgn = side == 0 ? 1.0 : -1.0;
+            for (int s = 1; s <= STEPS; ++s) {
+                vec2 st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
+                ivec2 si = ivec2(floor(st + 0.5));
+                if (any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size))) break;
+                if (si == t) continue;
+                float ds = depth_at(si);
+                if (ds == 0.0) continue;
+                vec3 q = view_pos(vec2(si), ds);
+                vec3 front = q - p;
+                vec3 back = front + normalize(q) * thick;   // the surface pushed away
+                float lf = length(front);
+                if (lf < 1e-12 || lf > u_radius) continue;
+                float fade = clamp((u_radius - lf) / max(u_falloff * u_radius, 1e-12), 0.0, 1.0);
+                if (fade <= 0.0) continue;
+                // front and back faces as angles from v on this side (acos: no wrap-around,
+                // the back face tends towards pi, behind the surface), then from the normal
+                float hf = sgn * acos(clamp(dot(front / lf, v), -1.0, 1.0));
+                float hb = sgn * acos(clamp(dot(normalize(back), v), -1.0, 1.0));
+                float lo = clamp(min(hf, hb) - gamma, -0.5 * PI, 0.5 * PI);
+                float hi = clamp(max(hf, hb) - gamma, -0.5 * PI, 0.5 * PI);
+                // cosine-weighted sectors: uniform in sin(angle); a fading occluder covers
+                // a proportionally narrower range
+                float a = 0.5 * (sin(lo) + 1.0), b = 0.5 * (sin(hi) + 1.0);
+                mask |= sector_bits(a, a + (b - a) * fade);
+            }
+        }
+        vis += np_len * (1.0 - float(popcount32(mask)) / float(SECTORS));
+        weight += np_len;
+    }
+    float ao = weight > 0.0 ? vis / weight : 1.0;
+    o_ao = vec4(pow(clamp(ao, 0.0, 1.0), u_power));
+}
+#endif
