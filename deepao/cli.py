@@ -195,7 +195,7 @@ def _add_calibrate(sub):
     p.add_argument("--data", required=True, help="dataset folder (as `deepao dataset build`)")
     p.add_argument("--pairs", type=int, default=36,
                    help="training pairs, spread over the scenes (default 36)")
-    p.add_argument("--methods", nargs="+", default=None, help="subset of gtao hbao ssao crytek")
+    p.add_argument("--methods", nargs="+", default=None, help="subset of gtao hbao ssao crytek vbao")
     p.add_argument("--out", default=None, help="calibration file (default: the package's)")
     p.set_defaults(func=_cmd_calibrate)
 

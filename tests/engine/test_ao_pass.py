@@ -47,7 +47,7 @@ def test_every_method_finite_in_range_background_open(egl_ctx, view, method, fro
     assert a[gb.depth > 0].min() < 0.95  # corners of the room are occluded
 
 
-@pytest.mark.parametrize("method", ["gtao", "hbao", "ssao", "crytek"])
+@pytest.mark.parametrize("method", ["gtao", "hbao", "ssao", "crytek", "vbao"])
 def test_presets_compile_and_differ(egl_ctx, view, method):
     _, cam, gb = view
     outs = []
@@ -204,3 +204,30 @@ def test_half_resolution(egl_ctx, view, method, frozen):
     with pytest.raises(InputError, match="resolution"):
         ao.configure(resolution=0.25)
     ao.release()
+
+
+def test_vbao_lets_light_pass_behind_thin_occluders(egl_ctx):
+    """A thin pole standing out of a wall (view straight at it): with a small thickness the
+    wall beside the pole is occluded only where the pole covers the hemisphere, so it stays
+    lighter than with a thick one; more thickness never lightens anything."""
+    h, w = 40, 64
+    depth = np.full((h, w), 4.0, np.float32)          # a wall facing the camera
+    depth[:, 30:34] = 3.2                              # a pole 0.8 in front of it
+    normal = np.zeros((h, w, 3), np.float32)
+    normal[..., 2] = 1.0
+    cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), fov_y=50, width=w, height=h, near=0.1,
+                 far=100)
+    ao = AmbientOcclusion(egl_ctx, "vbao", radius=1.5, preset="high", denoise=False)
+    out = {}
+    for th in (0.05, 0.5, 4.0):
+        ao.configure(thickness=th)
+        out[th] = ao.render_arrays(depth, normal, cam)
+    ao.release()
+    beside = (slice(10, 30), slice(22, 29))            # wall pixels left of the pole
+    assert out[0.05][beside].mean() > out[4.0][beside].mean() + 0.02
+    # monotone up to one sector of one slice (32 sectors; jittered slices differ per pixel)
+    assert np.all(out[0.05] >= out[0.5] - 0.02) and np.all(out[0.5] >= out[4.0] - 0.02)
+    assert out[0.5].mean() > out[4.0].mean() - 1e-3
+    assert out[4.0][:, :8].mean() > 0.99                # far from the pole: an open wall
+    with pytest.raises(InputError, match="thickness"):
+        AmbientOcclusion(egl_ctx, "vbao", radius=1.0, thickness=0)
