@@ -29,6 +29,11 @@ MIN_COVERAGE = 0.85      # fraction of probe pixels that must see geometry
 MAX_BACKFACE = 0.1       # fraction of sphere probe rays allowed to hit back faces
 MIN_STRUCTURE = 0.2      # fraction of probe pixels whose normal differs from the dominant one
 MAX_TRIES = 400
+RELAXED_STRUCTURE = 0.05  # the relaxed search's structure fraction (after MAX_TRIES strict)
+
+
+class NoCameraPath(RuntimeError):
+    """No path passed the checks, strict or relaxed."""
 
 
 @dataclass
@@ -58,7 +63,8 @@ def eye_ok(tracer: AOTracer, eye, min_clearance: float) -> bool:
     return back.sum() <= MAX_BACKFACE * len(_SPHERE)
 
 
-def view_ok(tracer: AOTracer, cam: Camera, min_coverage: float = MIN_COVERAGE) -> bool:
+def view_ok(tracer: AOTracer, cam: Camera, min_coverage: float = MIN_COVERAGE,
+            min_structure: float = MIN_STRUCTURE) -> bool:
     probe = cam.resized(PROBE, PROBE)
     eye, d = probe.world_rays()
     t, prim = tracer.cast(np.broadcast_to(eye, (PROBE * PROBE, 3)), d.reshape(-1, 3),
@@ -73,7 +79,7 @@ def view_ok(tracer: AOTracer, cam: Camera, min_coverage: float = MIN_COVERAGE) -
     dominant /= max(np.linalg.norm(dominant), 1e-12)
     differs = np.sum(n * dominant, axis=1) < math.cos(math.radians(30))
     tt = t[hit]
-    return differs.mean() >= MIN_STRUCTURE and tt.max() / max(tt.min(), 1e-30) > 1.3
+    return differs.mean() >= min_structure and tt.max() / max(tt.min(), 1e-30) > 1.3
 
 
 def _unit(v):
@@ -171,7 +177,8 @@ def _draw_object_path(rng, lo, hi, frames, fov_y):
 def camera_path(tracer: AOTracer, rng: np.random.Generator, kind: str, frames: int,
                 resolution: int, fov_y: float, near: float, far: float,
                 roll: float = 0.0, eye_height: float | None = None) -> list[Camera]:
-    """``frames`` valid cameras along one path, or RuntimeError after MAX_TRIES draws.
+    """``frames`` valid cameras along one path: the first of MAX_TRIES strict draws that passes
+    the checks, else of MAX_TRIES relaxed ones; :class:`NoCameraPath` when none does.
 
     ``eye_height`` (world units) is the eye's height above the floor for the ``interior`` and
     ``exterior`` kinds (None: a tenth of the scene diagonal, at most 0.7 of the room height).
@@ -183,26 +190,43 @@ def camera_path(tracer: AOTracer, rng: np.random.Generator, kind: str, frames: i
         above = tri[(tri[..., 1] > 1e-6).any(axis=1)].reshape(-1, 3)
         olo, ohi = above.min(0), above.max(0)
     min_cov = OBJECT_MIN_COVERAGE if kind == "object" else MIN_COVERAGE
-    for _ in range(MAX_TRIES):
-        if kind == "object":
-            path = _draw_object_path(rng, olo, ohi, frames, fov_y)
-        elif kind == "interior" or (kind == "exterior" and rng.random() < 0.6):
-            path = _draw_eye_path(tracer, rng, lo, hi, frames, eye_height, kind == "interior")
-            if path is None:
-                continue
-        else:
-            style = "walk" if kind in INTERIOR_KINDS and rng.random() < 0.8 else (
-                "orbit" if kind not in INTERIOR_KINDS or rng.random() < 0.5 else "walk")
-            path = _draw_path(rng, lo, hi, style, frames, diag)
-        cams = []
-        for e, t in zip(path.eyes, path.targets):
-            if np.linalg.norm(t - e) < 1e-9 * diag:
-                break
-            cam = Camera(eye=tuple(e), target=tuple(t), up=(0, 1, 0), fov_y=fov_y,
-                         width=resolution, height=resolution, near=near, far=far)
-            if not (eye_ok(tracer, e, 2 * near) and view_ok(tracer, cam, min_cov)):
-                break
-            cams.append(cam)
-        if len(cams) == frames:
-            return cams
-    raise RuntimeError(f"scene {tracer.scene.name}: no valid camera path in {MAX_TRIES} tries")
+    strict = (min_cov, MIN_STRUCTURE, False)
+    # after MAX_TRIES strict draws, MAX_TRIES relaxed ones (a scene where few views pass, e.g.
+    # an open diorama or a thin aircraft on a large ground plane); a path found by the strict
+    # search is the same as before the relaxed one existed
+    relaxed = (0.6 * min_cov, RELAXED_STRUCTURE, True)
+    for cov, structure, loose in (strict, relaxed):
+        for _ in range(MAX_TRIES):
+            cams = _try_path(tracer, rng, kind, frames, resolution, fov_y, near, far, eye_height,
+                             lo, hi, diag, olo if kind == "object" else None,
+                             ohi if kind == "object" else None, cov, structure, loose)
+            if cams is not None:
+                return cams
+    raise NoCameraPath(f"scene {tracer.scene.name}: no valid camera path in {2 * MAX_TRIES} "
+                       "tries")
+
+
+def _try_path(tracer, rng, kind, frames, resolution, fov_y, near, far, eye_height, lo, hi,
+              diag, olo, ohi, min_cov, min_structure, loose):
+    """One drawn path's cameras, or None when a frame fails the checks."""
+    if kind == "object":
+        path = _draw_object_path(rng, olo, ohi, frames, fov_y)
+    elif kind == "interior" or (kind == "exterior" and rng.random() < 0.6):
+        path = _draw_eye_path(tracer, rng, lo, hi, frames, eye_height, kind == "interior"
+                              and not loose)
+        if path is None:
+            return None
+    else:
+        style = "walk" if kind in INTERIOR_KINDS and rng.random() < 0.8 else (
+            "orbit" if kind not in INTERIOR_KINDS or rng.random() < 0.5 else "walk")
+        path = _draw_path(rng, lo, hi, style, frames, diag)
+    cams = []
+    for e, t in zip(path.eyes, path.targets):
+        if np.linalg.norm(t - e) < 1e-9 * diag:
+            return None
+        cam = Camera(eye=tuple(e), target=tuple(t), up=(0, 1, 0), fov_y=fov_y,
+                     width=resolution, height=resolution, near=near, far=far)
+        if not (eye_ok(tracer, e, 2 * near) and view_ok(tracer, cam, min_cov, min_structure)):
+            return None
+        cams.append(cam)
+    return cams

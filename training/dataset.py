@@ -36,7 +36,7 @@ from deepao.engine.errors import InputError
 from deepao.engine.procedural import SceneSpec, generate
 from deepao.engine.scene import Mesh, Scene, load_scene
 
-from .cameras import camera_path
+from .cameras import NoCameraPath, camera_path
 from .recipes import Recipe, SceneEntry
 
 MANIFEST_VERSION = 1
@@ -214,8 +214,13 @@ def build_shard(out, recipe_dict: dict, shard_index: int, assets=None, threads=N
         lo_j, hi_j = np.log(recipe.radius_jitter)
         radius *= float(np.exp(rng.uniform(lo_j, hi_j)))
     eye_height = None if entry.metres_per_unit is None else EYE_HEIGHT_M / entry.metres_per_unit
-    cams = camera_path(gtr.tracer, rng, entry.kind, frames, recipe.resolution, fov, near, far,
-                       eye_height=eye_height)
+    try:
+        cams = camera_path(gtr.tracer, rng, entry.kind, frames, recipe.resolution, fov, near,
+                           far, eye_height=eye_height)
+    except NoCameraPath as exc:         # a camera with no acceptable view: a shard of no pairs
+        cams, no_path = [], str(exc)
+    else:
+        no_path = None
     pairs = []
     t0 = time.perf_counter()
     for f, cam in enumerate(cams):
@@ -249,7 +254,7 @@ def build_shard(out, recipe_dict: dict, shard_index: int, assets=None, threads=N
     record = {"shard": shard.index, "scene": entry.name, "split": entry.split,
               "camera": shard.camera, "seed": seed, "radius": radius, "rays": rays,
               "fov_y": fov, "pairs": pairs, "scene_info": _jsonable(scene.info),
-              "n_triangles": scene.n_triangles,
+              "n_triangles": scene.n_triangles, "no_camera_path": no_path,
               "rays_traced": int(gtr.tracer.stats.rays), "seconds": time.perf_counter() - t0}
     rec_path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(rec_path, json.dumps(record))
