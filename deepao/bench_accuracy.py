@@ -115,12 +115,14 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
         results[f"{name} {setting}"] = r
         preds[f"{name} {setting}"] = aos
 
+    from deepao.commands import load_frozen
+    frozen_model = load_frozen(model)       # a .pt is frozen here: the GL runtime reads .deepao
     query = ctx.query(time=True)
     for name, kw, setting in tqdm(_points(quick, variants), desc="methods",
                                   disable=not progress):
         kw = dict(kw)
         try:
-            extra = {"model": kw.pop("model", model)} if name == "deepao" else {}
+            extra = {"model": kw.pop("model", frozen_model)} if name == "deepao" else {}
             ao = AmbientOcclusion(ctx, name, radius=1.0, flip_y=False, **extra, **kw)
         except InputError as exc:
             print(f"skipping {name} {setting}: {exc}")
