@@ -168,6 +168,8 @@ def format_table(result: dict) -> str:
                      f"{'' if c is None else f'{c:.4f}'} | {m['rmse']:.4f} | {m['mae']:.4f} | "
                      f"{m['psnr']:.2f} | {region(m)} |")
     for name, m in result.get("baselines", {}).items():
-        lines.append(f"| baseline {name} (calibrated) | {m['pairs']} | {m['ssim']:.4f} | | "
+        from deepao.engine.ao_settings import calibration
+        cal = "calibrated" if name.split("-")[0] in calibration() else "not calibrated"
+        lines.append(f"| baseline {name} ({cal}) | {m['pairs']} | {m['ssim']:.4f} | | "
                      f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} | {region(m)} |")
     return "\n".join(lines)
