@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from deepao.engine.ao_settings import PRESETS
+from deepao.engine.ao_settings import DENOISED, PRESETS
 from deepao.engine.inference import plan as planner
 from deepao.engine.inference.reference import padded_size
 
@@ -31,8 +31,8 @@ GPUS = {"RTX 2060": (6.45e12, 336e9), "H100 PCIe": (51.2e12, 2.0e12)}
 # estimated FLOPs of one loop iteration (a tap) of each classical shader, and per pixel outside
 # the loops (setup, normal, output): view-position reconstruction ~8, vector maths ~6-10,
 # horizon or occlusion test ~4-8, falloff ~4
-TAP_FLOPS = {"gtao": 24, "hbao": 22, "ssao": 26, "crytek": 20, "denoise": 10}
-PIXEL_FLOPS = {"gtao": 60, "hbao": 40, "ssao": 30, "crytek": 20, "denoise": 6}
+TAP_FLOPS = {"gtao": 24, "hbao": 22, "ssao": 26, "crytek": 20, "vbao": 40, "denoise": 10}
+PIXEL_FLOPS = {"gtao": 60, "hbao": 40, "ssao": 30, "crytek": 20, "vbao": 80, "denoise": 6}
 
 
 @dataclass
@@ -96,15 +96,16 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     n = width * height
     sizes = PRESETS[method][preset]
     taps = {"gtao": lambda s: s["SLICES"] * 2 * s["STEPS"],
+            "vbao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "hbao": lambda s: s["DIRECTIONS"] * s["STEPS"],
             "ssao": lambda s: s["SAMPLES"], "crytek": lambda s: s["SAMPLES"]}[method](sizes)
     flops = n * (PIXEL_FLOPS[method] + taps * TAP_FLOPS[method])
     best = n * (4 + 12)                       # each depth and normal texel once
     worst = n * (taps * 4 + 4 + 12)           # every tap a DRAM read
     out = [PassCost(f"{method} {preset}", flops, best, n * 4, worst)]
-    if method == "gtao" and denoise:
+    if method in DENOISED and denoise:
         # a 5×5 neighbourhood: its taps come from the cache (no worst-case bound)
-        out.append(PassCost("gtao denoise", n * (PIXEL_FLOPS["denoise"] + 25 * TAP_FLOPS[
+        out.append(PassCost(f"{method} denoise", n * (PIXEL_FLOPS["denoise"] + 25 * TAP_FLOPS[
             "denoise"]), n * 8, n * 4))
     return out
 
