@@ -364,7 +364,7 @@ class AmbientOcclusion:
             key = (np.asarray(projection if type(projection).__module__ != "glm"
                               else np.array(projection), dtype=np.float64).tobytes(), w, h)
             if self._projection_key != key:
-                from .projection import camera_from_matrices
+                from .camera import camera_from_matrices
                 self._projection_camera = camera_from_matrices(projection, w, h)
                 self._projection_key = key
             camera = self._projection_camera

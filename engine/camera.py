@@ -131,7 +131,6 @@ class Camera:
     def from_glm(cls, view, projection, width: int, height: int) -> "Camera":
         """The camera of a host's view and projection matrices (PyGLM ``mat4``, numpy 4×4, or
         16 numbers in OpenGL order; :mod:`deepao.engine.projection`)."""
-        from .projection import camera_from_matrices
         return camera_from_matrices(projection, width, height, view)
 
     def resized(self, width: int, height: int) -> "Camera":
@@ -204,3 +203,19 @@ def demo_camera(scene, size: int) -> Camera:
     target = lo + ext * np.array([0.62, 0.12, 0.3])
     return Camera(eye=tuple(eye), target=tuple(target), width=size, height=size,
                   near=0.01 * float(np.linalg.norm(ext)) / 10, far=10 * float(np.linalg.norm(ext)))
+
+
+def camera_from_matrices(projection, width: int, height: int, view=None) -> Camera:
+    """A :class:`Camera` for a host's projection (and optional view) matrix
+    (:mod:`.projection` reads them)."""
+    from .projection import as_matrix4, perspective_params, view_rotation
+
+    params = perspective_params(projection, width, height)
+    if view is None:
+        return Camera(width=int(width), height=int(height), **params)
+    v = as_matrix4(view, "view")
+    r = view_rotation(v)
+    eye = -r.T @ v[:3, 3]
+    forward, up = -r[2], r[1]
+    return Camera(eye=tuple(eye), target=tuple(eye + forward), up=tuple(up),
+                  width=int(width), height=int(height), **params)

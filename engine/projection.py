@@ -1,6 +1,6 @@
 """What a host already holds — a 4×4 projection (and view) matrix — turned into the few camera
 numbers the AO passes read: field of view, aspect, near and far (and, for world-space normals,
-the view rotation).
+the view rotation). :func:`deepao.engine.camera.camera_from_matrices` builds the Camera.
 
 Matrices are taken as PyGLM ``mat4`` (``numpy.array(m)`` is the mathematical row-major
 layout), as a 4×4 numpy array or nested sequence in the mathematical layout (``m[3][2] = -1``
@@ -17,7 +17,6 @@ import math
 
 import numpy as np
 
-from .camera import Camera
 from .errors import InputError
 
 TOL = 1e-4          # relative tolerance of the structural checks
@@ -86,16 +85,3 @@ def view_rotation(view) -> np.ndarray:
         raise InputError("view: its upper 3×3 is not a rotation (scaled or sheared view "
                          "matrices are not supported)")
     return r
-
-
-def camera_from_matrices(projection, width: int, height: int, view=None) -> Camera:
-    """A :class:`Camera` for a host's projection (and optional view) matrix."""
-    params = perspective_params(projection, width, height)
-    if view is None:
-        return Camera(width=int(width), height=int(height), **params)
-    v = as_matrix4(view, "view")
-    r = view_rotation(v)
-    eye = -r.T @ v[:3, 3]
-    forward, up = -r[2], r[1]
-    return Camera(eye=tuple(eye), target=tuple(eye + forward), up=tuple(up),
-                  width=int(width), height=int(height), **params)

@@ -10,7 +10,8 @@ import pytest
 from deepao.engine.ao_pass import AmbientOcclusion
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
-from deepao.engine.projection import as_matrix4, camera_from_matrices, perspective_params
+from deepao.engine.camera import camera_from_matrices
+from deepao.engine.projection import as_matrix4, perspective_params
 
 glm = pytest.importorskip("glm")
 
