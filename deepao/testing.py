@@ -41,7 +41,8 @@ def gl_context(backend: str | None = None, require: int = 330):
     return _CONTEXTS[key]
 
 
-def _checked(ctx):
+def checked(ctx):
+    """Enter ``ctx`` for a fixture; fail on a GL error pending before or after the test."""
     with ctx:
         err = ctx.error
         assert err == "GL_NO_ERROR", f"GL error pending before the test: {err}"
@@ -57,7 +58,7 @@ def deepao_ctx():
         ctx = gl_context()
     except ContextError as exc:
         pytest.fail(f"no headless OpenGL context: {exc}")
-    yield from _checked(ctx)
+    yield from checked(ctx)
 
 
 @pytest.fixture(params=BACKENDS)
@@ -67,7 +68,7 @@ def deepao_ctx_any(request):
         ctx = gl_context(request.param)
     except ContextError as exc:
         pytest.skip(f"{request.param} unavailable: {exc}")
-    yield from _checked(ctx)
+    yield from checked(ctx)
 
 
 def assert_ao_matches(ao, golden, min_ssim: float = 0.98, max_abs: float = 0.05,

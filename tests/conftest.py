@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deepao.testing import gl_context
+from deepao.testing import checked, gl_context
 
 ASSETS = Path(os.environ.get("DEEPAO_ASSETS", Path(__file__).resolve().parents[1].parent
                              / "shared" / "assets"))
@@ -22,22 +22,12 @@ def _context(backend):
 
 @pytest.fixture(params=["egl", "osmesa"])
 def ctx(request):
-    c = _context(request.param)
-    with c:
-        err = c.error
-        assert err == "GL_NO_ERROR", f"GL error pending before the test: {err}"
-        yield c
-        err = c.error
-        assert err == "GL_NO_ERROR", f"GL error pending after the test: {err}"
+    yield from checked(_context(request.param))
 
 
 @pytest.fixture
 def egl_ctx():
-    c = _context("egl")
-    with c:
-        assert c.error == "GL_NO_ERROR"
-        yield c
-        assert c.error == "GL_NO_ERROR"
+    yield from checked(_context("egl"))
 
 
 @pytest.fixture
