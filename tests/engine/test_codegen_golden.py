@@ -1,16 +1,18 @@
 """Generated GLSL is byte-identical to the recorded sources: every pass of the packs of a fixed
 network (the shipped architecture with its GTAO prior and seeded weights, so shipping a new
-model changes nothing here) in every configuration hashes to ``codegen_hashes.json``. A refactor of the planner or
-the generator must keep these; a deliberate change of the generated code regenerates the file
+model changes nothing here) in every configuration hashes to ``codegen_hashes.json``, and so do
+the saved packs' ``pack.json`` and ``weights.bin``. A refactor of the planner or the generator
+must keep these; a deliberate change of the generated code regenerates the file
 (``python tests/engine/test_codegen_golden.py``) in the same commit, saying why."""
 
 import hashlib
 import itertools
 import json
 import sys
+import tempfile
 from pathlib import Path
 
-from deepao.engine.inference.pack import build_pack
+from deepao.engine.inference.pack import build_pack, save_pack
 
 
 # the shipped architecture when this file was written (widths, up convs, GTAO-low prior)
@@ -37,13 +39,20 @@ CONFIGS = [c for c in itertools.product(("compute", "fragment"), (True, False), 
 
 
 def hashes() -> dict:
+    """Per configuration: the hash of every pass's sources, and (key + " pack") the hashes of
+    the saved pack's ``pack.json`` and ``weights.bin`` (what C hosts read)."""
     model = fixed_model()
     out = {}
-    for target, fused, fp16, weights, store in CONFIGS:
-        pack = build_pack(model, target, fused, fp16, weights=weights, store=store)
-        key = f"{target} fused={fused} fp16={fp16} {weights} {store}"
-        out[key] = [hashlib.sha256(json.dumps(p.shaders, sort_keys=True).encode()).hexdigest()
-                    for p in pack.passes]
+    with tempfile.TemporaryDirectory() as tmp:
+        for target, fused, fp16, weights, store in CONFIGS:
+            pack = build_pack(model, target, fused, fp16, weights=weights, store=store)
+            key = f"{target} fused={fused} fp16={fp16} {weights} {store}"
+            out[key] = [hashlib.sha256(json.dumps(p.shaders, sort_keys=True).encode()).hexdigest()
+                        for p in pack.passes]
+            folder = Path(tmp, key.replace(" ", "_").replace("=", ""))
+            save_pack(pack, folder)
+            out[key + " pack"] = [hashlib.sha256((folder / name).read_bytes()).hexdigest()
+                                  for name in ("pack.json", "weights.bin")]
     return out
 
 
