@@ -1,4 +1,6 @@
-"""Renders a planned :class:`~deepao.engine.inference.plan.Pass` into GLSL source.
+"""Renders a planned :class:`~deepao.engine.inference.plan.Pass` into GLSL source:
+:func:`generate` returns the same pass with its program's fields filled (one pass
+representation from the planner through packs to the runtime).
 
 The scaffolding lives in ``glsl/nn_compute.glsl`` / ``glsl/nn_fragment.glsl`` (with the fetch
 helpers of ``glsl/nn_common.glsl``); this module writes only what depends on the graph: the
@@ -13,32 +15,14 @@ here touches GL: the source can be generated and inspected with no device (set
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
 
 import numpy as np
 
 from deepao.engine import shader_source
 from deepao.engine.format import FrozenModel
 
-from .plan import Pass
-
-@dataclass
-class PassProgram:
-    """Everything the runtime needs to run one pass."""
-    name: str
-    target: str
-    source: object                   # shader_source.Source (compute) or (vs, fs) pair
-    samplers: list                   # [(uniform, tensor, group)]; tensor "" = depth/normal
-    outputs: list                    # [(tensor, group)] in output binding order
-    mat4s: list                      # [(op_output, tap, out_group, in_group)] in W order
-    biases: list                     # [(op_output, out_group)] in B order
-    levels: dict                     # uniform name -> level (or "image")
-    dispatch_level: int
-    crop: bool
-    has_input: bool
-    block: int = 1                   # output pixels per invocation side (compute)
-    defines: dict = field(default_factory=dict)
-
+from .plan import Pass, tensor_texture
 
 def weight_mat4(model: FrozenModel, op, tap: int, out_group: int, in_group: int) -> np.ndarray:
     """The 4 columns (one vec4 of 4 outputs per input channel) of one packed weight mat4."""
@@ -119,22 +103,262 @@ def _up_pool_corner(gi: int, dx: int, dy: int, ox: int, oy: int) -> str:
     return r0 if r0 == r1 else f"(podd.y ? {r1} : {r0})"
 
 
-def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
-             weights: str = "literal", block: int | None = None,
-             store: str = "image") -> PassProgram:
-    """GLSL for pass ``p``.
+class _Emitter:
+    """What one pass's generated code declares and refers to, in the order it does: the
+    declaration lines, the samplers (texture units), the size uniforms and — with
+    ``weights="ubo"`` — the mat4s and bias vec4s of its uniform block. :meth:`mac` is the one
+    place a weight becomes code."""
 
-    ``weights="literal"`` writes every weight into the code as a constant and unrolls the 9
-    taps (llvmpipe runs this ~3× faster than indexing a uniform block: LLVM folds the
-    constants into its multiply-adds); ``"ubo"`` indexes the pass's uniform block in a tap
-    loop. ``block`` (default :func:`choose_block`) is the side of the pixel block one compute
-    invocation computes: it reads the block's input patch once and then runs every pixel's
-    body from it. ``store`` (compute): ``"image"`` writes each output texture with
-    ``imageStore``; ``"buffer"`` writes output binding k to the shader storage buffer at
-    binding k, row-major over the output's texture (``vec4`` per texel; ``float`` for the AO;
-    with fp16 two ``packHalf2x16`` words) — the host then copies it into the texture
-    (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy).
-    """
+    def __init__(self, p: Pass, model: FrozenModel, weights: str):
+        self.p, self.model, self.weights = p, model, weights
+        self.decl: list = []
+        self.samplers: list = []          # [[uniform, texture]]
+        self.sizes = {"u_out_size": p.level if not p.crop else "image"}
+        self.mat4s: list = []
+        self.biases: list = []
+        self._ops = {op.output: op for op in model.graph.ops}
+        self._terms: dict = {}            # mat4 key -> [(lanes, weight literal, component)]
+
+    def size(self, level) -> str:
+        """The size uniform of ``level`` (declared once, with the others, at the top)."""
+        u = _size_uniform(level)
+        self.sizes[u] = level
+        return u
+
+    def tensor_sampler(self, tensor: str, group: int) -> str:
+        tex = f"t_{tensor}_{group}"
+        entry = [tex, tensor_texture(tensor, group)]
+        if entry not in self.samplers:
+            self.samplers.append(entry)
+            self.decl.append(f"uniform sampler2D {tex};")
+        return tex
+
+    def mac(self, acc: str, x: str, key: tuple, indent: str) -> list:
+        """``acc += W · x`` for the mat4 ``key`` = (op output, tap, out group, in group)."""
+        if self.weights == "ubo":
+            self.mat4s.append(key)
+            return [f"{indent}{acc} += W[{len(self.mat4s) - 1}] * {x};"]
+        if key not in self._terms:      # a block's pixels share their weights
+            terms = []
+            for i, c in enumerate(weight_mat4(self.model, self._ops[key[0]], *key[1:])):
+                rows = [r for r in range(4) if c[r] != 0]    # padding lanes are exact zeros
+                if len(rows) == 4:
+                    terms.append(("", _vec4(c), "xyzw"[i]))
+                elif rows:
+                    vals = ", ".join(_lit(c[r]) for r in rows)
+                    w = vals if len(rows) == 1 else f"vec{len(rows)}({vals})"
+                    terms.append(("." + "".join("xyzw"[r] for r in rows), w, "xyzw"[i]))
+            self._terms[key] = terms
+        return [f"{indent}{acc}{lanes} += {w} * {x}.{comp};"
+                for lanes, w, comp in self._terms[key]]
+
+    def bias(self, key: tuple) -> str:
+        """The bias vec4 of (op output, out group): a literal, or the block's ``B[k]``."""
+        if self.weights == "ubo":
+            self.biases.append(key)
+            return f"B[{len(self.biases) - 1}]"
+        return _vec4(bias_vec4(self.model, self._ops[key[0]], key[1]))
+
+
+# ---------------------------------------------------------------- fetch: the pass's inputs
+def _fetchers(e: _Emitter) -> tuple:
+    """One fetch function per used input group: ``[(group, function)]``, and the groups read
+    as upsampled pooled tensors ``{group: (sampler, size uniform, pooled size uniform)}``."""
+    p = e.p
+    fetchers, up_pool = [], {}
+    gi = 0
+    for s in p.sources:
+        for k in range(s.groups):
+            if p.in_groups is None or gi in p.in_groups:
+                size_u = e.size(s.level)
+                if s.kind == "input":
+                    body_f = f"return fetch_input(q, {size_u});"
+                elif s.kind == "prior":
+                    body_f = f"return fetch_prior(q, {size_u});"
+                else:
+                    tex = e.tensor_sampler(s.tensor, k)
+                    if s.kind == "up_pool":
+                        src_u = e.size(s.level + 1)
+                        body_f = f"return fetch_up_pool({tex}, q, {size_u}, {src_u});"
+                        up_pool[gi] = (tex, size_u, src_u)
+                    else:
+                        fn = "fetch_direct" if s.kind == "direct" else "fetch_filtered"
+                        body_f = f"return {fn}({tex}, q, {size_u});"
+                e.decl.append(f"vec4 f{gi}(ivec2 q) {{ {body_f} }}")
+                fetchers.append((gi, f"f{gi}"))
+            gi += 1
+    return fetchers, up_pool
+
+
+def _head_fetches(e: _Emitter) -> list:
+    """The fused head's extra sources (the prior), read at the pixel itself."""
+    exprs = []
+    for s in e.p.head_extra or []:
+        if s.kind != "prior":
+            raise ValueError(f"pass {e.p.name}: a fused head reads only a prior besides its "
+                             "pass")
+        exprs.append(f"fetch_prior(p, {e.size(s.level)})")
+    return exprs
+
+
+def _block_patch(fetchers: list, block: int, halo: int) -> list:
+    """Compute, block > 1: the block's input patch, read once for all its pixels."""
+    lines = [f"    ivec2 p0 = p * {block};", "    if (outside(p0, u_out_size)) return;"]
+    side = block + 2 * halo
+    for gi, fname in fetchers:
+        for r in range(side):
+            for c in range(side):
+                lines.append(f"    vec4 x{gi}_{r}_{c} = {fname}(p0 + ivec2({c - halo}, "
+                             f"{r - halo}));")
+    return lines
+
+
+def _shared_up_pool_cells(up_pool: dict) -> tuple:
+    """Upsampled pooled groups in unblocked literal passes: the 3×3 taps of pixel p read only
+    the 3×3 pooled cells (p >> 1) − 1 … + 1, so those are sampled once (9 filtered reads
+    instead of 36) and each tap picks its 2×2 of them by p's parity; the interpolation is
+    fetch_up_pool's, so the result has the same bits. Returns the prologue lines and
+    ``{group: tap (dx, dy) -> expression}``."""
+    prologue = ["    ivec2 pm = p >> 1;", "    bvec2 podd = equal(p & ivec2(1), ivec2(1));"]
+    taps = {}
+    for gi, (tex, size_u, src_u) in up_pool.items():
+        for j in range(3):
+            for i in range(3):
+                prologue.append(f"    vec4 c{gi}_{j}_{i} = sample_at({tex}, clamp(pm + "
+                                f"ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1)), "
+                                f"{src_u});")
+
+        def tap_expr(dx, dy, gi=gi, size_u=size_u, src_u=src_u):
+            corners = ", ".join(_up_pool_corner(gi, dx, dy, ox, oy)
+                                for ox, oy in ((0, 0), (1, 0), (0, 1), (1, 1)))
+            return f"up_pool_tap(p + ivec2({dx}, {dy}), {size_u}, {src_u}, {corners})"
+        taps[gi] = tap_expr
+    return prologue, taps
+
+
+# ------------------------------------------------------------------ conv: one output pixel
+def _accumulate(e: _Emitter, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind):
+    """``acc{o}`` for every output group: bias, partial sum, then every tap's mat4s (or, for
+    a copy pass, the fetched input)."""
+    p, outs, b = e.p, e.p.out_groups, []
+    if p.conv is None:
+        if len(fetchers) != len(outs):
+            raise ValueError(f"pass {p.name}: copy pass with {len(fetchers)} inputs, "
+                             f"{len(outs)} outputs")
+        return [f"{ind}vec4 acc{o} = {fname}(p);" for (gi, fname), o in zip(fetchers, outs)]
+    for o in outs:
+        init = e.bias((p.conv.output, o)) if p.bias else "vec4(0.0)"
+        b.append(f"{ind}vec4 acc{o} = {init};")
+        if p.partial_in:
+            b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
+    if e.weights == "ubo" and len(taps) == 9:
+        # a loop over the 9 taps keeps the shader small; weights are indexed as
+        # t * stride + constant
+        stride = len(fetchers) * len(outs)
+        b.append(f"{ind}for (int t = 0; t < 9; ++t) {{")
+        b.append(f"{ind}    ivec2 q = p + ivec2(t - 3 * (t / 3) - 1, t / 3 - 1);")
+        k = 0
+        for gi, fname in fetchers:
+            b.append(f"{ind}    x = {fname}(q);")
+            for o in outs:
+                b.append(f"{ind}    acc{o} += W[t * {stride} + {k}] * x;")
+                k += 1
+        b.append(f"{ind}}}")
+        e.mat4s.extend((p.conv.output, t, o, gi) for t in range(9) for gi, _ in fetchers
+                       for o in outs)
+        return b
+    for t, (dx, dy) in enumerate(taps):
+        for gi, fname in fetchers:
+            if block == 1 and gi in shared:
+                b.append(f"{ind}x = {shared[gi](dx, dy)};")
+                x = "x"
+            elif block == 1:
+                b.append(f"{ind}x = {fname}(p + ivec2({dx}, {dy}));")
+                x = "x"
+            else:
+                x = f"x{gi}_{by + dy + halo}_{bx + dx + halo}"
+            for o in outs:
+                b.extend(e.mac(f"acc{o}", x, (p.conv.output, t, o, gi), ind))
+    return b
+
+
+def _finish(e: _Emitter, head_fetch: list, ind: str) -> tuple:
+    """Activation, fused head, squash and background mask: (lines, result expression or None
+    — None when the pass stores its ``acc{o}``)."""
+    p, outs, b = e.p, e.p.out_groups, []
+    if p.act is not None:
+        for o in outs:
+            b.append(f"{ind}acc{o} = mix({float(p.act)!r} * acc{o}, acc{o}, "
+                     f"vec4(greaterThanEqual(acc{o}, vec4(0.0))));")
+    result = None
+    if p.head is not None:
+        b.append(f"{ind}vec4 h = {e.bias((p.head.output, 0))};")
+        for o in outs:
+            b.extend(e.mac("h", f"acc{o}", (p.head.output, 0, 0, o), ind))
+        for k, expr in enumerate(head_fetch):
+            b.append(f"{ind}vec4 xh{k} = {expr};")
+            b.extend(e.mac("h", f"xh{k}", (p.head.output, 0, 0, len(outs) + k), ind))
+        result = "h.x"
+        if p.squash == "sigmoid":
+            b.append(f"{ind}float ao = 1.0 / (1.0 + exp(-h.x));")
+            result = "ao"
+        elif p.squash == "clamp01":
+            b.append(f"{ind}float ao = clamp(h.x, 0.0, 1.0);")
+            result = "ao"
+    elif p.squash == "sigmoid":
+        for o in outs:
+            b.append(f"{ind}acc{o} = vec4(1.0) / (vec4(1.0) + exp(-acc{o}));")
+    elif p.squash == "clamp01":
+        for o in outs:
+            b.append(f"{ind}acc{o} = clamp(acc{o}, 0.0, 1.0);")
+    if p.mask:
+        v = result or f"acc{outs[0]}.x"
+        b.append(f"{ind}float ao_out = valid_depth(p) ? {v} : 1.0;")
+        result = "ao_out"
+    return b, result
+
+
+# ------------------------------------------------------------------- store: the outputs
+def _store(p: Pass, target: str, store: str, fp16: bool, result, ind: str) -> list:
+    """Write the pixel's AO (the final pass) or its ``acc{o}`` to the outputs."""
+    if p.output == "ao":
+        if target == "fragment":
+            return [f"{ind}o_0 = vec4({result}, 0.0, 0.0, 1.0);"]
+        if store == "buffer":
+            # the result goes to the host's layout (u_flip_y), like the inputs came from it
+            return [f"{ind}{{ ivec2 hq = host_texel(p); "
+                    f"o_0[hq.y * u_out_size.x + hq.x] = {result}; }}"]
+        return [f"{ind}imageStore(o_0, host_texel(p), vec4({result}, 0.0, 0.0, 1.0));"]
+    b = []
+    for k, o in enumerate(p.out_groups):
+        v = f"fp16_saturate(acc{o})" if fp16 else f"acc{o}"
+        if target == "fragment":
+            b.append(f"{ind}o_{k} = {v};")
+        elif store == "buffer" and fp16:
+            b.append(f"{ind}{{ vec4 v = {v}; o_{k}[p.y * u_out_size.x + p.x] = "
+                     "uvec2(packHalf2x16(v.xy), packHalf2x16(v.zw)); }")
+        elif store == "buffer":
+            b.append(f"{ind}o_{k}[p.y * u_out_size.x + p.x] = {v};")
+        else:
+            b.append(f"{ind}imageStore(o_{k}, p, {v});")
+    return b
+
+
+def _output_decls(p: Pass, target: str, store: str, fp16: bool) -> list:
+    def out_decl(k, image_fmt, elem):
+        if target == "fragment":
+            return f"out vec4 o_{k};"
+        if store == "buffer":
+            return f"layout(std430, binding = {k}) writeonly buffer Out{k} {{ {elem} o_{k}[]; }};"
+        return f"layout({image_fmt}, binding = {k}) writeonly uniform image2D o_{k};"
+
+    if p.output == "ao":
+        return [out_decl(0, "r32f", "float")]
+    fmt = "rgba16f" if fp16 else "rgba32f"
+    return [out_decl(k, fmt, "uvec2" if fp16 else "vec4") for k in range(len(p.out_groups))]
+
+
+def _check(p: Pass, target: str, weights: str, block, store: str) -> int:
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
     if p.output == "ao" and not p.crop:
@@ -149,232 +373,62 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     if block not in BLOCKS or (block > 1 and (target != "compute" or weights != "literal")):
         raise ValueError(f"block={block}: expected one of {BLOCKS}; blocks > 1 need a compute "
                          "target and literal weights")
-    decl, body = [], []
-    samplers, outputs, mat4s, biases = [], [], [], []
-    ops = {op.output: op for op in model.graph.ops}
+    return block
 
-    literal_terms = {}      # mat4 key -> [(lanes written, weight literal, input component)]
 
-    def mac(acc, x, key, indent):
-        """``acc += W · x`` for the mat4 ``key`` = (op output, tap, out group, in group)."""
-        if weights == "ubo":
-            mat4s.append(key)
-            return [f"{indent}{acc} += W[{len(mat4s) - 1}] * {x};"]
-        if key not in literal_terms:    # a block's pixels share their weights
-            terms = []
-            for i, c in enumerate(weight_mat4(model, ops[key[0]], *key[1:])):
-                rows = [r for r in range(4) if c[r] != 0]    # padding lanes are exact zeros
-                if len(rows) == 4:
-                    terms.append(("", _vec4(c), "xyzw"[i]))
-                elif rows:
-                    vals = ", ".join(_lit(c[r]) for r in rows)
-                    w = vals if len(rows) == 1 else f"vec{len(rows)}({vals})"
-                    terms.append(("." + "".join("xyzw"[r] for r in rows), w, "xyzw"[i]))
-            literal_terms[key] = terms
-        return [f"{indent}{acc}{lanes} += {w} * {x}.{comp};"
-                for lanes, w, comp in literal_terms[key]]
+def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
+             weights: str = "literal", block: int | None = None,
+             store: str = "image") -> Pass:
+    """GLSL for pass ``p``: a copy of ``p`` with the program's fields filled (``shaders``,
+    ``samplers``, ``sizes``, ``has_input``, ``block``, and ``mat4s``/``biases`` with
+    ``weights="ubo"``).
 
-    def bias(key):
-        if weights == "ubo":
-            biases.append(key)
-            return f"B[{len(biases) - 1}]"
-        return _vec4(bias_vec4(model, ops[key[0]], key[1]))
+    ``weights="literal"`` writes every weight into the code as a constant and unrolls the 9
+    taps (llvmpipe runs this ~3× faster than indexing a uniform block: LLVM folds the
+    constants into its multiply-adds); ``"ubo"`` indexes the pass's uniform block in a tap
+    loop. ``block`` (default :func:`choose_block`) is the side of the pixel block one compute
+    invocation computes: it reads the block's input patch once and then runs every pixel's
+    body from it. ``store`` (compute): ``"image"`` writes each output texture with
+    ``imageStore``; ``"buffer"`` writes output binding k to the shader storage buffer at
+    binding k, row-major over the output's texture (``vec4`` per texel; ``float`` for the AO;
+    with fp16 two ``packHalf2x16`` words) — the host then copies it into the texture
+    (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy).
 
-    levels = {"u_out_size": p.level if not p.crop else "image"}
+    The parts: :func:`_fetchers` (the inputs), :func:`_accumulate` (the conv of one pixel),
+    :func:`_finish` (activation, head, mask), :func:`_store`, around one :class:`_Emitter`.
+    """
+    block = _check(p, target, weights, block, store)
+    e = _Emitter(p, model, weights)
     extra = list(p.head_extra or [])
     has_prior = any(s.kind == "prior" for s in p.used_sources() + extra)
     has_input = any(s.kind == "input" for s in p.sources) or p.mask or has_prior
-    # ---- sources: one fetch function per used input group
-    fetchers = []   # (global input group index, function name)
-    up_pool = {}    # group index -> (sampler, size uniform, pooled size uniform)
-    gi = 0
-    for s in p.sources:
-        for k in range(s.groups):
-            use = p.in_groups is None or gi in p.in_groups
-            if use:
-                fname = f"f{gi}"
-                size_u = _size_uniform(s.level)
-                levels[size_u] = s.level
-                if s.kind == "input":
-                    body_f = f"return fetch_input(q, {size_u});"
-                elif s.kind == "prior":
-                    body_f = f"return fetch_prior(q, {size_u});"
-                else:
-                    tex = f"t_{s.tensor}_{k}"
-                    if (tex, s.tensor, k) not in samplers:
-                        samplers.append((tex, s.tensor, k))
-                        decl.append(f"uniform sampler2D {tex};")
-                    if s.kind == "up_pool":
-                        src_u = _size_uniform(s.level + 1)
-                        levels[src_u] = s.level + 1
-                        body_f = f"return fetch_up_pool({tex}, q, {size_u}, {src_u});"
-                        up_pool[gi] = (tex, size_u, src_u)
-                    else:
-                        fn = "fetch_direct" if s.kind == "direct" else "fetch_filtered"
-                        body_f = f"return {fn}({tex}, q, {size_u});"
-                decl.append(f"vec4 {fname}(ivec2 q) {{ {body_f} }}")
-                fetchers.append((gi, fname))
-            gi += 1
-    # the head's extra sources (the prior) are read at the pixel itself
-    head_fetch = []
-    for k, s in enumerate(extra):
-        if s.kind != "prior":
-            raise ValueError(f"pass {p.name}: a fused head reads only a prior besides its pass")
-        size_u = _size_uniform(s.level)
-        levels[size_u] = s.level
-        head_fetch.append(f"fetch_prior(p, {size_u})")
+    fetchers, up_pool = _fetchers(e)
+    head_fetch = _head_fetches(e)
     if has_input:
-        samplers = [("u_depth", "", "depth"), ("u_normal", "", "normal")] + samplers
+        e.samplers = [["u_depth", "input:depth"], ["u_normal", "input:normal"]] + e.samplers
     if has_prior:
-        samplers.append(("u_prior", "", "prior"))
-    for u in sorted(levels):
-        decl.insert(0, f"uniform ivec2 {u};")
-    outs = p.out_groups
+        e.samplers.append(["u_prior", "input:prior"])
+    for u in sorted(e.sizes):
+        e.decl.insert(0, f"uniform ivec2 {u};")
     taps = [(0, 0)] if p.conv is None or p.conv.kind == "conv1x1" else \
         [(t % 3 - 1, t // 3 - 1) for t in range(9)]
     halo = -min(dy for _, dy in taps)     # patch cells left of / above a block's first pixel
-    partial_tex = {}
-    if p.partial_in:
-        for o in outs:
-            tex = f"t_{p.partial_in}_{o}"
-            samplers.append((tex, p.partial_in, o))
-            decl.append(f"uniform sampler2D {tex};")
-            partial_tex[o] = tex
-
-    # ---- prologue: the block's input patch (block > 1), read once for its pixels
-    if target == "compute":
-        if block == 1:
-            body.append("    if (outside(p, u_out_size)) return;")
-        else:
-            body.append(f"    ivec2 p0 = p * {block};")
-            body.append("    if (outside(p0, u_out_size)) return;")
-            side = block + 2 * halo
-            for gi, fname in fetchers:
-                for r in range(side):
-                    for c in range(side):
-                        body.append(f"    vec4 x{gi}_{r}_{c} = "
-                                    f"{fname}(p0 + ivec2({c - halo}, {r - halo}));")
-
-    # Upsampled pooled groups in unblocked literal passes: the 3×3 taps of pixel p read only
-    # the 3×3 pooled cells (p >> 1) − 1 … + 1, so those are sampled once (9 filtered reads
-    # instead of 36) and each tap picks its 2×2 of them by p's parity; the interpolation is
-    # fetch_up_pool's, so the result has the same bits.
-    shared_cells, shared_prologue = {}, []
+    partial_tex = {o: e.tensor_sampler(p.partial_in, o) for o in p.out_groups} \
+        if p.partial_in else {}
+    shared_prologue, shared = [], {}
     if block == 1 and weights == "literal" and len(taps) == 9 and up_pool:
-        shared_prologue.append("    ivec2 pm = p >> 1;")
-        shared_prologue.append("    bvec2 podd = equal(p & ivec2(1), ivec2(1));")
-        for gi, (tex, size_u, src_u) in up_pool.items():
-            for j in range(3):
-                for i in range(3):
-                    shared_prologue.append(
-                        f"    vec4 c{gi}_{j}_{i} = sample_at({tex}, clamp(pm + ivec2({i - 1}, "
-                        f"{j - 1}), ivec2(0), {src_u} - ivec2(1)), {src_u});")
-
-            def tap_expr(dx, dy, gi=gi, size_u=size_u, src_u=src_u):
-                corners = ", ".join(_up_pool_corner(gi, dx, dy, ox, oy)
-                                    for ox, oy in ((0, 0), (1, 0), (0, 1), (1, 1)))
-                return f"up_pool_tap(p + ivec2({dx}, {dy}), {size_u}, {src_u}, {corners})"
-            shared_cells[gi] = tap_expr
+        shared_prologue, shared = _shared_up_pool_cells(up_pool)
 
     def pixel(bx, by, ind):
-        """The body for output pixel ``p`` (= p0 + (bx, by) in a block)."""
-        b = []
-        if p.conv is not None:
-            for o in outs:
-                init = bias((p.conv.output, o)) if p.bias else "vec4(0.0)"
-                b.append(f"{ind}vec4 acc{o} = {init};")
-                if p.partial_in:
-                    b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
-            if weights == "ubo" and len(taps) == 9:
-                # a loop over the 9 taps keeps the shader small; weights are indexed as
-                # t * stride + constant
-                stride = len(fetchers) * len(outs)
-                b.append(f"{ind}for (int t = 0; t < 9; ++t) {{")
-                b.append(f"{ind}    ivec2 q = p + ivec2(t - 3 * (t / 3) - 1, t / 3 - 1);")
-                k = 0
-                for gi, fname in fetchers:
-                    b.append(f"{ind}    x = {fname}(q);")
-                    for o in outs:
-                        b.append(f"{ind}    acc{o} += W[t * {stride} + {k}] * x;")
-                        k += 1
-                b.append(f"{ind}}}")
-                for t in range(9):
-                    for gi, fname in fetchers:
-                        for o in outs:
-                            mat4s.append((p.conv.output, t, o, gi))
-            else:
-                for t, (dx, dy) in enumerate(taps):
-                    for gi, fname in fetchers:
-                        if block == 1 and gi in shared_cells:
-                            b.append(f"{ind}x = {shared_cells[gi](dx, dy)};")
-                            x = "x"
-                        elif block == 1:
-                            b.append(f"{ind}x = {fname}(p + ivec2({dx}, {dy}));")
-                            x = "x"
-                        else:
-                            x = f"x{gi}_{by + dy + halo}_{bx + dx + halo}"
-                        for o in outs:
-                            b.extend(mac(f"acc{o}", x, (p.conv.output, t, o, gi), ind))
-        else:
-            if len(fetchers) != len(outs):
-                raise ValueError(f"pass {p.name}: copy pass with {len(fetchers)} inputs, "
-                                 f"{len(outs)} outputs")
-            for (gi, fname), o in zip(fetchers, outs):
-                b.append(f"{ind}vec4 acc{o} = {fname}(p);")
-        if p.act is not None:
-            for o in outs:
-                b.append(f"{ind}acc{o} = mix({float(p.act)!r} * acc{o}, acc{o}, "
-                         f"vec4(greaterThanEqual(acc{o}, vec4(0.0))));")
-        result = None
-        if p.head is not None:
-            b.append(f"{ind}vec4 h = {bias((p.head.output, 0))};")
-            for o in outs:
-                b.extend(mac("h", f"acc{o}", (p.head.output, 0, 0, o), ind))
-            for k, expr in enumerate(head_fetch):
-                b.append(f"{ind}vec4 xh{k} = {expr};")
-                b.extend(mac("h", f"xh{k}", (p.head.output, 0, 0, len(outs) + k), ind))
-            result = "h.x"
-            if p.squash == "sigmoid":
-                b.append(f"{ind}float ao = 1.0 / (1.0 + exp(-h.x));")
-                result = "ao"
-            elif p.squash == "clamp01":
-                b.append(f"{ind}float ao = clamp(h.x, 0.0, 1.0);")
-                result = "ao"
-        elif p.squash == "sigmoid":
-            for o in outs:
-                b.append(f"{ind}acc{o} = vec4(1.0) / (vec4(1.0) + exp(-acc{o}));")
-        elif p.squash == "clamp01":
-            for o in outs:
-                b.append(f"{ind}acc{o} = clamp(acc{o}, 0.0, 1.0);")
-        if p.mask:
-            v = result or f"acc{outs[0]}.x"
-            b.append(f"{ind}float ao_out = valid_depth(p) ? {v} : 1.0;")
-            result = "ao_out"
-        # ---- stores
-        if p.output == "ao":
-            if target == "fragment":
-                b.append(f"{ind}o_0 = vec4({result}, 0.0, 0.0, 1.0);")
-            elif store == "buffer":
-                # the result goes to the host's layout (u_flip_y), like the inputs came from it
-                b.append(f"{ind}{{ ivec2 hq = host_texel(p); "
-                         f"o_0[hq.y * u_out_size.x + hq.x] = {result}; }}")
-            else:
-                b.append(f"{ind}imageStore(o_0, host_texel(p), vec4({result}, 0.0, 0.0, 1.0));")
-        else:
-            for k, o in enumerate(outs):
-                v = f"fp16_saturate(acc{o})" if fp16 else f"acc{o}"
-                if target == "fragment":
-                    b.append(f"{ind}o_{k} = {v};")
-                elif store == "buffer":
-                    if fp16:
-                        b.append(f"{ind}{{ vec4 v = {v}; o_{k}[p.y * u_out_size.x + p.x] = "
-                                 "uvec2(packHalf2x16(v.xy), packHalf2x16(v.zw)); }")
-                    else:
-                        b.append(f"{ind}o_{k}[p.y * u_out_size.x + p.x] = {v};")
-                else:
-                    b.append(f"{ind}imageStore(o_{k}, p, {v});")
-        return b
+        b = _accumulate(e, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind)
+        tail, result = _finish(e, head_fetch, ind)
+        return b + tail + _store(p, target, store, fp16, result, ind)
 
+    body = []
+    if target == "compute" and block == 1:
+        body.append("    if (outside(p, u_out_size)) return;")
+    elif target == "compute":
+        body.extend(_block_patch(fetchers, block, halo))
     if block == 1:
         if p.conv is not None:
             body.append("    vec4 x;")
@@ -389,31 +443,14 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                 body.append("    if (!outside(p, u_out_size)) {")
                 body.extend(pixel(bx, by, "        "))
                 body.append("    } }")
-    # ---- weights block
-    if mat4s or biases:
-        decl.append("layout(std140) uniform Weights {")
-        if mat4s:
-            decl.append(f"    mat4 W[{len(mat4s)}];")
-        if biases:
-            decl.append(f"    vec4 B[{len(biases)}];")
-        decl.append("};")
-    # ---- outputs
-    fmt = "rgba16f" if fp16 else "rgba32f"
-
-    def out_decl(k, image_fmt, elem):
-        if target == "fragment":
-            return f"out vec4 o_{k};"
-        if store == "buffer":
-            return f"layout(std430, binding = {k}) writeonly buffer Out{k} {{ {elem} o_{k}[]; }};"
-        return f"layout({image_fmt}, binding = {k}) writeonly uniform image2D o_{k};"
-
-    if p.output == "ao":
-        outputs.append(("ao", 0))
-        decl.append(out_decl(0, "r32f", "float"))
-    else:
-        for k, o in enumerate(outs):
-            outputs.append((p.output, o))
-            decl.append(out_decl(k, fmt, "uvec2" if fp16 else "vec4"))
+    if e.mat4s or e.biases:
+        e.decl.append("layout(std140) uniform Weights {")
+        if e.mat4s:
+            e.decl.append(f"    mat4 W[{len(e.mat4s)}];")
+        if e.biases:
+            e.decl.append(f"    vec4 B[{len(e.biases)}];")
+        e.decl.append("};")
+    e.decl.extend(_output_decls(p, target, store, fp16))
     defines = {}
     if has_input:
         norm = model.graph.norm
@@ -423,14 +460,13 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         defines["HAS_PRIOR"] = True
     template = "nn_compute.glsl" if target == "compute" else "nn_fragment.glsl"
     text = shader_source.glsl_dir().joinpath(template).read_text()
-    text = text.replace("//@generated declarations", "\n".join(decl))
+    text = text.replace("//@generated declarations", "\n".join(e.decl))
     text = text.replace("//@generated body", "\n".join(body))
-    name = f"{template[:-5]}:{p.name}"
-    if target == "compute":
-        src = shader_source.load_source(template, "COMPUTE_SHADER", defines, text=text)
-    else:
-        src = (shader_source.load_source(template, "VERTEX_SHADER", defines, text=text),
-               shader_source.load_source(template, "FRAGMENT_SHADER", defines, text=text))
-    return PassProgram(name, target, src, samplers, outputs, mat4s, biases, levels, p.level,
-                       p.crop, has_input, block, defines)
-
+    stages = {"compute": "COMPUTE_SHADER"} if target == "compute" else \
+        {"vertex": "VERTEX_SHADER", "fragment": "FRAGMENT_SHADER"}
+    shaders = {stage: shader_source.load_source(template, kind, defines, text=text).text
+               for stage, kind in stages.items()}
+    return dataclasses.replace(p, shaders=shaders, samplers=e.samplers, sizes=dict(e.sizes),
+                               has_input=has_input, block=block,
+                               mat4s=e.mat4s if weights == "ubo" else [],
+                               biases=e.biases if weights == "ubo" else [])

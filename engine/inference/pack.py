@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,40 +51,23 @@ ALIGN = 256
 
 
 @dataclass
-class PackPass:
-    name: str
-    shaders: dict                 # stage -> source text (in memory) / file name (on disk)
-    samplers: list                # [(uniform, texture)]
-    outputs: list                 # [texture]
-    sizes: dict                   # uniform -> level | "image"
-    weights: list | None          # [offset, nbytes]
-    dispatch: object              # level | "image"
-    has_input: bool
-    block: int = 1                # compute: output pixels per invocation side
-
-
-@dataclass
 class Pack:
     target: str
     fp16: bool
     multiple: int
     norm: dict
     textures: dict                # name -> {"level": L, "format": "rgba32f"|"rgba16f"}
-    passes: list
+    passes: list                  # [plan.Pass] with their programs (codegen.generate)
     blob: bytes = field(repr=False, default=b"")
     store: str = "image"          # compute outputs: "image" (imageStore) | "buffer" (SSBO + copy)
     train_focal_px: float | None = None   # training images' focal length (engine.footprint)
     prior: dict | None = None     # classical AO prior spec (engine.prior) the host renders
 
 
-def _tex(tensor, grp):
-    return f"{tensor}:{grp}"
-
-
-def _gather(model: FrozenModel, prog) -> np.ndarray | None:
+def _gather(model: FrozenModel, p: planner.Pass) -> np.ndarray | None:
     ops = {op.output: op for op in model.graph.ops}
-    rows = [codegen.weight_mat4(model, ops[name], t, o, i) for name, t, o, i in prog.mat4s]
-    rows += [codegen.bias_vec4(model, ops[name], o)[None] for name, o in prog.biases]
+    rows = [codegen.weight_mat4(model, ops[name], t, o, i) for name, t, o, i in p.mat4s]
+    rows += [codegen.bias_vec4(model, ops[name], o)[None] for name, o in p.biases]
     return np.concatenate(rows).astype("<f4") if rows else None
 
 
@@ -98,34 +81,53 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     if target != "compute":
         store = "image"     # fragment passes write their render targets
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
-    limits = limits or planner.Limits()
-    passes = planner.split(passes, model.graph, limits)
+    passes = planner.split(passes, model.graph, limits or planner.Limits())
     fmt = "rgba16f" if fp16 else "rgba32f"
     textures, out, blob = {}, [], bytearray()
     for p in passes:
-        prog = codegen.generate(p, model, target, fp16, weights, store=store)
-        w = _gather(model, prog)
-        wr = None
+        p = codegen.generate(p, model, target, fp16, weights, store=store)
+        w = _gather(model, p)
         if w is not None:
             blob += b"\0" * ((-len(blob)) % ALIGN)
-            wr = [len(blob), w.nbytes]
+            p.weights = [len(blob), w.nbytes]
             blob += w.tobytes()
-        samplers = []
-        for uname, tensor, grp in prog.samplers:
-            samplers.append([uname, f"input:{grp}" if tensor == "" else _tex(tensor, grp)])
-        outputs = []
-        for tensor, grp in prog.outputs:
-            if tensor == "ao":
-                outputs.append("ao")
-            else:
-                outputs.append(_tex(tensor, grp))
-                textures[_tex(tensor, grp)] = {"level": p.level, "format": fmt}
-        shaders = {"compute": prog.source.text} if target == "compute" else \
-            {"vertex": prog.source[0].text, "fragment": prog.source[1].text}
-        out.append(PackPass(p.name, shaders, samplers, outputs, dict(prog.levels), wr,
-                            "image" if p.crop else p.level, prog.has_input, prog.block))
+        for t in p.outputs:
+            if t != "ao":
+                textures[t] = {"level": p.level, "format": fmt}
+        out.append(p)
     return Pack(target, fp16, model.graph.multiple, dict(model.graph.norm), textures, out,
                 bytes(blob), store, model.train_focal_px, model.graph.prior_spec)
+
+
+# a pass as pack.json lists it (the C host reads these fields)
+PASS_FIELDS = ("name", "shaders", "samplers", "outputs", "sizes", "weights", "dispatch",
+               "has_input", "block")
+
+
+def _pass_entry(p: planner.Pass, files: dict) -> dict:
+    return {k: files if k == "shaders" else getattr(p, k) for k in PASS_FIELDS}
+
+
+def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
+    """A pack.json pass as a :class:`~deepao.engine.inference.plan.Pass` (program fields
+    only)."""
+    outputs = d["outputs"]
+    if outputs == ["ao"]:
+        output, groups = "ao", [0]
+    else:
+        try:
+            parsed = [planner.parse_texture(t) for t in outputs]
+        except ValueError:
+            parsed = []
+        if not parsed or len({t for t, _ in parsed}) != 1:
+            raise InputError(f"pass {d['name']}: outputs {outputs!r}: expected [\"ao\"] or "
+                             "groups of one tensor, as [\"tensor:0\", \"tensor:1\", …]")
+        output, groups = parsed[0][0], [g for _, g in parsed]
+    image = d["dispatch"] == "image"
+    return planner.Pass(d["name"], 0 if image else d["dispatch"], [], output, groups,
+                        crop=image, shaders=shaders, samplers=[list(s) for s in d["samplers"]],
+                        sizes=d["sizes"], weights=d["weights"], has_input=d["has_input"],
+                        block=d["block"])
 
 
 def _checksum(pack: Pack) -> str:
@@ -148,9 +150,7 @@ def save_pack(pack: Pack, folder) -> Path:
             name = f"pass_{i:02d}_{p.name}.{ext[stage]}"
             atomic_write_text(folder / name, text)
             files[stage] = name
-        d = asdict(p)
-        d["shaders"] = files
-        passes.append(d)
+        passes.append(_pass_entry(p, files))
     (folder / "weights.bin").write_bytes(pack.blob)
     doc = {"format": "deepao-pack", "version": PACK_VERSION, "target": pack.target,
            "fp16": pack.fp16, "store": pack.store, "multiple": pack.multiple,
@@ -203,9 +203,7 @@ def load_pack(folder) -> Pack:
             shaders[stage] = sf.read_text()
         if d["weights"] and d["weights"][0] + d["weights"][1] > len(blob):
             raise InputError(f"{f}: pass {d['name']} weights lie outside weights.bin")
-        passes.append(PackPass(d["name"], shaders, [list(s) for s in d["samplers"]],
-                               d["outputs"], d["sizes"], d["weights"], d["dispatch"],
-                               d["has_input"], d["block"]))
+        passes.append(_pass_from_entry(d, shaders))
     if doc.get("store") not in codegen.STORES:
         raise InputError(f"{f}: store {doc.get('store')!r}: expected one of "
                          f"{', '.join(codegen.STORES)}")

@@ -47,6 +47,12 @@ class Limits:
 
 @dataclass
 class Pass:
+    """One pass of the network, from planning to the runtime: the planner fills the first
+    group of fields, :func:`~deepao.engine.inference.codegen.generate` returns a copy with the
+    program's fields, a pack stores the program's fields and the runtime runs them. A pass
+    loaded from a pack folder carries only what the pack stores (its planning fields are empty:
+    ``sources == []``, ``conv is None``)."""
+    # ---- planned (what the pass computes)
     name: str
     level: int
     sources: list                     # list[PassInput], in input-group order
@@ -62,9 +68,31 @@ class Pass:
     mask: bool = False                # write AO = 1 on background, crop to image size
     crop: bool = False                # dispatch over the image size (final pass)
     head_extra: list | None = None    # fused head: sources after this pass's own output
+    # ---- generated (the program: what a pack stores and the runtime binds)
+    shaders: dict | None = None       # stage -> source text (in memory) / file name (on disk)
+    samplers: list | None = None      # [[uniform, texture]] in unit order: "input:depth",
+    #                                   "input:normal", "input:prior" or "tensor:group"
+    sizes: dict | None = None         # size uniform -> level | "image"
+    weights: list | None = None       # [offset, nbytes] in the pack's blob; None = literals
+    has_input: bool = False           # reads the host inputs (u_image_size, u_radius, …)
+    block: int = 1                    # compute: output pixels per invocation side
+    mat4s: list | None = None         # ubo weights: [(op output, tap, out group, in group)]
+    biases: list | None = None        # ubo weights: [(op output, out group)]
 
     @property
-    def textures(self) -> int:
+    def outputs(self) -> list:
+        """The textures this pass writes, in image-binding / draw-buffer order."""
+        return ["ao"] if self.output == "ao" else [tensor_texture(self.output, g)
+                                                   for g in self.out_groups]
+
+    @property
+    def dispatch(self):
+        """The size the pass covers: its level, or ``"image"`` (the final, cropped pass)."""
+        return "image" if self.crop else self.level
+
+    @property
+    def texture_units(self) -> int:
+        """Texture units the pass samples (host inputs, tensor groups, partial sums, mask)."""
         used = self.used_sources() + list(self.head_extra or [])
         return sum(2 if s.kind == "input" else 1 if s.kind == "prior" else 0 for s in used) \
             + sum(_groups_used(s, g0, self.in_groups) for s, g0 in self._starts()
@@ -82,6 +110,17 @@ class Pass:
 
 
 HOST_SOURCES = ("input", "prior")     # read from the host's textures, not a tensor
+
+
+def tensor_texture(tensor: str, group: int) -> str:
+    """The name of one group of an intermediate tensor as a pack texture ("tensor:group")."""
+    return f"{tensor}:{group}"
+
+
+def parse_texture(name: str) -> tuple[str, int]:
+    """(tensor, group) of a pack texture name (the inverse of :func:`tensor_texture`)."""
+    tensor, _, group = name.rpartition(":")
+    return tensor, int(group)
 
 
 def _groups_used(src, g0, in_groups):
@@ -204,10 +243,10 @@ def split(passes: list, graph: Graph, limits: Limits) -> list:
     for p in passes:
         if p.head is not None or p.crop:
             out.append(p)  # single output group; inputs checked below
-            if p.textures > limits.max_textures or _mat4s(p, graph) > max_mat4:
-                raise ValueError(f"pass {p.name}: the fused head needs {p.textures} textures / "
-                                 f"{_mat4s(p, graph)} mat4s, over this context's limits; use "
-                                 "the unfused plan")
+            if p.texture_units > limits.max_textures or _mat4s(p, graph) > max_mat4:
+                raise ValueError(f"pass {p.name}: the fused head needs {p.texture_units} "
+                                 f"textures / {_mat4s(p, graph)} mat4s, over this context's "
+                                 "limits; use the unfused plan")
             continue
         og_chunks = [p.out_groups[i:i + limits.max_outputs]
                      for i in range(0, len(p.out_groups), limits.max_outputs)]
@@ -216,7 +255,7 @@ def split(passes: list, graph: Graph, limits: Limits) -> list:
             q = Pass(p.name + (f"_o{oc[0]}" if len(og_chunks) > 1 else ""), p.level, p.sources,
                      p.output, oc, p.conv, None if p.conv is not None else oc, None, p.bias,
                      p.act, p.squash)
-            if p.conv is None or (q.textures <= limits.max_textures
+            if p.conv is None or (q.texture_units <= limits.max_textures
                                   and _mat4s(q, graph) <= max_mat4):
                 out.append(q)
                 continue

@@ -106,6 +106,10 @@ def sigmoid(x):
     return 1.0 / (1.0 + np.exp(-x))
 
 
+def clamp01(x):
+    return np.clip(x, 0.0, 1.0)
+
+
 def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
         fp16_tensors=(), prior=None):
     """AO (H×W float64) for one view; with ``keep`` also every intermediate tensor.
@@ -144,7 +148,7 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
         elif op.kind == "sigmoid":
             env[op.output] = sigmoid(env[op.inputs[0]])
         elif op.kind == "clamp01":
-            env[op.output] = np.clip(env[op.inputs[0]], 0.0, 1.0)
+            env[op.output] = clamp01(env[op.inputs[0]])
         elif op.kind == "output":
             ao = np.where(mask, env[op.inputs[0]][0, :h, :w, 0], 1.0)
             env[op.output] = ao

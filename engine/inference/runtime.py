@@ -133,25 +133,29 @@ class NeuralAO:
         self.keep_intermediates = keep_intermediates
         if isinstance(model, Pack):
             self.pack = model
-            self.passes = None
         else:
             self.limits = limits or _limits(ctx, backend)
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store)
-            passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
-            self.passes = planner.split(passes, model.graph, self.limits)
-        self._gl = []
         make_current(ctx)
+        # GL objects per pass, in pass order
+        self._programs, self._vaos, self._ubos = [], [], []
         for p in self.pack.passes:
-            self._gl.append(self._compile(p))
+            self._compile(p)
         self._size = None
         self._tensors = {}                # tensor -> texture (shared by lifetime)
         self._textures = []               # the textures, each once
         self._fbos = []
         self._staging = []
         self._out = None
+
+    @property
+    def passes(self) -> list:
+        """The passes this object runs (:class:`~deepao.engine.inference.plan.Pass`, planned
+        once, with their programs), in run order."""
+        return self.pack.passes
 
     # ------------------------------------------------------------------ setup
     def _compile(self, p):
@@ -177,7 +181,9 @@ class NeuralAO:
         for unit, (uname, _) in enumerate(p.samplers):
             if uname in shader:
                 shader[uname].value = unit
-        return shader, vao, ubo
+        self._programs.append(shader)
+        self._vaos.append(vao)
+        self._ubos.append(ubo)
 
     def _level_size(self, level):
         h, w = self._padded
@@ -275,7 +281,8 @@ class NeuralAO:
         inputs = {"input:depth": depth_tex, "input:normal": normal_tex,
                   "input:prior": prior_tex}
         n = len(self.pack.passes)
-        for k, (p, (shader, vao, ubo)) in enumerate(zip(self.pack.passes, self._gl)):
+        for k, p in enumerate(self.pack.passes):
+            shader, vao, ubo = self._programs[k], self._vaos[k], self._ubos[k]
             for unit, (uname, tex) in enumerate(p.samplers):
                 (inputs[tex] if tex in inputs else self._tensors[tex]).use(unit)
             for uname, level in p.sizes.items():
@@ -385,8 +392,7 @@ class NeuralAO:
     def release(self):
         make_current(self.ctx)
         self._release_targets()
-        for shader, vao, ubo in self._gl:
-            for o in (vao, ubo, shader):
-                if o is not None:
-                    o.release()
-        self._gl = []
+        for o in self._vaos + self._ubos + self._programs:
+            if o is not None:
+                o.release()
+        self._programs, self._vaos, self._ubos = [], [], []

@@ -12,7 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from deepao.engine.inference.pack import build_pack, save_pack
+from deepao.engine.inference.pack import build_pack, load_pack, save_pack
 
 
 # the shipped architecture when this file was written (widths, up convs, GTAO-low prior)
@@ -62,6 +62,22 @@ def test_generated_sources_are_unchanged():
     assert set(got) == set(want)
     changed = [k for k in got if got[k] != want[k]]
     assert not changed, f"generated GLSL changed in: {changed}"
+
+
+def test_a_loaded_pack_saves_the_same_files(tmp_path):
+    """A pack read back from its folder is the same passes: saving it again writes the same
+    pack.json and weights.bin (the load path rebuilds every pass field the file holds)."""
+    model = fixed_model()
+    for target, fused, fp16, weights, store in CONFIGS[::3]:
+        a, b = tmp_path / "a", tmp_path / "b"
+        save_pack(build_pack(model, target, fused, fp16, weights=weights, store=store), a)
+        loaded = load_pack(a)
+        doc = json.loads((a / "pack.json").read_text())
+        assert [p.outputs for p in loaded.passes] == [d["outputs"] for d in doc["passes"]]
+        assert [p.dispatch for p in loaded.passes] == [d["dispatch"] for d in doc["passes"]]
+        save_pack(loaded, b)
+        for name in ("pack.json", "weights.bin"):
+            assert (a / name).read_bytes() == (b / name).read_bytes(), (target, fused, name)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 import torch
 
+from parity import ATOL_MODEL as ATOL
+
 from deepao.engine.ao_pass import AmbientOcclusion
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
@@ -18,7 +20,6 @@ from deepao.model_export.freeze import freeze
 from deepao.training.infer import run_torch
 from deepao.training.model import DeepAO
 
-ATOL = 1e-4   # GLSL vs torch on the same radius (the model parity tolerance of test_export)
 
 
 def test_focal_lengths_and_radius_rule():

@@ -6,6 +6,8 @@ import pytest
 import torch
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from parity import ATOL_MODEL, torch_ao
+
 from deepao.engine.ao_pass import METHODS, AmbientOcclusion
 from deepao.engine.camera import Camera
 from deepao.engine.inference.runtime import NeuralAO
@@ -20,13 +22,6 @@ def model():
     torch.manual_seed(0)
     m = DeepAO(UNetConfig(output="sigmoid")).eval()
     return m, freeze(m)
-
-
-def torch_ao(m, d, n, r):
-    with torch.no_grad():
-        return m(torch.from_numpy(d)[None, None],
-                 torch.from_numpy(np.ascontiguousarray(n.transpose(2, 0, 1)))[None],
-                 torch.tensor([r], dtype=torch.float32))[0, 0].numpy()
 
 
 def nasty(rng, h, w, scale=1.0):
@@ -55,7 +50,7 @@ def test_deepao_sanitises_and_matches_torch(ctx, model, h, w, scale, seed):
         assert np.all(np.isfinite(got)) and got.min() >= 0 and got.max() <= 1
         bad = ~(np.isfinite(d) & (d > 0))
         assert np.all(got[bad] == 1)
-        np.testing.assert_allclose(got, want, atol=1e-4, rtol=0)
+        np.testing.assert_allclose(got, want, atol=ATOL_MODEL, rtol=0)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -79,7 +74,7 @@ def test_grazing_normals_and_wide_image(ctx, model):
     nao = NeuralAO(ctx, fm, "compute")
     got = nao.run_arrays(d, n, 1.0)
     nao.release()
-    np.testing.assert_allclose(got, torch_ao(m, d, n, 1.0), atol=1e-4)
+    np.testing.assert_allclose(got, torch_ao(m, d, n, 1.0), atol=ATOL_MODEL)
 
 
 def test_fused_unfused_bit_identical_runs(ctx, model, rng):
@@ -381,6 +376,7 @@ def test_every_method_on_tiny_prime_wide_grazing_and_sky_views(ctx, model, metho
                     assert np.all(np.isfinite(a)) and a.min() >= 0 and a.max() <= 1, (h, w)
                     assert np.all(a[dd == 0] == 1), (method, backend, h, w)
                     if method == "deepao":
-                        np.testing.assert_allclose(a, torch_ao(model[0], dd, n, 0.5), atol=1e-4)
+                        np.testing.assert_allclose(a, torch_ao(model[0], dd, n, 0.5),
+                                                   atol=ATOL_MODEL)
         finally:
             ao.release()

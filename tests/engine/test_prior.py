@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import torch
 
+from parity import ATOL_MODEL as ATOL, torch_ao
+
 from deepao.engine.ao_pass import AmbientOcclusion, calibration
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
@@ -21,7 +23,6 @@ from deepao.model_export.freeze import freeze
 from deepao.training.infer import run_torch
 from deepao.training.model import DeepAO, UNetConfig
 
-ATOL = 1e-4          # GLSL vs torch / numpy (test_export's model parity tolerance)
 SPEC = {"method": "gtao", "preset": "low"}
 
 
@@ -62,19 +63,12 @@ def _inputs(h=37, w=45, seed=0):
     return d, n, pr
 
 
-def _torch(m, d, n, pr, r=1.3):
-    with torch.no_grad():
-        return m(torch.from_numpy(d)[None, None],
-                 torch.from_numpy(n.transpose(2, 0, 1).copy())[None], torch.tensor([r]),
-                 torch.from_numpy(pr)[None, None])[0, 0].numpy()
-
-
 def test_torch_model_starts_as_the_prior_and_checks_its_input():
     torch.manual_seed(0)
     m = DeepAO(UNetConfig(prior=SPEC)).eval()
     assert m.n_parameters() == DeepAO(UNetConfig()).n_parameters() + 4 * 9 + 1   # first conv, head
     d, n, pr = _inputs()
-    out = _torch(m, d, n, pr)
+    out = torch_ao(m, d, n, 1.3, pr)
     want = np.where(d > 0, np.where(np.isfinite(pr), np.clip(pr, 0, 1), 1.0), 1.0)
     assert np.abs(out - want).max() < 0.02                     # the prior + a small correction
     with pytest.raises(ValueError, match="takes a classical AO prior"):
@@ -92,7 +86,7 @@ def test_reference_matches_torch_and_the_prior_matters():
     fz = freeze(m)
     assert fz.graph.prior_spec == resolve(SPEC)
     d, n, pr = _inputs()
-    want = _torch(m, d, n, pr)
+    want = torch_ao(m, d, n, 1.3, pr)
     got = reference.run(fz, d, n, 1.3, prior=pr)
     assert np.abs(got - want).max() <= 1e-5
     other = reference.run(fz, d, n, 1.3, prior=np.clip(pr[::-1], 0, 1).copy())
@@ -107,7 +101,7 @@ def test_reference_matches_torch_and_the_prior_matters():
 def test_glsl_matches_torch_on_the_same_prior(egl_ctx, backend, fused, weights):
     m = _random_model(1)
     d, n, pr = _inputs(29, 51, seed=2)                         # odd size: padding
-    want = _torch(m, d, n, pr)
+    want = torch_ao(m, d, n, 1.3, pr)
     nao = NeuralAO(egl_ctx, freeze(m), backend, fused=fused, weights=weights)
     try:
         assert nao.prior == resolve(SPEC)
@@ -126,7 +120,7 @@ def test_split_passes_read_the_prior(egl_ctx):
                    limits=planner.Limits(max_outputs=1, max_textures=5, max_ubo_bytes=4096))
     try:
         assert nao.n_passes > len(planner.fused_plan(freeze(m)))
-        assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - _torch(m, d, n, pr)).max() <= ATOL
+        assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - torch_ao(m, d, n, 1.3, pr)).max() <= ATOL
     finally:
         nao.release()
 
@@ -171,7 +165,7 @@ def test_pack_records_the_prior(egl_ctx, tmp_path):
     d, n, pr = _inputs(24, 32, seed=5)
     nao = NeuralAO(egl_ctx, loaded)
     try:
-        assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - _torch(m, d, n, pr)).max() <= ATOL
+        assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - torch_ao(m, d, n, 1.3, pr)).max() <= ATOL
     finally:
         nao.release()
     doc["prior"] = {"method": "gtao", "preset": "ultra"}

@@ -1,6 +1,6 @@
 """Export and generated-GLSL parity: every op against its PyTorch op, the whole model on every
-backend against PyTorch, the loader's error paths. Tolerances are explicit; a test passes when
-the absolute OR the relative error is within them and reports the max error and where."""
+backend against PyTorch, the loader's error paths — through the parity helper of
+``tests/parity.py``, at its tolerances."""
 
 import struct
 
@@ -8,56 +8,16 @@ from collections import Counter
 
 import numpy as np
 import pytest
-import torch
-import torch.nn.functional as F
+
+from parity import (ATOL_MODEL, assert_close, check_intermediates, check_numpy_ops,
+                    gbuffer_like, random_model, torch_ao)
 
 from deepao.engine.errors import InputError
 from deepao.engine.inference import plan, reference as ref
 from deepao.engine.inference.runtime import NeuralAO
 from deepao.engine import format as fmt
 from deepao.model_export.freeze import freeze, pack_conv
-from deepao.training.model import DeepAO, UNetConfig
-
-ATOL_OP, RTOL_OP = 1e-5, 1e-4
-ATOL_MODEL = 1e-4
-
-
-def assert_close(got, want, atol, rtol=0.0, what="value"):
-    got, want = np.asarray(got, np.float64), np.asarray(want, np.float64)
-    assert got.shape == want.shape, (got.shape, want.shape)
-    nan_ok = np.isnan(got) == np.isnan(want)
-    assert nan_ok.all(), f"{what}: NaN mismatch at {np.argwhere(~nan_ok)[0]}"
-    err = np.abs(np.nan_to_num(got) - np.nan_to_num(want))
-    bad = (err > atol) & (err > rtol * np.abs(np.nan_to_num(want)))
-    if bad.any():
-        i = np.unravel_index(np.argmax(err), err.shape)
-        raise AssertionError(f"{what}: max abs error {err.max():.3e} at {i} "
-                             f"(got {got[i]}, want {want[i]}); atol {atol}, rtol {rtol}")
-
-
-def random_model(cfg=None, seed=0):
-    torch.manual_seed(seed)
-    m = DeepAO(cfg or UNetConfig())
-    for bn in m.bn:
-        bn.running_mean.uniform_(-0.5, 0.5)
-        bn.running_var.uniform_(0.5, 2.0)
-        bn.weight.data.uniform_(0.5, 1.5)
-        bn.bias.data.uniform_(-0.2, 0.2)
-    return m.eval()
-
-
-def torch_ao(m, d, n, r):
-    with torch.no_grad():
-        return m(torch.from_numpy(d)[None, None],
-                 torch.from_numpy(np.ascontiguousarray(n.transpose(2, 0, 1)))[None],
-                 torch.tensor([r]))[0, 0].numpy()
-
-
-def gbuffer_like(rng, h, w):
-    d = rng.uniform(0.5, 3.0, (h, w)).astype(np.float32)
-    d[rng.random((h, w)) < 0.1] = 0
-    n = rng.normal(size=(h, w, 3)).astype(np.float32)
-    return d, n
+from deepao.training.model import UNetConfig
 
 
 # ------------------------------------------------------------------- per-op references
@@ -76,26 +36,7 @@ def test_pack_conv_column_major(rng):
 
 @pytest.mark.parametrize("shape", [(1, 1), (6, 5), (9, 14)])
 def test_numpy_ops_match_torch(rng, shape):
-    h, w = shape
-    x = rng.normal(size=(2, h, w, 4))
-    xt = torch.from_numpy(x.transpose(0, 3, 1, 2).reshape(1, 8, h, w))
-    up = ref.upsample2(x)
-    upt = F.interpolate(xt, scale_factor=2, mode="bilinear", align_corners=False)
-    assert_close(up, upt.numpy().reshape(2, 4, 2 * h, 2 * w).transpose(0, 2, 3, 1), 1e-12)
-    if h % 2 == 0 and w % 2 == 0:
-        pt = F.avg_pool2d(xt, 2).numpy().reshape(2, 4, h // 2, w // 2).transpose(0, 2, 3, 1)
-        assert_close(ref.avgpool2(x), pt, 1e-12)
-    wt = rng.normal(size=(5, 8, 3, 3))
-    bt = rng.normal(size=5)
-    block = pack_conv(wt, bt, [8]).astype(np.float64)
-    want = F.conv2d(xt, torch.from_numpy(wt.astype(np.float32).astype(np.float64)),
-                    torch.from_numpy(bt.astype(np.float32).astype(np.float64)), padding=1)
-    got = ref.conv(x, block, 2, 9)
-    want = want.numpy()[0]
-    want = np.concatenate([want, np.zeros((3, h, w))]).reshape(2, 4, h, w).transpose(0, 2, 3, 1)
-    assert_close(got, want, 1e-9)
-
-
+    check_numpy_ops(rng, *shape)
 
 
 @pytest.fixture(scope="module")
@@ -110,15 +51,9 @@ def test_every_intermediate_matches_reference(egl_ctx, default_model, backend, f
     """Unfused: each op's GLSL output against its numpy (PyTorch-checked) reference."""
     m, fm = default_model
     d, n = gbuffer_like(rng, 21, 35)
-    want, env = ref.run(fm, d, n, 0.7, keep=True)
     nao = NeuralAO(egl_ctx, fm, backend, fused, keep_intermediates=True)
     try:
-        got = nao.run_arrays(d, n, 0.7)
-        for key, tex in nao._tensors.items():
-            name, grp = key.rsplit(":", 1)
-            arr = nao.read_tensor(name, int(grp))
-            assert_close(arr, env[name][int(grp)], ATOL_OP, RTOL_OP, f"{backend} {key}")
-        assert_close(got, want, ATOL_OP, RTOL_OP, "ao")
+        check_intermediates(nao, fm, d, n, 0.7, what=backend)
     finally:
         nao.release()
 
@@ -358,8 +293,8 @@ def test_fragment_sources_are_glsl_140(default_model):
     from deepao.engine.inference import codegen
     _, fm = default_model
     for p in plan.fused_plan(fm):
-        vs, fs = codegen.generate(p, fm, "fragment").source
-        assert fs.text.startswith("#version 140") and "imageStore" not in fs.text
+        fs = codegen.generate(p, fm, "fragment").shaders["fragment"]
+        assert fs.startswith("#version 140") and "imageStore" not in fs
 
 
 # ------------------------------------------------------------------------- file format
