@@ -27,6 +27,15 @@ def _add_gbuffer(sub):
     p.set_defaults(func=_cmd_gbuffer)
 
 
+def _add_tracing(p, seed: bool = True):
+    """The ray tracer's options: rays per pixel, and (``seed``) its seed and threads."""
+    p.add_argument("--rays", type=int, default=256, help="rays per pixel (default 256)")
+    if seed:
+        p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+        p.add_argument("--threads", type=int, default=None,
+                       help="tracing threads (default: all)")
+
+
 def _add_gt(sub):
     p = sub.add_parser("gt", help="ray-traced ground-truth AO plus the G-buffer",
                        description="Render the G-buffer and ray-traced ambient occlusion of SCENE "
@@ -34,9 +43,7 @@ def _add_gt(sub):
     p.add_argument("scene", help="scene file (OBJ/PLY/STL/OFF/glTF/GLB)")
     p.add_argument("--camera", required=True, help="camera JSON file")
     p.add_argument("--radius", required=True, type=float, help="world-space AO radius R (> 0)")
-    p.add_argument("--rays", type=int, default=256, help="rays per pixel (default 256)")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
-    p.add_argument("--threads", type=int, default=None, help="tracing threads (default: all)")
+    _add_tracing(p)
     p.add_argument("--face-normals", action="store_true",
                    help="G-buffer uses face normals even where the asset has authored normals")
     p.add_argument("--out", required=True, help="output folder")
@@ -45,15 +52,15 @@ def _add_gt(sub):
 
 def _add_demo(sub):
     p = sub.add_parser("demo", help="the main job on a built-in default",
-                       description="Render the built-in procedural room (or --scene): its "
-                                   "G-buffer, ray-traced AO and the AO of every method (DeepAO, "
-                                   "GTAO, HBAO, SSAO, Crytek) side by side in OUT/demo.png, "
-                                   "shaded_*.png, EXRs and demo.json (times, SSIM/RMSE vs the "
-                                   "ray tracer); --window flies through it instead.")
+                       description=(
+                           "Render the built-in procedural room (or --scene): its G-buffer, "
+                           f"ray-traced AO and the AO of every method ({', '.join(METHODS)}) side "
+                           "by side in OUT/demo.png, shaded_*.png, EXRs and demo.json (times, "
+                           "SSIM/RMSE vs the ray tracer); --window flies through it instead."))
     p.add_argument("--scene", default=None, help="scene file; default: built-in procedural room")
     p.add_argument("--out", default="deepao_demo", help="output folder (default deepao_demo)")
     p.add_argument("--size", type=int, default=512, help="image width and height (default 512)")
-    p.add_argument("--rays", type=int, default=256, help="rays per pixel (default 256)")
+    _add_tracing(p, seed=False)
     p.add_argument("--window", action="store_true",
                    help="open a GLFW window to fly through (keys 1-5 switch methods)")
     p.add_argument("--frames", type=int, default=None,

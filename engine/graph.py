@@ -99,6 +99,17 @@ class Graph:
     def input_groups(self, op: Op) -> int:
         return sum(self.tensors[p].groups for i in op.inputs for p in self.parts(i))
 
+    def macs_per_pixel(self) -> float:
+        """Multiply-adds of the convs per full-resolution pixel, on the true channel counts
+        (a conv at level L runs on 1/4^L of the pixels)."""
+        total = 0.0
+        for op in self.ops:
+            if op.kind in ("conv3x3", "conv1x1"):
+                cin = sum(self.tensors[p].channels for i in op.inputs for p in self.parts(i))
+                out = self.tensors[op.output]
+                total += op.taps * cin * out.channels / 4 ** out.level
+        return total
+
     def to_dict(self) -> dict:
         return {"levels": self.levels, "norm": dict(self.norm),
                 "tensors": [asdict(t) for t in self.tensors.values()],

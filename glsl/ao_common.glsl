@@ -88,3 +88,39 @@ float ign(ivec2 t) {
 float texels_per_unit(float d) {
     return float(u_size.y) / (2.0 * u_tan_half_fov * d);
 }
+
+// The horizon passes' (GTAO, VBAO) set-up of one shading point: its march step (texels, at
+// least 1, `steps` steps over R) and two noise values (slice rotation, step offset).
+void march_setup(ivec2 t, float d, int steps, out float step_px, out float jitter,
+                 out float jitter2) {
+    float rad_px = u_radius * texels_per_unit(d);
+    step_px = max(rad_px / float(steps), 1.0);
+    jitter = ign(t);
+    jitter2 = fract(jitter * 7.31 + 0.5);
+}
+
+// The slice at angle phi of the horizon passes: its screen direction (texels), and in the slice
+// plane — spanned by v and dir's view-space direction — the projected normal's length and its
+// angle gamma from v, positive towards +dir (the normal's hemisphere is gamma ± pi/2). False
+// when the normal is perpendicular to the slice.
+bool slice_frame(float phi, ivec2 t, float d, vec3 p, vec3 n, vec3 v, out vec2 dir,
+                 out float np_len, out float gamma) {
+    dir = texel_dir(vec2(cos(phi), sin(phi)));
+    vec3 dv = normalize(view_pos(vec2(t) + dir, d) - p);
+    vec3 axis = normalize(cross(dv, v));
+    vec3 ortho = cross(v, axis);          // in-slice direction, ⟂ v, towards +dir
+    vec3 np = n - axis * dot(n, axis);
+    np_len = length(np);
+    if (np_len < 1e-6) return false;
+    float cos_n = clamp(dot(np, v) / np_len, -1.0, 1.0);
+    gamma = sign(dot(np, ortho)) * acos(cos_n);
+    return true;
+}
+
+// Texel of march step s (1 … STEPS) from t along sgn·dir: false once it leaves the image.
+bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_px,
+                 out ivec2 si) {
+    vec2 st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
+    si = ivec2(floor(st + 0.5));
+    return !(any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size)));
+}

@@ -43,32 +43,23 @@ void main() {
     vec3 p, n;
     if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
     vec3 v = normalize(-p);
-    float rad_px = u_radius * texels_per_unit(d);
-    float step_px = max(rad_px / float(STEPS), 1.0);
-    float jitter = ign(t);
-    float jitter2 = fract(jitter * 7.31 + 0.5);
+    float step_px, jitter, jitter2;
+    march_setup(t, d, STEPS, step_px, jitter, jitter2);
     float thick = u_thickness * u_radius;
     float vis = 0.0, weight = 0.0;
     for (int i = 0; i < SLICES; ++i) {
         float phi = (float(i) + jitter) * (PI / float(SLICES));
-        vec2 dir = texel_dir(vec2(cos(phi), sin(phi)));
-        vec3 dv = normalize(view_pos(vec2(t) + dir, d) - p);
-        vec3 axis = normalize(cross(dv, v));
-        vec3 ortho = cross(v, axis);          // in-slice direction, ⟂ v, towards +dir
-        vec3 np = n - axis * dot(n, axis);
-        float np_len = length(np);
-        if (np_len < 1e-6) continue;
         // angles in the slice are measured from v, positive towards +dir (as GTAO's
         // horizons); gamma is the projected normal's, so the hemisphere is gamma ± pi/2
-        float cos_n = clamp(dot(np, v) / np_len, -1.0, 1.0);
-        float gamma = sign(dot(np, ortho)) * acos(cos_n);
+        vec2 dir;
+        float np_len, gamma;
+        if (!slice_frame(phi, t, d, p, n, v, dir, np_len, gamma)) continue;
         uint mask = 0u;
         for (int side = 0; side < 2; ++side) {
             float sgn = side == 0 ? 1.0 : -1.0;
             for (int s = 1; s <= STEPS; ++s) {
-                vec2 st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
-                ivec2 si = ivec2(floor(st + 0.5));
-                if (any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size))) break;
+                ivec2 si;
+                if (!march_texel(t, dir, sgn, s, jitter2, step_px, si)) break;
                 if (si == t) continue;
                 float ds = depth_at(si);
                 if (ds == 0.0) continue;

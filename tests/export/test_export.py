@@ -289,6 +289,29 @@ def test_fused_plan_dispatch_count(default_model):
     assert p[-1].output == "ao" and p[-1].head is not None
 
 
+@pytest.mark.parametrize("cfg", [UNetConfig(), UNetConfig(widths=(8, 16, 32, 64)),
+                                 UNetConfig(prior={"method": "gtao", "preset": "low"},
+                                            up_widths=(32, 16, 4, 2))])
+def test_macs_per_pixel_count_the_torch_convs(cfg):
+    """The graph's MAC/pixel equals the multiply-adds torch's convs run on a 64×64 input (the
+    1×1 head runs through ``model.conv1x1``, not the module: counted from its weight)."""
+    import torch
+    m = random_model(cfg)
+    macs = []
+
+    def hook(mod, inp, out):
+        macs.append(out.numel() * mod.in_channels * mod.kernel_size[0] * mod.kernel_size[1])
+    hooks = [c.register_forward_hook(hook) for c in m.modules()
+             if isinstance(c, torch.nn.Conv2d)]
+    d, n = gbuffer_like(np.random.default_rng(0), 64, 64)
+    torch_ao(m, d, n, 1.0, None if cfg.prior is None else np.ones((64, 64), np.float32))
+    for h in hooks:
+        h.remove()
+    head = m.head.in_channels
+    assert freeze(m).graph.macs_per_pixel() == pytest.approx(sum(macs) / 64 ** 2 + head,
+                                                            rel=1e-12)
+
+
 def test_fragment_sources_are_glsl_140(default_model):
     from deepao.engine.inference import codegen
     _, fm = default_model
