@@ -31,27 +31,32 @@ from deepao.training.metrics import image_metrics
 from deepao.training.recipes import Recipe
 
 
-def _points(quick: bool, variants=()):
-    pts = [("deepao", {"backend": "compute"}, "compute fp32"),
-           ("deepao", {"backend": "compute", "fp16": True}, "compute fp16"),
-           ("deepao", {"backend": "compute", "fused": False}, "compute fp32 unfused"),
-           ("deepao", {"backend": "fragment"}, "fragment fp32"),
-           ("deepao", {"backend": "compute", "resolution": 0.5}, "compute fp32 half-res")]
+def _points(quick: bool, model=None, variants=()):
+    """(method, AmbientOcclusion arguments, setting, network facts or None) per point."""
+    shipped = _network(model)
+    pts = [("deepao", {"backend": "compute"}, "compute fp32", shipped),
+           ("deepao", {"backend": "compute", "fp16": True}, "compute fp16", None),
+           ("deepao", {"backend": "compute", "fused": False}, "compute fp32 unfused", None),
+           ("deepao", {"backend": "fragment"}, "fragment fp32", None),
+           ("deepao", {"backend": "compute", "resolution": 0.5}, "compute fp32 half-res", None)]
     for path in variants:       # width variants: other trained configs, same settings
-        frozen, label = _variant(path)
-        pts.append(("deepao", {"backend": "compute", "model": frozen}, f"compute fp32 {label}"))
+        net = _network(path)
+        pts.append(("deepao", {"backend": "compute", "model": net["frozen"]},
+                    f"compute fp32 {net['label']}", net))
     for m in CLASSICAL:
         for preset in (("medium",) if quick else ("low", "medium", "high")):
-            pts.append((m, {"preset": preset}, preset))
+            pts.append((m, {"preset": preset}, preset, None))
     if not quick:
-        pts.append(("gtao", {"preset": "medium", "resolution": 0.5}, "medium half-res"))
+        pts.append(("gtao", {"preset": "medium", "resolution": 0.5}, "medium half-res", None))
     return pts
 
 
-def _variant(path):
-    """The frozen model of a variant file (loaded once) and its label, e.g.
-    '[widths 4-8-16-32 up 32-16-8-4, 33,941 params]'; the count follows from the config."""
+def _network(path):
+    """A network's frozen model (loaded once; ``None``: the shipped one) and its facts: the
+    file, parameters, MAC/pixel, and a label such as '[widths 4-8-16-32 up 32-16-8-4, no prior,
+    33,941 params]'."""
     from deepao.commands import load_frozen
+    from deepao.training.infer import shipped_model_path
     from deepao.training.model import DeepAO, UNetConfig
     frozen = load_frozen(path)
     cfg = UNetConfig.from_dict(frozen.meta["config"])
@@ -62,7 +67,11 @@ def _variant(path):
         name += f" + {cfg.prior['method']} {cfg.prior['preset']} prior"
     else:
         name += ", no prior"
-    return frozen, f"[{name}, {DeepAO(cfg).n_parameters():,} params]"
+    params = DeepAO(cfg).n_parameters()
+    return {"frozen": frozen, "label": f"[{name}, {params:,} params]", "architecture": name,
+            "file": str(path) if path else f"shipped ({shipped_model_path().parent.name})",
+            "params": params,
+            "macs_per_pixel": frozen.graph.macs_per_pixel()}
 
 
 def spread_over_scenes(pairs: list, n: int) -> list:
@@ -106,20 +115,21 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
                  ctx.texture(d.shape[::-1], 3, np.ascontiguousarray(n).tobytes(), dtype="f4"))
                 for _, d, n, _ in views]
 
-    def record(name, setting, aos, ms, gl_ms=None):
+    def record(name, setting, aos, ms, gl_ms=None, network=None):
         rows = [image_metrics(a, v[3], v[1]) for a, v in zip(aos, views)]
         r = mean_metrics(rows)
+        if network is not None:
+            r["network"] = {k: v for k, v in network.items() if k not in ("frozen", "label")}
         unmeasured = gl_ms is not None and gl_timer_ms(gl_ms, ms) is None
         r.update(method=name, setting=setting, ms=ms, gl_ms=gl_timer_ms(gl_ms, ms),
                  gl_timer_saw_no_work=unmeasured, temporal=_temporal(views, aos))
         results[f"{name} {setting}"] = r
         preds[f"{name} {setting}"] = aos
 
-    from deepao.commands import load_frozen
-    frozen_model = load_frozen(model)       # a .pt is frozen here: the GL runtime reads .deepao
+    points = _points(quick, model, variants)
+    frozen_model = points[0][3]["frozen"]   # a .pt is frozen here: the GL runtime reads .deepao
     query = ctx.query(time=True)
-    for name, kw, setting in tqdm(_points(quick, variants), desc="methods",
-                                  disable=not progress):
+    for name, kw, setting, network in tqdm(points, desc="methods", disable=not progress):
         kw = dict(kw)
         try:
             extra = {"model": kw.pop("model", frozen_model)} if name == "deepao" else {}
@@ -143,7 +153,7 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
             aos.append(np.frombuffer(tex.read(), np.float32).reshape(d.shape).copy())
         ao.release()
         record(name, setting, aos, float(np.median(times)),
-               float(np.median(gl_times)) if gl_times else None)
+               float(np.median(gl_times)) if gl_times else None, network)
     del query       # moderngl queries have no release(); freed with the context
     for dt, nt in textures:
         dt.release()
@@ -197,7 +207,8 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     for t in tracers.values():
         t.release()
     gt_temporal = _temporal(views, [v[3] for v in views])
-    report = {"renderer": str(info(ctx)), "split": split, "pairs": len(views),
+    report = {"renderer": str(info(ctx)), "data": data.name, "split": split,
+              "pairs": len(views),
               "resolution": list(views[0][1].shape[::-1]), "gt_temporal": gt_temporal,
               "points": results, "ratios": _ratios(results)}
     _write(out_dir, report, views, preds)
@@ -296,3 +307,46 @@ def _write(out_dir, report, views, preds):
         rows.append(np.concatenate(tiles, axis=1))
     images.write_png(out_dir / "grid.png", np.concatenate(rows, axis=0))
     atomic_write_text(out_dir / "grid.txt", "columns: GT | " + " | ".join(names) + "\n")
+
+
+def variant_table(report_dirs) -> str:
+    """Markdown: every network of the given ``bench accuracy`` reports (the shipped model and
+    each ``--variants`` file) — parameters, MAC/pixel, then per report its compute-fp32 ms and
+    SSIM / RMSE, the columns named by dataset and split. Every number comes from the reports'
+    ``accuracy.json``; a network missing from a report gets an empty cell."""
+    reports = []
+    for d in report_dirs:
+        f = Path(d) / "accuracy.json"
+        if not f.is_file():
+            raise InputError(f"{d}: no accuracy.json (a `deepao bench accuracy` output folder?)")
+        reports.append(json.loads(f.read_text()))
+    nets: dict = {}
+    for k, rep in enumerate(reports):
+        for point in rep["points"].values():
+            net = point.get("network")
+            if net is not None:
+                row = nets.setdefault(net["file"], {"net": net, "cells": {}})
+                row["cells"][k] = point
+    if not nets:
+        raise InputError("these reports hold no network points with their facts (re-run "
+                         "`deepao bench accuracy`)")
+    head = ["network", "file", "parameters", "MAC/pixel"]
+    for rep in reports:
+        where = f"{rep.get('data', '?')} {rep['split']}, {rep['pairs']} views"
+        head += [f"GLSL ms ({where})", f"SSIM / RMSE ({where})"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    order = sorted(nets.values(), key=lambda r: -max(c["ssim"] for c in r["cells"].values()))
+    for row in order:
+        net = row["net"]
+        cells = [net["architecture"], f"`{net['file']}`", f"{net['params']:,}",
+                 f"{net['macs_per_pixel']:,.0f}"]
+        for k in range(len(reports)):
+            c = row["cells"].get(k)
+            cells += ["", ""] if c is None else [f"{c['ms']:.1f}",
+                                                 f"{c['ssim']:.4f} / {c['rmse']:.4f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    renderers = sorted({rep["renderer"] for rep in reports})
+    lines += ["", "Times: compute fp32, median wall ms of one warm frame, on " +
+              "; ".join(renderers) + " (each report's own run)."]
+    return "\n".join(lines) + "\n"
+

@@ -255,6 +255,15 @@ def _add_bench(sub):
     a.add_argument("--variants", nargs="*", default=(),
                    help="more deepao models (other widths): each adds a compute fp32 point")
     a.set_defaults(func=_cmd_bench_accuracy)
+    v = bsub.add_parser("variants", help="the table of networks tried, from bench accuracy "
+                        "reports",
+                        description="One row per network (the shipped model and each "
+                                    "--variants file) of the given `bench accuracy` report "
+                                    "folders: parameters, MAC/pixel, and per report its GLSL "
+                                    "ms and SSIM / RMSE; prints it, or writes it to --out.")
+    v.add_argument("reports", nargs="+", help="bench accuracy output folders (accuracy.json)")
+    v.add_argument("--out", default=None, help="markdown file to write")
+    v.set_defaults(func=_cmd_bench_variants)
     f = bsub.add_parser("footprint", help="network accuracy against the image's focal length "
                         "in pixels, with and without the radius compensation (needs torch)",
                         description="Re-renders views of a dataset at narrower FOVs (r × the "
@@ -315,6 +324,15 @@ def _cmd_bench_accuracy(args):
     bench_accuracy(args.data, args.out, args.split, args.quick, args.model,
                    max_pairs=args.max_pairs, variants=args.variants)
     print((Path(args.out) / "report.md").read_text())
+
+
+def _cmd_bench_variants(args):
+    from deepao.bench_accuracy import variant_table
+    from deepao.engine.atomic import atomic_write_text
+    table = variant_table(args.reports)
+    if args.out:
+        atomic_write_text(args.out, table)
+    print(table, end="")
 
 
 def _cmd_bench_footprint(args):

@@ -351,6 +351,19 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
         assert all(math.isfinite(v[k]) for k in ("ssim", "rmse", "mae", "psnr", "ms"))
         assert v["gl_ms"] is None or math.isfinite(v["gl_ms"])
     assert rep["pareto_front"] and json.loads((out / "ratios.json").read_text())
+    # the variant table: one row per network, its numbers read from the report
+    from deepao.bench_accuracy import variant_table
+    nets = {v["network"]["file"]: v for v in rep["points"].values() if "network" in v}
+    assert set(nets) == {str(run / "best.pt"), str(narrow / "best.pt")}
+    table = variant_table([out])
+    rows = [r for r in table.splitlines() if r.startswith("| widths")]
+    assert len(rows) == 2
+    for v in nets.values():
+        row = next(r for r in rows if v["network"]["file"] in r)
+        assert f"{v['ssim']:.4f} / {v['rmse']:.4f}" in row and f"{v['ms']:.1f}" in row
+        assert f"{v['network']['params']:,}" in row
+    with pytest.raises(InputError, match="no accuracy.json"):
+        variant_table([tmp_path])
 
 
 @pytest.mark.parametrize("matmul_max_side", [512, 0])    # band-matrix filter / convolutions
