@@ -62,7 +62,7 @@ def _add_demo(sub):
     p.add_argument("--size", type=int, default=512, help="image width and height (default 512)")
     _add_tracing(p, seed=False)
     p.add_argument("--window", action="store_true",
-                   help="open a GLFW window to fly through (keys 1-5 switch methods)")
+                   help="open a GLFW window to fly through (keys 1-6 switch methods)")
     p.add_argument("--frames", type=int, default=None,
                    help="window mode: quit after this many frames")
     p.add_argument("--screenshot", default=None, help="window mode: PNG of the last frame")

@@ -1,7 +1,7 @@
 """Interactive window (GLFW) for the demos: fly through a scene and switch AO methods.
 
-Keys: 1–5 select deepao/gtao/hbao/ssao/crytek, 0 = no AO, Shift+A = AO only / shaded, W/S
-or ↑/↓ move, ←/→ turn, Esc quits. Needs a display (use ``xvfb-run -a`` headless); ``frames``
+Keys: 1–6 select the methods in ``METHODS`` order (deepao, gtao, hbao, ssao, crytek,
+vbao), 0 = no AO, Shift+A = AO only / shaded, W/S or ↑/↓ move, ←/→ turn, Esc quits. Needs a display (use ``xvfb-run -a`` headless); ``frames``
 and ``screenshot`` make it scriptable for tests.
 """
 
@@ -12,7 +12,7 @@ import math
 import moderngl
 import numpy as np
 
-from deepao.engine.ao_pass import AmbientOcclusion
+from deepao.engine.ao_pass import METHODS, AmbientOcclusion
 from deepao.engine.camera import Camera
 from deepao.engine.composite import Composite
 from deepao.engine.errors import DeepAOError
@@ -48,8 +48,8 @@ def run_window(scene, camera: Camera, radius: float, frames: int | None = None,
     yaw = math.atan2(fwd[2], fwd[0])
     pitch = math.asin(fwd[1] / np.linalg.norm(fwd))
     step = 0.02 * scene.diagonal
-    keys = {glfw.KEY_1: "deepao", glfw.KEY_2: "gtao", glfw.KEY_3: "hbao", glfw.KEY_4: "ssao",
-            glfw.KEY_5: "crytek", glfw.KEY_0: None}
+    keys = {getattr(glfw, f"KEY_{k + 1}"): m for k, m in enumerate(METHODS)}
+    keys[glfw.KEY_0] = None
 
     def on_key(w, key, sc, action, mods):
         nonlocal eye, yaw
