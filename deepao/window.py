@@ -1,8 +1,9 @@
 """Interactive window (GLFW) for the demos: fly through a scene and switch AO methods.
 
 Keys: 1–6 select the methods in ``METHODS`` order (deepao, gtao, hbao, ssao, crytek,
-vbao), 0 = no AO, Shift+A = AO only / shaded, W/S or ↑/↓ move, ←/→ turn, Esc quits. Needs a display (use ``xvfb-run -a`` headless); ``frames``
-and ``screenshot`` make it scriptable for tests.
+vbao), 0 = no AO, Shift+A = AO only / shaded, W/S or ↑/↓ move, ←/→ turn, Esc quits.
+Needs a display (use ``xvfb-run -a`` headless); ``frames`` and ``screenshot`` make it
+scriptable for tests.
 """
 
 from __future__ import annotations
