@@ -6,7 +6,9 @@ conventions of ``deepao eval``, :mod:`deepao.engine.metrics`), a temporal-stabil
 consecutive frames of each camera path, beside the same figure for the GT), wall ms per frame
 (after warm-up, with ``finish()``), GL-timer ms where the driver reports it, and the renderer.
 Outputs: ``report.md``, ``pareto.png`` (quality vs ms, log-time axis, Pareto front marked),
-``ratios.json`` (time ratios between methods from the same run) and ``grid.png`` (hard views).
+``ratios.json`` (time ratios between methods from the same run), ``grid.png`` (hard views) and
+``figure.png`` (views of every scene: GT | DeepAO | GTAO high | HBAO high, each tile labelled
+with its SSIM).
 """
 
 from __future__ import annotations
@@ -307,46 +309,38 @@ def _write(out_dir, report, views, preds):
         rows.append(np.concatenate(tiles, axis=1))
     images.write_png(out_dir / "grid.png", np.concatenate(rows, axis=0))
     atomic_write_text(out_dir / "grid.txt", "columns: GT | " + " | ".join(names) + "\n")
+    images.write_png(out_dir / "figure.png", figure(report, views, preds))
 
 
-def variant_table(report_dirs) -> str:
-    """Markdown: every network of the given ``bench accuracy`` reports (the shipped model and
-    each ``--variants`` file) — parameters, MAC/pixel, then per report its compute-fp32 ms and
-    SSIM / RMSE, the columns named by dataset and split. Every number comes from the reports'
-    ``accuracy.json``; a network missing from a report gets an empty cell."""
-    reports = []
-    for d in report_dirs:
-        f = Path(d) / "accuracy.json"
-        if not f.is_file():
-            raise InputError(f"{d}: no accuracy.json (a `deepao bench accuracy` output folder?)")
-        reports.append(json.loads(f.read_text()))
-    nets: dict = {}
-    for k, rep in enumerate(reports):
-        for point in rep["points"].values():
-            net = point.get("network")
-            if net is not None:
-                row = nets.setdefault(net["file"], {"net": net, "cells": {}})
-                row["cells"][k] = point
-    if not nets:
-        raise InputError("these reports hold no network points with their facts (re-run "
-                         "`deepao bench accuracy`)")
-    head = ["network", "file", "parameters", "MAC/pixel"]
-    for rep in reports:
-        where = f"{rep.get('data', '?')} {rep['split']}, {rep['pairs']} views"
-        head += [f"GLSL ms ({where})", f"SSIM / RMSE ({where})"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    order = sorted(nets.values(), key=lambda r: -max(c["ssim"] for c in r["cells"].values()))
-    for row in order:
-        net = row["net"]
-        cells = [net["architecture"], f"`{net['file']}`", f"{net['params']:,}",
-                 f"{net['macs_per_pixel']:,.0f}"]
-        for k in range(len(reports)):
-            c = row["cells"].get(k)
-            cells += ["", ""] if c is None else [f"{c['ms']:.1f}",
-                                                 f"{c['ssim']:.4f} / {c['rmse']:.4f}"]
-        lines.append("| " + " | ".join(cells) + " |")
-    renderers = sorted({rep["renderer"] for rep in reports})
-    lines += ["", "Times: compute fp32, median wall ms of one warm frame, on " +
-              "; ".join(renderers) + " (each report's own run)."]
-    return "\n".join(lines) + "\n"
+FIGURE_METHODS = ("deepao compute fp32", "gtao high", "hbao high")
+FIGURE_VIEWS = 6
 
+
+def figure(report, views, preds, methods=FIGURE_METHODS, n_views=FIGURE_VIEWS) -> np.ndarray:
+    """The README's figure: ``n_views`` views spread over the scenes (round robin, evenly
+    strided within each scene), one row each: GT | each of ``methods``; every tile says what it
+    shows and its SSIM against the GT (the report's metric), the GT tile its scene. Methods the
+    run lacks are left out."""
+    methods = [m for m in methods if m in preds]
+    by_scene: dict = {}
+    for i, v in enumerate(views):
+        by_scene.setdefault(v[0]["scene"], []).append(i)
+    n_views = min(n_views, len(views))
+    rounds = -(-n_views // len(by_scene))
+    order = []
+    for k in range(rounds):
+        for idx in by_scene.values():
+            i = idx[k * len(idx) // rounds]
+            if len(order) < n_views and i not in order:
+                order.append(i)
+    rows = []
+    for i in order:
+        p, d, n, gt = views[i]
+        tiles = [images.label(gt, ["ray-traced GT", p["scene"]])]
+        for m in methods:
+            name = "DeepAO" if m.startswith("deepao") else \
+                m.split()[0].upper() + " " + " ".join(m.split()[1:])
+            s = image_metrics(preds[m][i], gt, d)["ssim"]
+            tiles.append(images.label(preds[m][i], [name, f"SSIM {s:.3f}"]))
+        rows.append(np.concatenate(tiles, axis=1))
+    return np.concatenate(rows, axis=0)

@@ -242,7 +242,7 @@ def _add_bench(sub):
     a = bsub.add_parser("accuracy", help="accuracy vs time of every method (needs torch)",
                         description="Every AO method at several settings on the same G-buffers "
                                     "against the ray-traced GT; writes report.md, pareto.png, "
-                                    "ratios.json, accuracy.json and grid.png to OUT.")
+                                    "ratios.json, accuracy.json, grid.png and figure.png to OUT.")
     a.add_argument("--data", required=True, help="dataset folder")
     a.add_argument("--split", default="val", choices=SPLITS,
                    help="val: the validation scenes; test: a generalisation set such as the "

@@ -1,5 +1,7 @@
 """The CPU peak the inference benchmark compares against: FMA width by microarchitecture."""
 
+import numpy as np
+
 from deepao.bench import cpu_peak_gflops, fp32_flop_per_cycle
 
 
@@ -41,3 +43,26 @@ def test_gpu_cost_model(capsys):
     assert main(["bench", "inference", "--gpu-model", "--res", "640x360"]) == 0
     out = capsys.readouterr().out
     assert "t = Σ_passes max(FLOPs / peak, bytes / bandwidth)" in out and "640x360" in out
+
+
+def test_accuracy_figure_spreads_views_over_scenes_and_labels_tiles():
+    """6 rows from 3 scenes (two each, strided), GT + each method present; tiles are labelled
+    (their top-left corner is the label box, not the image)."""
+    from deepao.bench_accuracy import figure
+    rng = np.random.default_rng(0)
+    views = []
+    for s, scene in enumerate("abc"):
+        for k in range(4):
+            d = rng.uniform(1, 2, (48, 64)).astype(np.float32)
+            gt = rng.uniform(0.3, 1, (48, 64)).astype(np.float32)
+            gt[-1, -1] = (10 * s + k) / 255          # which view a row shows
+            views.append(({"scene": scene, "frame": k}, d, None, gt))
+    preds = {m: [np.clip(v[3] + 0.05, 0, 1) for v in views]
+             for m in ("deepao compute fp32", "gtao high")}
+    img = figure({}, views, preds)
+    assert img.shape == (6 * 48, 3 * 64, 3)            # hbao high is not in the run: left out
+    shown = [int(img[48 * r + 47, 63, 0]) for r in range(6)]
+    assert shown == [0, 10, 20, 2, 12, 22]              # round robin, strided in each scene
+    one_tile = figure({}, views, preds, methods=("gtao high",), n_views=3)
+    assert one_tile.shape == (3 * 48, 2 * 64, 3)
+    assert np.all(img[2, 2] == 0)                        # the label box

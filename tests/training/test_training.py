@@ -339,7 +339,8 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
     out = tmp_path / "acc"
     bench_accuracy(tiny_data, out, quick=True, model=str(run / "best.pt"), progress=False,
                    variants=[str(narrow / "best.pt")])
-    for f in ("report.md", "pareto.png", "ratios.json", "grid.png", "accuracy.json"):
+    for f in ("report.md", "pareto.png", "ratios.json", "grid.png", "accuracy.json",
+              "figure.png"):
         assert (out / f).is_file(), f
     rep = json.loads((out / "accuracy.json").read_text())
     methods = {v["method"] for v in rep["points"].values()}
