@@ -85,3 +85,27 @@ def test_sponza_window_under_xvfb(tmp_path, monkeypatch):
                        text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "s.png").is_file() and "2 frames" in r.stdout
+
+
+def test_moderngl_window_port_is_three_changed_lines(tmp_path):
+    """samples/moderngl_window: the host renderer with its own SSAO and its DeepAO port differ
+    in exactly three lines (import, creation, render), and both run headless (EGL)."""
+    import difflib
+    import numpy as np
+    from PIL import Image
+    pytest.importorskip("moderngl_window")
+    folder = SAMPLES / "moderngl_window"
+    before = (folder / "deferred_ssao.py").read_text().splitlines()
+    after = (folder / "deferred_deepao.py").read_text().splitlines()
+    ops = [op for op in difflib.SequenceMatcher(a=before, b=after).get_opcodes()
+           if op[0] != "equal"]
+    assert [op[0] for op in ops] == ["replace"] * 3, ops
+    assert all(i2 - i1 == 1 and j2 - j1 == 1 for _, i1, i2, j1, j2 in ops), ops
+    shots = {}
+    for name in ("deferred_ssao.py", "deferred_deepao.py"):
+        shot = tmp_path / f"{name}.png"
+        run(f"moderngl_window/{name}", "--window", "headless", "--backend", "egl",
+            "--frames", "2", "--screenshot", str(shot), cwd=tmp_path)
+        shots[name] = np.asarray(Image.open(shot)).astype(float)
+        assert shots[name].shape == (240, 320, 3) and shots[name].std() > 5
+    assert np.abs(shots["deferred_ssao.py"] - shots["deferred_deepao.py"]).mean() > 0.5

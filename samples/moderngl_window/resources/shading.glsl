@@ -1,0 +1,23 @@
+#version 330
+// The host's lighting pass: albedo × (ambient × AO + diffuse).
+#if defined VERTEX_SHADER
+in vec3 in_position;
+out vec2 uv;
+void main() {
+    uv = in_position.xy * 0.5 + 0.5;
+    gl_Position = vec4(in_position, 1.0);
+}
+#elif defined FRAGMENT_SHADER
+in vec2 uv;
+uniform sampler2D g_normal;
+uniform sampler2D g_albedo;
+uniform sampler2D ao;
+uniform vec3 light_dir;
+out vec4 color;
+void main() {
+    vec4 a = texture(g_albedo, uv);
+    if (a.a == 0.0) { color = vec4(0.55, 0.65, 0.8, 1.0); return; }
+    float diffuse = max(dot(normalize(texture(g_normal, uv).xyz), -light_dir), 0.0);
+    color = vec4(a.rgb * (0.6 * texture(ao, uv).r + 0.5 * diffuse), 1.0);
+}
+#endif
