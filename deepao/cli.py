@@ -10,7 +10,7 @@ import sys
 
 from deepao.engine.ao_settings import METHODS, PRESETS
 from deepao.engine.errors import DeepAOError, InputError
-from deepao.training.recipes import SPLITS   # plain data, no torch
+from deepao.training.recipes import BUILTIN, SPLITS   # plain data, no torch
 
 PRESET_NAMES = tuple(dict.fromkeys(p for presets in PRESETS.values() for p in presets))
 
@@ -383,7 +383,7 @@ def _add_training(sub) -> None:
     b = dsub.add_parser("build", help="build (or resume) a dataset from a recipe",
                         description="Build a dataset from a recipe; resumable: run the same "
                                     "command again to continue a killed build.")
-    b.add_argument("--recipe", required=True, help="tiny | default | paper | recipe.json")
+    b.add_argument("--recipe", required=True, help=" | ".join(BUILTIN) + " | recipe.json")
     b.add_argument("--out", required=True, help="output folder")
     b.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     b.add_argument("--threads", type=int, default=None,
