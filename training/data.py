@@ -7,6 +7,7 @@ the full-resolution pixel footprint (no resampling).
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,9 @@ class PairSet:
 
     ``prior``: a classical AO prior spec (:mod:`deepao.engine.prior`): every pair's prior is
     rendered once here with the GL pass inference uses (from the pair's R as given), held as
-    ``self.prior`` (N,1,H,W) and cropped, flipped and rotated with the pair; else None.
+    ``self.prior`` (N,1,H,W) and cropped, flipped and rotated with the pair; else None. With
+    ``compact`` it is cached beside the arrays (keyed by the pairs, the resolved spec and the
+    shader sources), so a resumed or second run does not render it again.
 
     ``compact``: hold normals, AO and the prior as float16 (depth stays float32), 14 instead
     of 24 bytes a pixel, and read depth, normals and AO from a memory-mapped cache in
@@ -72,20 +75,29 @@ class PairSet:
         self.scene = [p["scene"] for p in pairs]
         self.prior = None
         if prior is not None:
-            from deepao.engine.prior import describe
+            from deepao.engine.prior import describe, resolve
             from deepao.engine.prior_pass import PriorRenderer
 
-            pr = PriorRenderer(prior)
-            self.prior = np.zeros(self.ao.shape, self.ao.dtype)
-            try:
-                for i, p in enumerate(tqdm(pairs, desc=f"prior {describe(pr.spec)} ({split})",
-                                           unit="pair", disable=not progress, leave=False)):
-                    self.prior[i, 0] = pr.render(self.depth[i, 0],
-                                                 self.normal[i].transpose(1, 2, 0)
-                                                 .astype(np.float32),
-                                                 Camera.of_pair(p), p["radius"])
-            finally:
-                pr.release()
+            spec = resolve(prior)
+
+            def render(out):
+                pr = PriorRenderer(spec)
+                try:
+                    for i, p in enumerate(tqdm(pairs, desc=f"prior {describe(spec)} ({split})",
+                                               unit="pair", disable=not progress, leave=False)):
+                        out[i, 0] = pr.render(self.depth[i, 0],
+                                              self.normal[i].transpose(1, 2, 0)
+                                              .astype(np.float32), Camera.of_pair(p),
+                                              p["radius"])
+                finally:
+                    pr.release()
+            if compact:     # rendered once per dataset, spec and shader sources
+                (self.prior,) = _memmapped(self.folder, _prior_cache_stem(split, pairs, spec),
+                                           {"prior": (self.ao.shape, np.float16)},
+                                           lambda arrs: render(arrs[0]))
+            else:
+                self.prior = np.zeros(self.ao.shape, self.ao.dtype)
+                render(self.prior)
 
     def __len__(self):
         return len(self.pairs)
@@ -155,42 +167,61 @@ def _read_arrays(folder: Path, split: str, pairs: list, small, progress: bool, o
 CACHE_VERSION = 1
 
 
-def _cached_arrays(folder: Path, split: str, pairs: list, progress: bool):
-    """Memory-mapped (depth f32, normal f16, AO f16) of ``pairs``: read from the EXRs once into
-    ``folder/.cache/<split>-<key>.*.npy`` (key: a hash of the pairs' paths and checksums)."""
-    import fcntl
+def _cache_key(pairs: list, *extra) -> str:
     import hashlib
+    import json
+    return hashlib.sha256(json.dumps([CACHE_VERSION, *extra] + [[p["path"], p.get("sha256")]
+                                                               for p in pairs]).encode()
+                          ).hexdigest()
+
+
+def _memmapped(folder: Path, stem: str, shapes: dict, fill) -> tuple:
+    """Arrays ``{name: (shape, dtype)}`` memory-mapped from ``folder/.cache/<stem>.<name>.npy``;
+    the first run fills them (``fill(list of arrays)``) under a lock, the others wait and map
+    them; a run killed while filling leaves no file behind."""
+    import fcntl
     import json
 
     from deepao.engine.atomic import atomic_target, atomic_write_text
 
-    key = hashlib.sha256(json.dumps([CACHE_VERSION] + [[p["path"], p.get("sha256")]
-                                                       for p in pairs]).encode()).hexdigest()
     cache = folder / ".cache"
     cache.mkdir(exist_ok=True)
-    stem = f"{split}-{key[:16]}"
-    names = {k: cache / f"{stem}.{k}.npy" for k in ("depth", "normal", "ao")}
+    names = {k: cache / f"{stem}.{k}.npy" for k in shapes}
     done = cache / f"{stem}.json"
     with open(cache / f"{stem}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)        # one run builds; the others wait, then map it
         if not done.is_file():
-            d0 = exr.read_depth(folder / pairs[0]["path"] / "depth.exr")
-            h, w = d0.shape
-            n = len(pairs)
-            shapes = {"depth": ((n, 1, h, w), np.float32), "normal": ((n, 3, h, w), np.float16),
-                      "ao": ((n, 1, h, w), np.float16)}
-            with atomic_target(names["depth"]) as td, atomic_target(names["normal"]) as tn, \
-                    atomic_target(names["ao"]) as ta:
+            with contextlib.ExitStack() as stack:
+                tmps = [stack.enter_context(atomic_target(names[k])) for k in shapes]
                 arrs = [np.lib.format.open_memmap(t, mode="w+", shape=shapes[k][0],
                                                   dtype=shapes[k][1])
-                        for t, k in ((td, "depth"), (tn, "normal"), (ta, "ao"))]
-                _read_arrays(folder, split, pairs, None, progress, out=arrs)
+                        for t, k in zip(tmps, shapes)]
+                fill(arrs)
                 for a in arrs:
                     a.flush()
                 del arrs
-            atomic_write_text(done, json.dumps({"version": CACHE_VERSION, "pairs": len(pairs),
-                                                "key": key}))
-    return tuple(np.load(names[k], mmap_mode="r") for k in ("depth", "normal", "ao"))
+            atomic_write_text(done, json.dumps({"version": CACHE_VERSION, "arrays": list(shapes)}))
+    return tuple(np.load(names[k], mmap_mode="r") for k in shapes)
+
+
+def _cached_arrays(folder: Path, split: str, pairs: list, progress: bool):
+    """Memory-mapped (depth f32, normal f16, AO f16) of ``pairs``: read from the EXRs once into
+    ``folder/.cache/<split>-<key>.*.npy`` (key: a hash of the pairs' paths and checksums)."""
+    h, w = exr.read_depth(folder / pairs[0]["path"] / "depth.exr").shape
+    n = len(pairs)
+    shapes = {"depth": ((n, 1, h, w), np.float32), "normal": ((n, 3, h, w), np.float16),
+              "ao": ((n, 1, h, w), np.float16)}
+    return _memmapped(folder, f"{split}-{_cache_key(pairs)[:16]}", shapes,
+                      lambda arrs: _read_arrays(folder, split, pairs, None, progress, out=arrs))
+
+
+def _prior_cache_stem(split: str, pairs: list, spec: dict) -> str:
+    """The prior's cache name: the pairs, the resolved spec and every shader source (a changed
+    GLSL file renders anew)."""
+    import hashlib
+    from deepao.engine.shader_source import glsl_dir
+    glsl = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(glsl_dir().glob("*.glsl"))))
+    return f"{split}-prior-{_cache_key(pairs, spec, glsl.hexdigest())[:16]}"
 
 
 def _wide(x: np.ndarray) -> np.ndarray:

@@ -416,6 +416,28 @@ def test_compact_cache_holds_the_same_pairs(tiny_data):
     assert d.dtype == n.dtype == ao.dtype == torch.float32
 
 
+def test_compact_prior_is_rendered_once_and_cached(tiny_data, monkeypatch):
+    """A prior model's training prior (compact): rendered once into DATA/.cache, then mapped by
+    later runs without a GL pass; the same values as an uncached render to float16 rounding;
+    another spec is another cache."""
+    import deepao.engine.prior_pass as prior_pass
+    spec = {"method": "gtao", "preset": "low"}
+    plain = PairSet(tiny_data, "train", progress=False, prior=spec)
+    a = PairSet(tiny_data, "train", progress=False, prior=spec, compact=True)
+
+    class NoRender:
+        def __init__(self, *a, **k):
+            raise AssertionError("the cached prior was rendered again")
+    monkeypatch.setattr(prior_pass, "PriorRenderer", NoRender)
+    b = PairSet(tiny_data, "train", progress=False, prior=spec, compact=True)
+    assert isinstance(b.prior, np.memmap) and b.prior.dtype == np.float16
+    for x in (a, b):
+        np.testing.assert_allclose(x.prior, plain.prior, atol=5e-4, rtol=0)
+    with pytest.raises(AssertionError, match="rendered again"):
+        PairSet(tiny_data, "train", progress=False, prior=dict(spec, preset="medium"),
+                compact=True)
+
+
 def test_cli_resume_with_only_a_time_limit(tiny_data, tmp_path, capsys):
     """`deepao train --resume --out RUN --max-minutes M` continues the run's own config."""
     from deepao.cli import main
