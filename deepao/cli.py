@@ -157,7 +157,9 @@ def _add_channels(p):
 def _add_pack(sub):
     p = sub.add_parser("pack", help="write a self-contained shader pack for any GL host",
                        description="Write DIR/pack.json, one GLSL file per pass and "
-                                   "weights.bin: everything a C/C++ host needs to run the net.")
+                                   "weights.bin: everything a C/C++ host needs to run the net "
+                                   "(a prior model's classical prior passes included: the host "
+                                   "gives depth, normals, R and the camera's field of view).")
     p.add_argument("--model", default=None, help=".deepao or .pt model (default: shipped)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--target", default="compute", choices=("compute", "fragment"))
@@ -182,7 +184,10 @@ def _cmd_pack(args):
     pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
                       weights=args.weights, store=args.store)
     f = save_pack(pack, args.out)
-    print(f"wrote {f}: {len(pack.passes)} {args.target} passes, {len(pack.blob)} weight bytes")
+    n_classical = sum(p.classical for p in pack.passes)
+    extra = f" (+ {n_classical} classical prior passes)" if n_classical else ""
+    print(f"wrote {f}: {len(pack.passes) - n_classical} {args.target} network passes{extra}, "
+          f"{len(pack.blob)} weight bytes")
 
 
 def _add_export(sub):

@@ -42,7 +42,7 @@ from .camera import Camera, focal_length_px
 from .context import make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISED, METHODS, PRESETS, AOSettings,
-                          calibration)
+                          calibrated, calibration, classical_uniforms)
 from .footprint import check_exponent
 
 __all__ = ["AmbientOcclusion", "AOSettings", "CALIBRATION_FILE", "METHODS", "PRESETS",
@@ -153,13 +153,6 @@ class AmbientOcclusion:
         if self._neural is not None:
             self._neural.release()
         self._neural = neural
-
-    def _calibrated(self, key, s=None):
-        s = s or self.settings
-        v = getattr(s, key)
-        if v is not None:
-            return float(v)
-        return float(calibration().get(s.method, {}).get(s.preset, {}).get(key, 1.0))
 
     # ------------------------------------------------------------------ programs
     def _program(self, name, defines):
@@ -337,9 +330,8 @@ class AmbientOcclusion:
         depth.use(0)
         normal.use(1)
         values = dict(common, u_depth=0, u_normal=1,
-                      u_radius=float(s.radius) * self._calibrated("radius_scale", s),
-                      u_power=self._calibrated("power", s), u_bias=s.bias, u_falloff=s.falloff,
-                      u_angle_bias=s.angle_bias, u_thickness=s.thickness)
+                      u_radius=float(s.radius) * calibrated(s, "radius_scale"),
+                      **classical_uniforms(s))
         self._set(prog, values)
         if "SAMPLES" in defines and "u_kernel" in prog:
             prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao"))

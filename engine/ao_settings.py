@@ -60,3 +60,20 @@ class AOSettings:
     reversed_z: bool = False
     flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
     normal_space: str = "view"          # view | world (rotated into view space: render(view=V))
+
+
+def calibrated(s: AOSettings, key: str) -> float:
+    """``s.radius_scale`` or ``s.power``: as set, else the calibrated value of its method and
+    preset (1.0 where not calibrated)."""
+    v = getattr(s, key)
+    if v is not None:
+        return float(v)
+    return float(calibration().get(s.method, {}).get(s.preset, {}).get(key, 1.0))
+
+
+def classical_uniforms(s: AOSettings) -> dict:
+    """The constant uniforms of a classical method's AO pass (``glsl/ao_<method>.glsl``) for
+    settings ``s``: one definition for the AO pass and the shader packs. ``u_radius`` is
+    R × :func:`calibrated` radius scale, set per frame."""
+    return {"u_power": calibrated(s, "power"), "u_bias": s.bias, "u_falloff": s.falloff,
+            "u_angle_bias": s.angle_bias, "u_thickness": s.thickness}

@@ -1,14 +1,14 @@
 /* Reference C host for DeepAO shader packs (C99, libepoxy + EGL, headless).
  *
  *   deepao_host PACK_DIR --size W H --radius R --depth depth.f32 --normal normal.f32
- *               --out ao.f32 [--prior prior.f32] [--fov-y DEG] [--flip-y] [--time]
+ *               --out ao.f32 [--fov-y DEG] [--flip-y] [--time]
  *
  * depth.f32: W*H float32 (linear view depth, 0 = background), normal.f32: W*H*3 float32
  * (view-space normals), both row 0 first as in the pack's texel order; ao.f32: W*H float32.
- * A pack whose model takes a classical AO prior (pack.json "prior") needs prior.f32: W*H
- * float32 of that classical AO, in the same layout.
  * Loads pack.json, creates a headless EGL context, uploads the inputs, runs every pass as the
- * pack describes (see engine/inference/pack.py) and writes the AO. Every GL call is checked;
+ * pack describes (see engine/inference/pack.py) and writes the AO. A pack whose model takes a
+ * classical AO prior renders it with its own passes (fragment passes with constant
+ * "uniforms" and a "radius_scale"), which need the camera: --fov-y. Every GL call is checked;
  * a bad pack or input gives a message and a non-zero exit. --time prints GL-timer ms per pass.
  */
 #include <epoxy/egl.h>
@@ -121,6 +121,7 @@ static void link(GLuint prog, const char *name) {
 
 /* ------------------------------------------------------------------------ textures */
 typedef struct { char name[128]; GLuint tex; int level; GLenum fmt; int w, h; } texture;
+#define PACK_VERSION 4
 static texture textures[MAX_TEX];
 static int n_textures = 0;
 
@@ -166,7 +167,6 @@ static float *read_floats(const char *path, size_t count, const char *what) {
 
 int main(int argc, char **argv) {
     const char *pack_dir = NULL, *depth_path = NULL, *normal_path = NULL, *out_path = NULL;
-    const char *prior_path = NULL;  /* a prior model's classical AO (pack.json "prior") */
     int w = 0, h = 0, flip_y = 0, timing = 0;
     double radius = 0, fov_y = 0;   /* fov_y 0: the network gets R as given */
     for (int i = 1; i < argc; i++) {
@@ -176,17 +176,14 @@ int main(int argc, char **argv) {
         else if (!strcmp(argv[i], "--depth") && i + 1 < argc) depth_path = argv[++i];
         else if (!strcmp(argv[i], "--normal") && i + 1 < argc) normal_path = argv[++i];
         else if (!strcmp(argv[i], "--out") && i + 1 < argc) out_path = argv[++i];
-        else if (!strcmp(argv[i], "--prior") && i + 1 < argc) prior_path = argv[++i];
         else if (!strcmp(argv[i], "--flip-y")) flip_y = 1;
         else if (!strcmp(argv[i], "--time")) timing = 1;
         else if (!strcmp(argv[i], "--help")) {
             printf("usage: deepao_host PACK_DIR --size W H --radius R --depth depth.f32 "
-                   "--normal normal.f32 --out ao.f32 [--prior prior.f32] [--fov-y DEG] "
-                   "[--flip-y] [--time]\n"
+                   "--normal normal.f32 --out ao.f32 [--fov-y DEG] [--flip-y] [--time]\n"
                    "  --fov-y: the camera's vertical FOV; with it the network gets R scaled "
-                   "for the image's focal length (pack.json footprint)\n"
-                   "  --prior: W*H float32 classical AO of the pack's 'prior' spec, for a "
-                   "model with a prior (rendered by the host from R as given)\n");
+                   "for the image's focal length (pack.json footprint); a pack with a "
+                   "classical prior needs it (its prior passes reconstruct positions)\n");
             return 0;
         } else if (argv[i][0] != '-' && !pack_dir) pack_dir = argv[i];
         else die("unknown or incomplete argument '%s' (see --help)", argv[i]);
@@ -203,8 +200,10 @@ int main(int argc, char **argv) {
     char err[256];
     jval *doc = json_parse(text, err, sizeof err);
     if (!doc) die("%s: %s", path, err);
-    if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") || jnum(doc, "version", "the pack") != 3)
-        die("%s: not a deepao-pack version 3 (format/version)", path);
+    if (strcmp(jstr(doc, "format", "the pack"), "deepao-pack") ||
+        jnum(doc, "version", "the pack") != PACK_VERSION)
+        die("%s: not a deepao-pack version %d (format/version)", path, PACK_VERSION);
+    double world_radius = radius;   /* classical passes: R as given (times radius_scale) */
     /* footprint (engine/footprint.py): the network gets R·(f / train_focal_px)^exponent,
      * f = H / (2 tan(fov_y / 2)) the image's focal length in pixels; R where unrecorded */
     const jval *fp = json_get(doc, "footprint");
@@ -215,12 +214,10 @@ int main(int argc, char **argv) {
         radius *= pow(f / f_train->num, f_exp->num);
     }
     const jval *prior = json_get(doc, "prior");
-    int has_prior = prior && prior->type != J_NULL;
-    if (has_prior && !prior_path)
-        die("%s: this model takes a classical AO prior (pack.json 'prior': %s %s); pass "
-            "--prior FILE, W*H float32 of that classical AO", path, jstr(prior, "method", "prior"),
+    if (prior && prior->type != J_NULL && fov_y == 0)
+        die("%s: this model renders a classical AO prior (pack.json 'prior': %s %s), which "
+            "needs the camera: pass --fov-y DEG", path, jstr(prior, "method", "prior"),
             jstr(prior, "preset", "prior"));
-    if (!has_prior && prior_path) die("--prior: this pack's model takes no prior");
     const char *target = jstr(doc, "target", "the pack");
     int compute = !strcmp(target, "compute");
     if (!compute && strcmp(target, "fragment")) die("%s: unknown target '%s'", path, target);
@@ -259,21 +256,24 @@ int main(int argc, char **argv) {
     textures[2].w = w;
     textures[2].h = h;
     n_textures = 3;
-    float *prior_px = NULL;
-    if (has_prior) {
-        prior_px = read_floats(prior_path, (size_t)w * h, "prior");
-        snprintf(textures[3].name, 128, "input:prior");
-        textures[3].tex = make_tex(w, h, GL_R32F, GL_RED, prior_px, GL_NEAREST);
-        n_textures = 4;
-    }
     jval *tj = json_get(doc, "textures");
     for (jval *t = tj ? tj->child : NULL; t; t = t->next) {
         if (n_textures >= MAX_TEX) die("too many textures");
         texture *x = &textures[n_textures++];
         snprintf(x->name, sizeof x->name, "%s", t->key);
         x->level = (int)jnum(t, "level", t->key);
-        int f16 = !strcmp(jstr(t, "format", t->key), "rgba16f");
-        x->fmt = f16 ? GL_RGBA16F : GL_RGBA32F;
+        const char *fmt = jstr(t, "format", t->key);
+        const jval *size = json_get(t, "size");
+        if (size && size->type == J_STR && !strcmp(size->str, "image")) {
+            /* a classical pass's output (the prior): R32F at the image size */
+            if (strcmp(fmt, "r32f")) die("pack.json: texture %s: image-size textures are r32f", t->key);
+            x->fmt = GL_R32F;
+            x->w = w;
+            x->h = h;
+            x->tex = make_tex(w, h, GL_R32F, GL_RED, NULL, GL_NEAREST);
+            continue;
+        }
+        x->fmt = !strcmp(fmt, "rgba16f") ? GL_RGBA16F : GL_RGBA32F;
         x->w = pw >> x->level;
         x->h = ph >> x->level;
         x->tex = make_tex(x->w, x->h, x->fmt, GL_RGBA, NULL, GL_LINEAR);
@@ -310,7 +310,8 @@ int main(int argc, char **argv) {
         }
         jval *outs = json_get(p, "outputs");
         int n_out = json_len(outs);
-        if (!compute)
+        int is_compute = json_get(sh, "compute") != NULL;   /* else a fragment pass */
+        if (!is_compute)
             for (int o = 0; o < n_out; o++) {
                 char var[16];
                 snprintf(var, sizeof var, "o_%d", o);
@@ -337,9 +338,20 @@ int main(int argc, char **argv) {
             if (loc >= 0) GL(glUniform2i(loc, sw, shh));
         }
         GLint loc;
+        const jval *rs = json_get(p, "radius_scale");    /* a classical pass: R as given */
+        double r = rs && rs->type == J_NUM ? world_radius * rs->num : radius;
         if ((loc = glGetUniformLocation(prog, "u_image_size")) >= 0) GL(glUniform2i(loc, w, h));
-        if ((loc = glGetUniformLocation(prog, "u_radius")) >= 0) GL(glUniform1f(loc, (float)radius));
+        if ((loc = glGetUniformLocation(prog, "u_radius")) >= 0) GL(glUniform1f(loc, (float)r));
         if ((loc = glGetUniformLocation(prog, "u_flip_y")) >= 0) GL(glUniform1i(loc, flip_y));
+        if ((loc = glGetUniformLocation(prog, "u_tan_half_fov")) >= 0)
+            GL(glUniform1f(loc, (float)tan(fov_y * 3.14159265358979323846 / 360.0)));
+        if ((loc = glGetUniformLocation(prog, "u_aspect")) >= 0)
+            GL(glUniform1f(loc, (float)((double)w / h)));
+        const jval *un = json_get(p, "uniforms");     /* a classical pass's constants */
+        for (const jval *u = un ? un->child : NULL; u; u = u->next) {
+            if (u->type != J_NUM) die("pass %s: uniform %s must be a number", name, u->key);
+            if ((loc = glGetUniformLocation(prog, u->key)) >= 0) GL(glUniform1f(loc, (float)u->num));
+        }
         /* weights */
         jval *wr = json_get(p, "weights");
         GLuint ubo = 0;
@@ -357,7 +369,7 @@ int main(int argc, char **argv) {
         int ow, oh;
         size_of_level(json_get(p, "dispatch"), pw, ph, w, h, &ow, &oh);
         if (timed) GL(glBeginQuery(GL_TIME_ELAPSED, queries[k]));
-        if (compute) {
+        if (is_compute) {
             if (staged && n_out > 8) die("pass %s: more than 8 outputs", name);
             for (int o = 0; o < n_out; o++) {
                 texture *t = find_tex(json_at(outs, o)->str);
@@ -439,6 +451,6 @@ int main(int argc, char **argv) {
     printf("wrote %s (%dx%d, %d %s passes, renderer %s)\n", out_path, w, h, n_pass, target,
            (const char *)glGetString(GL_RENDERER));
     json_free(doc);
-    free(text); free(blob); free(depth); free(normal); free(ao); free(prior_px);
+    free(text); free(blob); free(depth); free(normal); free(ao);
     return 0;
 }

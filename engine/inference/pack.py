@@ -28,6 +28,13 @@ pooling and upsampling read through the bilinear filter. Inputs also need ``u_im
 (W, H), ``u_radius`` and ``u_flip_y`` (1 when row 0 is the bottom) where present; ``u_radius``
 is the AO radius R scaled for the image's focal length as ``footprint`` says
 (:mod:`deepao.engine.footprint`).
+
+Self-contained (version 4): a model with a classical prior carries it as ordinary passes at
+the head of the list (:func:`prior_passes`): fragment passes (whatever the pack's target) that
+add ``uniforms`` (their constant uniforms) and ``radius_scale`` (``u_radius`` = R as given ×
+it), read ``u_tan_half_fov`` and ``u_aspect`` from the host's camera, and write the image-size
+R32F texture ``prior`` (``textures``: ``"size": "image"``) that the network passes sample.
+So a host runs one list from depth and normals alone (``host_uniforms`` in pack.json).
 """
 
 from __future__ import annotations
@@ -46,7 +53,7 @@ from deepao.engine.format import FrozenModel
 
 from . import codegen, plan as planner
 
-PACK_VERSION = 3
+PACK_VERSION = 4
 ALIGN = 256
 
 
@@ -84,8 +91,13 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     passes = planner.split(passes, model.graph, limits or planner.Limits())
     fmt = "rgba16f" if fp16 else "rgba32f"
     textures, out, blob = {}, [], bytearray()
+    if model.graph.prior_spec is not None:
+        out = prior_passes(model.graph.prior_spec)
+        textures.update({p.output: dict(PRIOR_TEXTURE) for p in out})
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store)
+        # the network reads the prior the pack's own prior passes rendered
+        p.samplers = [[u, PRIOR if t == HOST_PRIOR else t] for u, t in p.samplers]
         w = _gather(model, p)
         if w is not None:
             blob += b"\0" * ((-len(blob)) % ALIGN)
@@ -99,13 +111,66 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
                 bytes(blob), store, model.train_focal_px, model.graph.prior_spec)
 
 
-# a pass as pack.json lists it (the C host reads these fields)
+# a pass as pack.json lists it (the C host reads these fields); classical passes add
+# CLASSICAL_FIELDS
 PASS_FIELDS = ("name", "shaders", "samplers", "outputs", "sizes", "weights", "dispatch",
                "has_input", "block")
+CLASSICAL_FIELDS = ("uniforms", "radius_scale")
+HOST_PRIOR = "input:prior"      # what a network pass samples for the prior (codegen)
+PRIOR = "prior"                 # the texture the pack's prior passes write
+PRIOR_TEXTURE = {"level": 0, "format": "r32f", "size": "image"}
+
+
+def prior_passes(spec: dict) -> list:
+    """A prior model's classical prior as pack passes: the method's fragment pass (the AO
+    pass's own shader, defines and uniforms: :func:`~deepao.engine.ao_settings.
+    classical_uniforms`) into ``prior_raw`` and, for a denoised method, the depth-aware
+    denoise into :data:`PRIOR` (else the first pass writes it), at image size."""
+    from deepao.engine import shader_source
+    from deepao.engine.ao_settings import DENOISED, PRESETS, AOSettings, classical_uniforms
+    from deepao.engine.prior import resolve
+
+    spec = resolve(spec)
+    s = AOSettings(**{k: v for k, v in spec.items()})
+    defines = dict(PRESETS[s.method][s.preset])
+    if "SAMPLES" in defines:
+        raise InputError(f"prior {s.method}: packs carry gtao, hbao and vbao priors (this "
+                         "method's kernel is a uniform array)")
+    denoised = s.method in DENOISED and s.denoise
+
+    def stages(name, defs):
+        return {stage: shader_source.load_source(name, kind, defs).text
+                for stage, kind in (("vertex", "VERTEX_SHADER"), ("fragment", "FRAGMENT_SHADER"))}
+    first = planner.Pass(f"prior_{s.method}", 0, [], "prior_raw" if denoised else PRIOR, None,
+                         crop=True, shaders=stages(f"ao_{s.method}.glsl", defines),
+                         samplers=[["u_depth", "input:depth"], ["u_normal", "input:normal"]],
+                         sizes={"u_size": "image"}, has_input=True,
+                         uniforms=classical_uniforms(s), radius_scale=float(s.radius_scale))
+    if not denoised:
+        return [first]
+    return [first, planner.Pass("prior_denoise", 0, [], PRIOR, None, crop=True,
+                                shaders=stages("ao_denoise.glsl", {}),
+                                samplers=[["u_ao", "prior_raw"], ["u_depth", "input:depth"]],
+                                sizes={"u_size": "image"}, has_input=True,
+                                uniforms={"u_sharpness": float(s.denoise_sharpness)})]
+
+
+# what the host sets in every pass whose program has the uniform (pack.json "host_uniforms")
+HOST_UNIFORMS = {
+    "u_image_size": "(W, H) of the input",
+    "u_radius": "classical passes (with radius_scale): R * radius_scale, R as given; network "
+                "passes: the footprint rule",
+    "u_flip_y": "1 when row 0 of the inputs is the bottom, else 0",
+    "u_tan_half_fov": "tan(fov_y / 2) of the camera (classical passes)",
+    "u_aspect": "W / H (classical passes)",
+    "uniforms": "a pass's own constant uniforms, as listed (float)"}
 
 
 def _pass_entry(p: planner.Pass, files: dict) -> dict:
-    return {k: files if k == "shaders" else getattr(p, k) for k in PASS_FIELDS}
+    d = {k: files if k == "shaders" else getattr(p, k) for k in PASS_FIELDS}
+    if p.classical:
+        d.update({k: getattr(p, k) for k in CLASSICAL_FIELDS})
+    return d
 
 
 def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
@@ -114,6 +179,11 @@ def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
     outputs = d["outputs"]
     if outputs == ["ao"]:
         output, groups = "ao", [0]
+    elif "uniforms" in d:                   # a classical pass: one whole texture
+        if len(outputs) != 1:
+            raise InputError(f"pass {d['name']}: a classical pass writes one texture, got "
+                             f"{outputs!r}")
+        output, groups = outputs[0], None
     else:
         try:
             parsed = [planner.parse_texture(t) for t in outputs]
@@ -124,10 +194,14 @@ def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
                              "groups of one tensor, as [\"tensor:0\", \"tensor:1\", …]")
         output, groups = parsed[0][0], [g for _, g in parsed]
     image = d["dispatch"] == "image"
+    uniforms = d.get("uniforms")
+    if uniforms is not None and not (isinstance(uniforms, dict) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in uniforms.values())):
+        raise InputError(f"pass {d['name']}: 'uniforms' must map names to numbers")
     return planner.Pass(d["name"], 0 if image else d["dispatch"], [], output, groups,
                         crop=image, shaders=shaders, samplers=[list(s) for s in d["samplers"]],
                         sizes=d["sizes"], weights=d["weights"], has_input=d["has_input"],
-                        block=d["block"])
+                        block=d["block"], uniforms=uniforms, radius_scale=d.get("radius_scale"))
 
 
 def _checksum(pack: Pack) -> str:
@@ -155,11 +229,10 @@ def save_pack(pack: Pack, folder) -> Path:
     doc = {"format": "deepao-pack", "version": PACK_VERSION, "target": pack.target,
            "fp16": pack.fp16, "store": pack.store, "multiple": pack.multiple,
            "norm": pack.norm,
-           "inputs": dict({"depth": "r32f linear view depth, 0 = background",
-                           "normal": "rgb(a)32f view-space normal"},
-                          **({"prior": "r32f classical AO of the `prior` spec (the same "
-                                       "layout as depth)"} if pack.prior else {})),
+           "inputs": {"depth": "r32f linear view depth, 0 = background",
+                      "normal": "rgb(a)32f view-space normal"},
            "prior": pack.prior,
+           "host_uniforms": HOST_UNIFORMS,
            "output": {"texture": "ao", "format": "r32f", "size": "image"},
            "textures": pack.textures,
            "weights": {"file": "weights.bin", "bytes": len(pack.blob),

@@ -78,12 +78,24 @@ class Pass:
     block: int = 1                    # compute: output pixels per invocation side
     mat4s: list | None = None         # ubo weights: [(op output, tap, out group, in group)]
     biases: list | None = None        # ubo weights: [(op output, out group)]
+    # ---- classical passes (a prior model's prior, :func:`pack.prior_passes`) only
+    uniforms: dict | None = None      # constant uniforms: {name: number}
+    radius_scale: float | None = None  # u_radius = R (as given) × this, not the footprint rule
 
     @property
     def outputs(self) -> list:
-        """The textures this pass writes, in image-binding / draw-buffer order."""
-        return ["ao"] if self.output == "ao" else [tensor_texture(self.output, g)
-                                                   for g in self.out_groups]
+        """The textures this pass writes, in image-binding / draw-buffer order: "ao", the
+        groups of a tensor, or (``out_groups`` None: a classical pass) one whole texture."""
+        if self.output == "ao":
+            return ["ao"]
+        if self.out_groups is None:
+            return [self.output]
+        return [tensor_texture(self.output, g) for g in self.out_groups]
+
+    @property
+    def classical(self) -> bool:
+        """A classical AO pass (a fragment pass with its own constant uniforms)."""
+        return self.uniforms is not None
 
     @property
     def dispatch(self):

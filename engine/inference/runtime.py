@@ -18,6 +18,7 @@ writes into its dead skips' textures. ``release()`` frees everything.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -52,7 +53,7 @@ def texture_slots(passes, textures: dict, staged: bool) -> dict:
     ``textures``: ``{tensor: {"level", "format"}}``. A texture is free for a pass's outputs once
     every reader of its tensor has run before that pass — or, when ``staged`` (compute passes
     storing into storage buffers copied into the textures after the dispatch), in that same
-    pass, since its reads are over before the copies write. Host inputs never take part.
+    compute pass, since its reads are over before the copies write. Host inputs never take part.
     """
     last = {}
     for k, p in enumerate(passes):
@@ -63,14 +64,16 @@ def texture_slots(passes, textures: dict, staged: bool) -> dict:
     n_slots = 0
     for k, p in enumerate(passes):
         for slot, t in list(owner.items()):      # owners are read tensors (in ``last``)
-            if last[t] < k or (staged and last[t] == k):
-                key = (textures[t]["level"], textures[t]["format"])
+            # a staged compute pass's reads end before its copies write; a fragment pass
+            # (a classical pass of a compute pack too) samples while it writes
+            if last[t] < k or (staged and last[t] == k and "compute" in p.shaders):
+                key = _slot_key(textures[t])
                 free.setdefault(key, []).append(slot)
                 del owner[slot]
         for t in p.outputs:
             if t not in textures:          # "ao": the output texture
                 continue
-            key = (textures[t]["level"], textures[t]["format"])
+            key = _slot_key(textures[t])
             pool = free.get(key)
             if pool:
                 slot = pool.pop(0)
@@ -82,6 +85,11 @@ def texture_slots(passes, textures: dict, staged: bool) -> dict:
             else:
                 free.setdefault(key, []).append(slot)
     return slots
+
+
+def _slot_key(spec: dict) -> tuple:
+    """Textures may share when they have the same size rule, level and format."""
+    return spec.get("size", "level"), spec["level"], spec["format"]
 
 
 class NeuralAO:
@@ -202,10 +210,14 @@ class NeuralAO:
         for name, spec in self.pack.textures.items():
             slot = slots[name]
             if slot not in by_slot:
-                dtype = "f2" if spec["format"] == "rgba16f" else "f4"
-                tex = ctx.texture(self._level_size(spec["level"]), 4, dtype=dtype)
-                # pooling and upsampling read through the bilinear filter (nn_common.glsl)
-                tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+                if spec.get("size") == "image":         # a classical pass's R32F output
+                    tex = ctx.texture((w, h), 1, dtype="f4")
+                    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+                else:
+                    dtype = "f2" if spec["format"] == "rgba16f" else "f4"
+                    tex = ctx.texture(self._level_size(spec["level"]), 4, dtype=dtype)
+                    # pooling and upsampling read through the bilinear filter (nn_common.glsl)
+                    tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
                 tex.repeat_x = tex.repeat_y = False
                 by_slot[slot] = tex
             self._tensors[name] = by_slot[slot]
@@ -216,13 +228,16 @@ class NeuralAO:
             # one staging buffer per output binding, as big as the largest output bound there
             need = {}
             for p in self.pack.passes:
+                if "compute" not in p.shaders:
+                    continue
                 for b, name in enumerate(p.outputs):
                     need[b] = max(need.get(b, 0), self._texture_bytes(
                         self._out if name == "ao" else self._tensors[name]))
             self._staging = [ctx.buffer(reserve=need[b]) for b in sorted(need)]
-        if self.backend == "fragment":
-            self._fbos = [ctx.framebuffer([self._out if t == "ao" else self._tensors[t]
-                                           for t in p.outputs]) for p in self.pack.passes]
+        # fragment passes (every pass of a fragment pack; a compute pack's classical ones)
+        self._fbos = [None if "compute" in p.shaders else
+                      ctx.framebuffer([self._out if t == "ao" else self._tensors[t]
+                                       for t in p.outputs]) for p in self.pack.passes]
 
     def _texture_bytes(self, t) -> int:
         return t.width * t.height * t.components * (2 if t.dtype == "f2" else 4)
@@ -235,7 +250,9 @@ class NeuralAO:
 
     @property
     def n_passes(self) -> int:
-        return len(self.pack.passes)
+        """The network's passes (a prior model's classical prior passes not counted: they run
+        only when no ``prior_tex`` is given)."""
+        return sum(not p.classical for p in self.pack.passes)
 
     # ------------------------------------------------------------------- run
     @property
@@ -245,11 +262,13 @@ class NeuralAO:
 
     def run(self, depth_tex, normal_tex, radius: float, flip_y: bool = False,
             focal_px: float | None = None, footprint_exponent: float = FOOTPRINT_EXPONENT,
-            prior_tex=None):
+            prior_tex=None, fov_y: float | None = None):
         """Run on host textures (R32F-like depth, RGB(A) normal); returns the R32F AO texture.
 
-        ``prior_tex``: the classical AO of :attr:`prior` (R32F, the depth's size and layout),
-        required by a model with a prior and rejected by others.
+        A model with a classical prior (:attr:`prior`) renders it with the pack's own prior
+        passes, which need the camera's vertical field of view ``fov_y`` (degrees); or pass
+        ``prior_tex``, that classical AO already rendered (R32F, the depth's size and layout:
+        what :class:`~deepao.engine.ao_pass.AmbientOcclusion` does), and they are skipped.
 
         ``focal_px``: the focal length in pixels of these textures' image
         (``Camera.focal_px``); with it the network gets R scaled for its training focal length
@@ -259,6 +278,7 @@ class NeuralAO:
         ctx = self.ctx
         if not radius > 0 or not np.isfinite(radius):
             raise InputError(f"radius must be a finite number > 0, got {radius}")
+        world_radius = float(radius)
         radius = net_radius(radius, focal_px, self.pack.train_focal_px, footprint_exponent)
         w, h = depth_tex.size
         if tuple(normal_tex.size) != (w, h):
@@ -267,7 +287,10 @@ class NeuralAO:
         textures.check_dtype(depth_tex, "depth", textures.LINEAR_DEPTH_DTYPES,
                              textures.LINEAR_DEPTH_HINT)
         textures.check_dtype(normal_tex, "normal", textures.NORMAL_DTYPES, textures.NORMAL_HINT)
-        check_given(self.prior, prior_tex is not None,
+        classical = any(p.classical for p in self.pack.passes)
+        if self.prior is None and prior_tex is not None:
+            raise InputError("prior_tex: this model takes no prior")
+        check_given(self.prior, prior_tex is not None or classical,
                     "pass prior_tex, or run it through AmbientOcclusion, which renders the prior")
         if prior_tex is not None:
             if tuple(prior_tex.size) != (w, h):
@@ -275,13 +298,21 @@ class NeuralAO:
                                  f"depth texture {w}x{h}: they must match")
             textures.check_dtype(prior_tex, "prior", textures.LINEAR_DEPTH_DTYPES,
                                  "an R32F/R16F classical AO texture")
+        elif classical and not (fov_y is not None and 0 < fov_y < 180):
+            raise InputError(f"this model renders its classical prior ({self.prior['method']} "
+                             f"{self.prior['preset']}), which needs the camera: pass fov_y "
+                             f"(degrees, in (0, 180)), got {fov_y!r}")
         make_current(ctx)
         if self._size != (w, h):
             self._allocate(w, h)
-        inputs = {"input:depth": depth_tex, "input:normal": normal_tex,
-                  "input:prior": prior_tex}
+        inputs = {"input:depth": depth_tex, "input:normal": normal_tex}
+        if prior_tex is not None:
+            inputs["prior"] = prior_tex
+        tan_half = math.tan(math.radians(fov_y) / 2) if fov_y else None
         n = len(self.pack.passes)
         for k, p in enumerate(self.pack.passes):
+            if p.classical and prior_tex is not None:
+                continue            # the host gave the prior
             shader, vao, ubo = self._programs[k], self._vaos[k], self._ubos[k]
             for unit, (uname, tex) in enumerate(p.samplers):
                 (inputs[tex] if tex in inputs else self._tensors[tex]).use(unit)
@@ -289,14 +320,19 @@ class NeuralAO:
                 if uname in shader:
                     shader[uname].value = (w, h) if level == "image" else self._level_size(level)
             if p.has_input:
-                for uname, val in (("u_image_size", (w, h)), ("u_radius", float(radius)),
-                                   ("u_flip_y", int(flip_y))):
-                    if uname in shader:
+                r = world_radius * p.radius_scale if p.radius_scale is not None else radius
+                for uname, val in (("u_image_size", (w, h)), ("u_radius", float(r)),
+                                   ("u_flip_y", int(flip_y)), ("u_tan_half_fov", tan_half),
+                                   ("u_aspect", w / h)):
+                    if uname in shader and val is not None:
                         shader[uname].value = val
+            for uname, val in (p.uniforms or {}).items():
+                if uname in shader:
+                    shader[uname].value = float(val)
             if ubo is not None:
                 ubo.bind_to_uniform_block(0)
             ow, oh = (w, h) if p.dispatch == "image" else self._level_size(p.dispatch)
-            if self.backend == "compute":
+            if "compute" in p.shaders:
                 targets = [self._out if t == "ao" else self._tensors[t] for t in p.outputs]
                 staged = self.pack.store == "buffer"
                 for b, tex in enumerate(targets):
@@ -344,9 +380,9 @@ class NeuralAO:
     def run_arrays(self, depth: np.ndarray, normal: np.ndarray, radius: float,
                    focal_px: float | None = None,
                    footprint_exponent: float = FOOTPRINT_EXPONENT,
-                   prior: np.ndarray | None = None) -> np.ndarray:
-        """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal (and the
-        H×W prior of a prior model), read AO."""
+                   prior: np.ndarray | None = None, fov_y: float | None = None) -> np.ndarray:
+        """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal (row 0 at the
+        top), read AO. A prior model takes its H×W ``prior``, or renders it (``fov_y``)."""
         depth = np.ascontiguousarray(depth, np.float32)
         normal = np.ascontiguousarray(normal, np.float32)
         if depth.ndim != 2 or normal.shape != depth.shape + (3,):
@@ -364,7 +400,7 @@ class NeuralAO:
             pt = self.ctx.texture((w, h), 1, prior.tobytes(), dtype="f4")
         try:
             out = self.run(dt, nt, radius, focal_px=focal_px,
-                           footprint_exponent=footprint_exponent, prior_tex=pt)
+                           footprint_exponent=footprint_exponent, prior_tex=pt, fov_y=fov_y)
             ao = np.frombuffer(out.read(), np.float32).reshape(h, w).copy()
         finally:
             dt.release()
@@ -375,9 +411,9 @@ class NeuralAO:
 
     # --------------------------------------------------------------- release
     def _release_targets(self):
-        if self._fbos:
-            release_framebuffers(self.ctx, *self._fbos)
-            self._fbos = []
+        if any(self._fbos):
+            release_framebuffers(self.ctx, *[f for f in self._fbos if f is not None])
+        self._fbos = []
         for t in self._textures:
             t.release()
         self._tensors, self._textures = {}, []

@@ -50,17 +50,24 @@ def _room_view(ctx, tmp_path, width, height, **camera):
     return cam, gb
 
 
-def _prior_args(ctx, frozen, gb, cam, radius, tmp_path):
-    """(--prior arguments, prior array) for a model with a classical AO prior, else ([], None)."""
-    spec = frozen.graph.prior_spec
-    if spec is None:
-        return [], None
-    from deepao.engine.prior_pass import PriorRenderer
-    pr = PriorRenderer(spec, ctx)
-    prior = pr.render(gb.depth, gb.normal, cam, radius)
-    pr.release()
-    prior.astype("<f4").tofile(tmp_path / "p.f32")
-    return ["--prior", str(tmp_path / "p.f32")], prior
+def _run_host(host, pack, tmp_path, w, h, *extra, radius=0.5):
+    r = subprocess.run([str(host), str(pack), "--size", str(w), str(h), "--radius", str(radius),
+                        "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
+                        "--out", str(tmp_path / "ao.f32"), *extra], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return np.fromfile(tmp_path / "ao.f32", "<f4").reshape(h, w)
+
+
+def _python_frame(ctx, frozen, gb, cam, radius, target, **settings):
+    """The whole frame of the Python AO pass (its own prior pass for a prior model), from the
+    same depth and normals in the host's row order (row 0 first: flip_y off)."""
+    from deepao.engine.ao_pass import AmbientOcclusion
+    ao = AmbientOcclusion(ctx, "deepao", radius=radius, model=frozen, backend=target,
+                          flip_y=False, **settings)
+    out = ao.render_arrays(gb.depth, gb.normal, cam)
+    ao.release()
+    return out
 
 
 @pytest.mark.parametrize("target,weights,store,fp16", [
@@ -68,41 +75,36 @@ def _prior_args(ctx, frozen, gb, cam, radius, tmp_path):
     ("compute", "ubo", "image", False), ("compute", "literal", "buffer", False),
     ("compute", "literal", "buffer", True)])
 def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights, store, fp16):
+    """The host runs the whole frame — the shipped model's own prior passes included — from
+    depth and normals alone, and matches the pack in Python and the Python AO pass."""
     cam, gb = _room_view(egl_ctx, tmp_path, 131, 77)
     pack = tmp_path / "pack"
     save_pack(build_pack(frozen, target, fp16=fp16, weights=weights, store=store), pack)
-    prior = _prior_args(egl_ctx, frozen, gb, cam, 0.5, tmp_path)
-    r = subprocess.run([str(host), str(pack), "--size", "131", "77", "--radius", "0.5",
-                        "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
-                        "--out", str(tmp_path / "ao.f32")] + prior[0], capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    c = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(77, 131)
+    c = _run_host(host, pack, tmp_path, 131, 77, "--fov-y", str(cam.fov_y))
     nao = NeuralAO(egl_ctx, pack)
     assert nao.pack.store == store
-    py = nao.run_arrays(gb.depth, gb.normal, 0.5, prior=prior[1])
+    py = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, fov_y=cam.fov_y)
     nao.release()
     assert np.abs(c - py).max() <= 1e-5
+    if not fp16:    # (fp16 intermediates round differently under the AO pass's own limits)
+        assert np.abs(c - _python_frame(egl_ctx, frozen, gb, cam, 0.5, target)).max() <= 1e-5
 
 
-def test_c_host_scales_radius_by_focal_length(egl_ctx, host, frozen, tmp_path):
-    assert frozen.train_focal_px, "the shipped model records its training focal length"
+def test_c_host_scales_radius_by_focal_length(egl_ctx, host, tmp_path):
+    """Without a prior (so --fov-y is optional; the trained depth/normal-only variant):
+    --fov-y scales the network's R for the image's focal length, as the Python runtime does."""
+    from deepao.training.model import load_model
+    m = load_model(C_DIR.parents[1] / "training" / "models" / "variants" / "no_prior" /
+                   "model.pt")
+    fz = freeze(m, {"train_focal_px": 40.0})
     cam, gb = _room_view(egl_ctx, tmp_path, 64, 48, fov_y=40.0)
     pack = tmp_path / "pack"
-    save_pack(build_pack(frozen, "compute"), pack)
-    outs = {}
-    prior = _prior_args(egl_ctx, frozen, gb, cam, 0.5, tmp_path)
-    for fov in (None, "40"):
-        r = subprocess.run([str(host), str(pack), "--size", "64", "48", "--radius", "0.5",
-                            "--depth", str(tmp_path / "d.f32"), "--normal",
-                            str(tmp_path / "n.f32"), "--out", str(tmp_path / "ao.f32")]
-                           + (["--fov-y", fov] if fov else []) + prior[0],
-                           capture_output=True, text=True, timeout=300)
-        assert r.returncode == 0, r.stderr
-        outs[fov] = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(48, 64)
+    save_pack(build_pack(fz, "compute"), pack)
+    outs = {fov: _run_host(host, pack, tmp_path, 64, 48, *(["--fov-y", fov] if fov else []))
+            for fov in (None, "40")}
     nao = NeuralAO(egl_ctx, pack)
-    scaled = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, prior=prior[1])
-    plain = nao.run_arrays(gb.depth, gb.normal, 0.5, prior=prior[1])
+    scaled = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px)
+    plain = nao.run_arrays(gb.depth, gb.normal, 0.5)
     nao.release()
     assert np.abs(outs["40"] - scaled).max() <= 1e-5
     assert np.abs(outs[None] - plain).max() <= 1e-5
@@ -116,24 +118,29 @@ def test_c_host_rejects_bad_input(host, frozen, tmp_path):
     np.zeros(30, "<f4").tofile(tmp_path / "n.f32")
     base = [str(host), str(pack), "--radius", "1", "--depth", str(tmp_path / "d.f32"),
             "--normal", str(tmp_path / "n.f32"), "--out", str(tmp_path / "o.f32")]
-    if frozen.graph.prior_spec is not None:        # a prior model also needs its prior
-        np.zeros(10, "<f4").tofile(tmp_path / "p.f32")
-        base += ["--prior", str(tmp_path / "p.f32")]
+    if frozen.graph.prior_spec is not None:        # a prior model also needs the camera
+        r = subprocess.run(base + ["--size", "4", "4"], capture_output=True, text=True)
+        assert r.returncode != 0 and "--fov-y" in r.stderr and "classical AO prior" in r.stderr
+        base += ["--fov-y", "50"]
     r = subprocess.run(base + ["--size", "4", "4"], capture_output=True, text=True)
     assert r.returncode != 0 and "has 40 bytes; --size needs 64" in r.stderr
     good = (pack / "pack.json").read_text()
     (pack / "pack.json").write_text(good.replace('"store": "image"', '"store": "texture"'))
     r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
     assert r.returncode != 0 and "unknown store 'texture'" in r.stderr
-    (pack / "pack.json").write_text(good.replace('"version": 3', '"version": 7'))
+    (pack / "pack.json").write_text(good.replace('"version": 4', '"version": 7'))
     r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
-    assert r.returncode != 0 and "version 3" in r.stderr
+    assert r.returncode != 0 and "version 4" in r.stderr
     r = subprocess.run(base[:1] + [str(tmp_path / "nowhere")] + base[2:] + ["--size", "5", "2"],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "cannot read" in r.stderr
 
 
-def test_c_host_runs_a_prior_model(egl_ctx, host, tmp_path):
+def test_c_host_runs_a_prior_model_from_depth_and_normals(egl_ctx, host, tmp_path):
+    """A prior model's pack is self-contained: its classical passes are ordinary entries of
+    pack.json's passes (fragment passes even in a compute pack), and the host's frame equals
+    the Python AO pass's (≤ 1e-5) on both targets."""
+    import json
     from deepao.training.model import UNetConfig
     torch.manual_seed(5)
     m = DeepAO(UNetConfig(prior={"method": "gtao", "preset": "low"})).eval()
@@ -142,16 +149,15 @@ def test_c_host_runs_a_prior_model(egl_ctx, host, tmp_path):
             p.add_(torch.randn_like(p) * 0.1)
     fz = freeze(m)
     cam, gb = _room_view(egl_ctx, tmp_path, 40, 24)
-    save_pack(build_pack(fz, "compute"), tmp_path / "pack")
-    args = [str(host), str(tmp_path / "pack"), "--size", "40", "24", "--radius", "0.5",
-            "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
-            "--out", str(tmp_path / "ao.f32")]
-    r = subprocess.run(args, capture_output=True, text=True, timeout=300)
-    assert r.returncode != 0 and "--prior" in r.stderr and "gtao low" in r.stderr
-    prior, want = _prior_args(egl_ctx, fz, gb, cam, 0.5, tmp_path)
-    r = subprocess.run(args + prior, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    nao = NeuralAO(egl_ctx, tmp_path / "pack")
-    py = nao.run_arrays(gb.depth, gb.normal, 0.5, prior=want)
-    nao.release()
-    assert np.abs(np.fromfile(tmp_path / "ao.f32", "<f4").reshape(24, 40) - py).max() <= 1e-5
+    for target in ("compute", "fragment"):
+        pack = tmp_path / target
+        save_pack(build_pack(fz, target), pack)
+        doc = json.loads((pack / "pack.json").read_text())
+        first = doc["passes"][:2]
+        assert [p["name"] for p in first] == ["prior_gtao", "prior_denoise"]
+        assert all(set(p["shaders"]) == {"vertex", "fragment"} and "uniforms" in p
+                   for p in first)
+        assert first[0]["radius_scale"] == pytest.approx(fz.graph.prior_spec["radius_scale"])
+        assert "prior" not in doc["inputs"] and doc["textures"]["prior"]["size"] == "image"
+        c = _run_host(host, pack, tmp_path, 40, 24, "--fov-y", str(cam.fov_y))
+        assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, target)).max() <= 1e-5

@@ -107,8 +107,8 @@ def test_glsl_matches_torch_on_the_same_prior(egl_ctx, backend, fused, weights):
         assert nao.prior == resolve(SPEC)
         got = nao.run_arrays(d, n, 1.3, prior=pr)
         assert np.abs(got - want).max() <= ATOL
-        with pytest.raises(InputError, match="takes a classical AO prior"):
-            nao.run_arrays(d, n, 1.3)
+        with pytest.raises(InputError, match="renders its classical prior.*pass fov_y"):
+            nao.run_arrays(d, n, 1.3)            # no prior and no camera to render it
     finally:
         nao.release()
 
@@ -156,10 +156,12 @@ def test_pack_records_the_prior(egl_ctx, tmp_path):
     fz = freeze(m)
     pack = build_pack(fz, "compute")
     assert pack.prior == resolve(SPEC)
-    assert any(t == "input:prior" for p in pack.passes for _, t in p.samplers)
+    # self-contained: its own prior passes write the texture the network passes read
+    assert [p.name for p in pack.passes if p.classical] == ["prior_gtao", "prior_denoise"]
+    assert any(t == "prior" for p in pack.passes if not p.classical for _, t in p.samplers)
     save_pack(pack, tmp_path / "pk")
     doc = json.loads((tmp_path / "pk" / "pack.json").read_text())
-    assert doc["prior"] == resolve(SPEC) and "prior" in doc["inputs"]
+    assert doc["prior"] == resolve(SPEC) and "prior" not in doc["inputs"]
     loaded = load_pack(tmp_path / "pk")
     assert loaded.prior == pack.prior
     d, n, pr = _inputs(24, 32, seed=5)

@@ -60,7 +60,8 @@ def test_every_intermediate_matches_reference(egl_ctx, default_model, backend, f
 
 def _check_slots(passes, textures, slots, staged):
     """No pass writes a texture that a tensor still needed (read by this or a later pass)
-    holds; ``staged``: a pass may write the texture of a tensor that only it still reads."""
+    holds; ``staged``: a compute pass may write the texture of a tensor that only it still
+    reads (a fragment pass never: it samples while it writes)."""
     last = {}
     for k, p in enumerate(passes):
         for _, t in p.samplers:
@@ -72,10 +73,9 @@ def _check_slots(passes, textures, slots, staged):
         for t in outs:
             for u in written:
                 if u != t and slots[u] == slots[t] and u in last:
-                    ok = last[u] < k or (staged and last[u] == k)
+                    ok = last[u] < k or (staged and last[u] == k and "compute" in p.shaders)
                     assert ok, f"pass {k} writes {t} over {u}, read until pass {last[u]}"
-                    assert (textures[u]["level"], textures[u]["format"]) == \
-                        (textures[t]["level"], textures[t]["format"])
+                    assert textures[u] == textures[t]
             written.append(t)
 
 
@@ -112,14 +112,40 @@ def test_shared_textures_same_bits_less_memory(egl_ctx, default_model, backend, 
             shared.release()
 
 
-def test_texture_slots_rules():
-    """The lifetime rule on a hand-made chain: a -> b -> c, with a also read by c's pass."""
-    from types import SimpleNamespace as P
+def test_a_prior_models_classical_passes_share_no_texture_they_read(egl_ctx, rng):
+    """A prior model's prior passes are fragment passes even in a staged compute pack: the
+    denoise must not write the raw prior it samples (shared and own textures, same bits)."""
     from deepao.engine.inference.runtime import texture_slots
+    m = random_model(UNetConfig(prior={"method": "gtao", "preset": "low"}), seed=3)
+    fm = freeze(m)
+    d, n = gbuffer_like(rng, 30, 41)
+    own = NeuralAO(egl_ctx, fm, "compute", store="buffer", keep_intermediates=True)
+    shared = NeuralAO(egl_ctx, fm, "compute", store="buffer")
+    try:
+        slots = texture_slots(shared.pack.passes, shared.pack.textures, True)
+        _check_slots(shared.pack.passes, shared.pack.textures, slots, True)
+        assert slots["prior"] != slots["prior_raw"]
+        a, b = (x.run_arrays(d, n, 0.7, fov_y=55.0) for x in (shared, own))
+        assert np.array_equal(a, b)
+    finally:
+        own.release()
+        shared.release()
+
+
+def test_texture_slots_rules():
+    """The lifetime rule on a hand-made chain of compute passes: a -> b -> c, with a also
+    read by c's pass; the same chain as fragment passes never writes what it reads."""
+    from types import SimpleNamespace
+    from deepao.engine.inference.runtime import texture_slots
+
+    def P(kind="compute", **k):
+        return SimpleNamespace(shaders={kind: ""}, **k)
     tex = {t: {"level": 0, "format": "rgba32f"} for t in "abcd"}
     passes = [P(samplers=[], outputs=["a"]), P(samplers=[("s", "a")], outputs=["b"]),
               P(samplers=[("s", "b"), ("t", "a")], outputs=["c"]),
               P(samplers=[("s", "c")], outputs=["d", "ao"])]
+    frag = [P("fragment", samplers=p.samplers, outputs=p.outputs) for p in passes]
+    assert texture_slots(frag, tex, staged=True)["c"] != texture_slots(frag, tex, True)["a"]
     unstaged = texture_slots(passes, tex, staged=False)
     staged = texture_slots(passes, tex, staged=True)
     # unstaged: c may not take a's or b's texture (its pass reads them); d takes a's
@@ -131,6 +157,9 @@ def test_texture_slots_rules():
     # another level or format never shares
     tex2 = dict(tex, d={"level": 1, "format": "rgba32f"})
     assert texture_slots(passes, tex2, staged=False)["d"] not in \
+        {unstaged[t] for t in "abc"}
+    tex3 = dict(tex, d={"level": 0, "format": "rgba32f", "size": "image"})
+    assert texture_slots(passes, tex3, staged=False)["d"] not in \
         {unstaged[t] for t in "abc"}
 
 
