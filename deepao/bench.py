@@ -147,7 +147,7 @@ def _torch_runner(model_path, depth, normal, prior=None):
 
     def run():
         with torch.no_grad():
-            model(d, n, r, p)
+            return model(d, n, r, p)[0, 0].numpy()
     return run
 
 
@@ -210,11 +210,16 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     ctx = create_context(require=430)
     make_current(ctx)
     rows = []
-    # (backend, fused, fp16, store): the first is the default path (store "auto": storage
-    # buffers on llvmpipe), the second the same with imageStore, side by side
-    variants = variants or [("compute", True, False, "auto"), ("compute", True, False, "image"),
-                            ("compute", False, False, "auto"), ("compute", True, True, "auto"),
-                            ("fragment", True, False, "auto"), ("fragment", False, False, "auto")]
+    # (backend, fused, fp16, store, kernel): the first is the default path (store "auto":
+    # storage buffers on llvmpipe), the second the same with imageStore, side by side; kernel
+    # "tile": 3×3 convs through a shared-memory tile per work group (codegen tile=True)
+    variants = variants or [("compute", True, False, "auto", "default"),
+                            ("compute", True, False, "image", "default"),
+                            ("compute", True, False, "auto", "tile"),
+                            ("compute", False, False, "auto", "default"),
+                            ("compute", True, True, "auto", "default"),
+                            ("fragment", True, False, "auto", "default"),
+                            ("fragment", False, False, "auto", "default")]
     peak, peak_how = cpu_peak_gflops()
     rng = np.random.default_rng(0)
     for (w, h) in resolutions:
@@ -224,8 +229,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
         flops = network_flops(frozen, w, h)
-        naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store)
-                for backend, fused, fp16, store in variants]
+        naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store, tile=kernel == "tile")
+                for backend, fused, fp16, store, kernel in variants]
         # a prior model's network rows read a fixed prior texture; its classical pass is
         # timed on its own row ("prior …") on the same input
         prior, pt, prior_pass = None, None, None
@@ -251,6 +256,13 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
             for fr in frames:
                 fr.run()
             ctx.finish()
+        # every variant's max error against torch on this input (parity, beside its speed)
+        want = run_torch() if run_torch else None
+        errors = []
+        for nao in naos:
+            tex = nao.run(dt, nt, 1.0, prior_tex=pt)
+            got = np.frombuffer(tex.read(), np.float32).reshape(h, w)
+            errors.append(None if want is None else float(np.abs(got - want).max()))
         gl_ms = [[] for _ in naos]
         wall_ms = [[] for _ in naos]
         torch_ms = []
@@ -287,10 +299,11 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 fr.run()
                 ctx.finish()
                 frame_ms[k].append((time.perf_counter() - t0) * 1e3)
-        for k, ((backend, fused, fp16, _), nao) in enumerate(zip(variants, naos)):
+        for k, ((backend, fused, fp16, _, kernel), nao) in enumerate(zip(variants, naos)):
             wall = float(np.median(wall_ms[k]))
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
-                         "store": nao.pack.store, "default": k == 0,
+                         "store": nao.pack.store, "default": k == 0, "kernel": kernel,
+                         "max_err_vs_torch": errors[k],
                          "height": h, "gl_ms": gl_timer_ms(float(np.median(gl_ms[k])), wall),
                          "wall_ms": wall, "wall_ms_min": float(np.min(wall_ms[k])),
                          "passes": nao.n_passes,
@@ -344,24 +357,28 @@ def format_inference(result: dict) -> str:
     lines = [f"renderer: {result['renderer']}",
              f"CPU fp32 peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
              f"({result['cpu_peak_estimate']})", "",
-             "| backend | fused | fp16 | store | size | GL ms | wall ms (median) | wall ms (min) | "
-             "passes | intermediates MiB | GFLOP/s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| backend | fused | fp16 | store | kernel | size | GL ms | wall ms (median) | "
+             "wall ms (min) | passes | intermediates MiB | GFLOP/s | max err vs torch |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in [r for r in result["rows"] if not r.get("frame")]:
         def f(v, fmt):
             return "" if v is None else format(v, fmt)
         lines.append(f"| {r['backend']} | {'' if r['fused'] is None else r['fused']} | "
-                     f"{r['fp16']} | {r.get('store') or ''} | {r['width']}x{r['height']} | "
-                     f"{f(r['gl_ms'], '.1f')} | "
+                     f"{r['fp16']} | {r.get('store') or ''} | {r.get('kernel') or ''} | "
+                     f"{r['width']}x{r['height']} | {f(r['gl_ms'], '.1f')} | "
                      f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} | {f(r['passes'], 'd')} | "
-                     f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} |")
+                     f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} | "
+                     f"{f(r.get('max_err_vs_torch'), '.1e')} |")
     lines.append("\nGL ms: GL_TIME_ELAPSED query after warm-up, empty where the query saw "
                  "under 1% of the wall time (llvmpipe's timer query covers compute dispatches "
                  "only partly, or not at all: on llvmpipe compare wall times); wall ms: with "
                  "finish(), median and minimum over the repeats, torch and the GL variants "
                  "interleaved in each repeat; GFLOP/s from the median; store: how compute "
                  "passes write (image = imageStore, buffer = storage buffer copied into the "
-                 "texture; intermediates include those buffers); the first row per size is "
-                 "the default path.")
+                 "texture; intermediates include those buffers); kernel: default (one "
+                 "invocation per pixel or pixel block, registers) or tile (3×3 convs read a "
+                 "shared-memory input tile per 8×8 work group); max err vs torch: max |AO − "
+                 "torch's AO| on this input; the first row per size is the default path.")
     if result.get("prior"):
         lines.append("\nThis model takes a classical AO prior: the network rows (and torch) "
                      "read a fixed prior texture, and the 'prior …' row times that classical "

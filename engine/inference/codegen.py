@@ -213,6 +213,24 @@ def _block_patch(fetchers: list, block: int, halo: int) -> list:
     return lines
 
 
+TILE = 10       # a work group's shared input tile side: its 8×8 pixels and a 1-pixel halo
+
+
+def _tile_prologue(e: _Emitter, fetchers: list) -> list:
+    """Compute, ``tile``: the work group loads its (8 + 2)² input texels of every group into
+    shared memory once (one fetch per texel instead of nine), then waits for all of them."""
+    for gi, _ in fetchers:
+        e.decl.append(f"shared vec4 s{gi}[{TILE * TILE}];")
+    lines = ["    ivec2 l = ivec2(gl_LocalInvocationID.xy);",
+             "    ivec2 t0 = ivec2(gl_WorkGroupID.xy) * 8 - ivec2(1);",
+             f"    for (int i = int(gl_LocalInvocationIndex); i < {TILE * TILE}; i += 64) {{",
+             f"        ivec2 q = t0 + ivec2(i % {TILE}, i / {TILE});"]
+    lines += [f"        s{gi}[i] = {fname}(q);" for gi, fname in fetchers]
+    lines += ["    }", "    barrier();    // every invocation reaches it: the bounds check follows",
+              "    if (outside(p, u_out_size)) return;"]
+    return lines
+
+
 def _shared_up_pool_cells(up_pool: dict) -> tuple:
     """Upsampled pooled groups in unblocked literal passes: the 3×3 taps of pixel p read only
     the 3×3 pooled cells (p >> 1) − 1 … + 1, so those are sampled once (9 filtered reads
@@ -237,9 +255,10 @@ def _shared_up_pool_cells(up_pool: dict) -> tuple:
 
 
 # ------------------------------------------------------------------ conv: one output pixel
-def _accumulate(e: _Emitter, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind):
+def _accumulate(e: _Emitter, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind,
+                tile=False):
     """``acc{o}`` for every output group: bias, partial sum, then every tap's mat4s (or, for
-    a copy pass, the fetched input)."""
+    a copy pass, the fetched input); ``tile``: the taps read the work group's shared tile."""
     p, outs, b = e.p, e.p.out_groups, []
     if p.conv is None:
         if len(fetchers) != len(outs):
@@ -269,7 +288,10 @@ def _accumulate(e: _Emitter, fetchers, taps, partial_tex, shared, block, halo, b
         return b
     for t, (dx, dy) in enumerate(taps):
         for gi, fname in fetchers:
-            if block == 1 and gi in shared:
+            if tile:
+                b.append(f"{ind}x = s{gi}[(l.y + {dy + 1}) * {TILE} + l.x + {dx + 1}];")
+                x = "x"
+            elif block == 1 and gi in shared:
                 b.append(f"{ind}x = {shared[gi](dx, dy)};")
                 x = "x"
             elif block == 1:
@@ -358,7 +380,7 @@ def _output_decls(p: Pass, target: str, store: str, fp16: bool) -> list:
     return [out_decl(k, fmt, "uvec2" if fp16 else "vec4") for k in range(len(p.out_groups))]
 
 
-def _check(p: Pass, target: str, weights: str, block, store: str) -> int:
+def _check(p: Pass, target: str, weights: str, block, store: str, tile: bool = False) -> int:
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
     if p.output == "ao" and not p.crop:
@@ -368,8 +390,14 @@ def _check(p: Pass, target: str, weights: str, block, store: str) -> int:
                          "('buffer' needs the compute target)")
     if weights not in WEIGHTS:
         raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
+    tiled = tile and target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
+    if tile and (target != "compute" or weights != "literal"):
+        raise ValueError("tile=True needs the compute target (shared memory) and literal "
+                         "weights")
+    if tiled and block not in (None, 1):
+        raise ValueError(f"block={block}: shared-memory tiles compute one pixel an invocation")
     if block is None:
-        block = choose_block(p, target, weights)
+        block = 1 if tiled else choose_block(p, target, weights)
     if block not in BLOCKS or (block > 1 and (target != "compute" or weights != "literal")):
         raise ValueError(f"block={block}: expected one of {BLOCKS}; blocks > 1 need a compute "
                          "target and literal weights")
@@ -378,7 +406,7 @@ def _check(p: Pass, target: str, weights: str, block, store: str) -> int:
 
 def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
              weights: str = "literal", block: int | None = None,
-             store: str = "image") -> Pass:
+             store: str = "image", tile: bool = False) -> Pass:
     """GLSL for pass ``p``: a copy of ``p`` with the program's fields filled (``shaders``,
     ``samplers``, ``sizes``, ``has_input``, ``block``, and ``mat4s``/``biases`` with
     ``weights="ubo"``).
@@ -392,12 +420,15 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     ``imageStore``; ``"buffer"`` writes output binding k to the shader storage buffer at
     binding k, row-major over the output's texture (``vec4`` per texel; ``float`` for the AO;
     with fp16 two ``packHalf2x16`` words) — the host then copies it into the texture
-    (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy).
+    (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy). ``tile`` (compute,
+    3×3 convs; a kernel variant, off by default): each 8×8 work group reads its input tile with
+    a one-pixel halo into shared memory once, and the taps read it from there.
 
     The parts: :func:`_fetchers` (the inputs), :func:`_accumulate` (the conv of one pixel),
     :func:`_finish` (activation, head, mask), :func:`_store`, around one :class:`_Emitter`.
     """
-    block = _check(p, target, weights, block, store)
+    block = _check(p, target, weights, block, store, tile)
+    tile = tile and target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
     e = _Emitter(p, model, weights)
     extra = list(p.head_extra or [])
     has_prior = any(s.kind == "prior" for s in p.used_sources() + extra)
@@ -416,16 +447,19 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     partial_tex = {o: e.tensor_sampler(p.partial_in, o) for o in p.out_groups} \
         if p.partial_in else {}
     shared_prologue, shared = [], {}
-    if block == 1 and weights == "literal" and len(taps) == 9 and up_pool:
+    if block == 1 and weights == "literal" and len(taps) == 9 and up_pool and not tile:
         shared_prologue, shared = _shared_up_pool_cells(up_pool)
 
     def pixel(bx, by, ind):
-        b = _accumulate(e, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind)
+        b = _accumulate(e, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind,
+                        tile)
         tail, result = _finish(e, head_fetch, ind)
         return b + tail + _store(p, target, store, fp16, result, ind)
 
     body = []
-    if target == "compute" and block == 1:
+    if tile:
+        body.extend(_tile_prologue(e, fetchers))
+    elif target == "compute" and block == 1:
         body.append("    if (outside(p, u_out_size)) return;")
     elif target == "compute":
         body.extend(_block_patch(fetchers, block, halo))

@@ -109,6 +109,8 @@ class NeuralAO:
             the same bits, ~25% faster on llvmpipe, whose imageStore is slow) or ``"auto"``
             (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
+        tile: compute 3×3 convs read their input through a shared-memory tile per work group
+            (a kernel variant for ``deepao bench inference``; off by default).
         keep_intermediates: give every intermediate tensor a texture of its own, so that
             :meth:`read_tensor` can read any of them after a run (debugging, parity tests);
             by default tensors share textures by lifetime (:func:`texture_slots`).
@@ -117,7 +119,7 @@ class NeuralAO:
     def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
                  fp16: bool = False, limits: planner.Limits | None = None,
                  weights: str = "literal", store: str = "auto",
-                 keep_intermediates: bool = False):
+                 keep_intermediates: bool = False, tile: bool = False):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
@@ -146,7 +148,8 @@ class NeuralAO:
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
-            self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store)
+            self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
+                                   tile)
         make_current(ctx)
         # GL objects per pass, in pass order
         self._programs, self._vaos, self._ubos = [], [], []

@@ -177,6 +177,30 @@ def test_whole_model_matches_torch(egl_ctx, default_model, backend, fused, size,
         nao.release()
 
 
+@pytest.mark.parametrize("fused", [True, False])
+def test_shared_memory_tiles_match_torch(egl_ctx, default_model, fused, rng):
+    """The shared-memory tile kernel variant: 3×3 convs read one (8 + 2)² tile per work group;
+    the same AO as torch at odd sizes (partial work groups, padding), fused and unfused;
+    other kernels refuse it."""
+    from deepao.engine.inference import codegen
+    m, fm = default_model
+    for size in ((1, 1), (17, 9), (131, 77)):
+        d, n = gbuffer_like(rng, *size)
+        nao = NeuralAO(egl_ctx, fm, "compute", fused, tile=True)
+        try:
+            srcs = "".join(p.shaders["compute"] for p in nao.pack.passes)
+            assert "shared vec4" in srcs and "barrier();" in srcs
+            assert_close(nao.run_arrays(d, n, 0.7), torch_ao(m, d, n, 0.7), ATOL_MODEL,
+                         what=f"tile {size}")
+        finally:
+            nao.release()
+    p = plan.fused_plan(fm)[0]
+    for kw in ({"target": "fragment"}, {"target": "compute", "weights": "ubo"},
+               {"target": "compute", "block": 2}):
+        with pytest.raises(ValueError, match="tile|block"):
+            codegen.generate(p, fm, tile=True, **kw)
+
+
 @pytest.mark.parametrize("backend", ["compute", "fragment"])
 @pytest.mark.parametrize("size", [(17, 9), (64, 64)])
 def test_ubo_weights_match_torch(egl_ctx, default_model, backend, size, rng):
