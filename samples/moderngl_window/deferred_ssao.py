@@ -1,11 +1,11 @@
 """A typical moderngl-window deferred renderer, as a host has it before DeepAO: a G-buffer pass
 (linear view depth, world-space normals, albedo), its own SSAO pass and a lighting pass.
-``deferred_deepao.py`` is this file with the SSAO replaced by DeepAO: three changed lines
-(``diff deferred_ssao.py deferred_deepao.py``).
+``deepao.patch`` ports it to DeepAO in three changed lines (import, creation, render):
 
-    python samples/moderngl_window/deferred_ssao.py                    # a window
-    python samples/moderngl_window/deferred_ssao.py --window headless --backend egl \
-        --frames 3 --screenshot out.png                                 # no display
+    cd samples/moderngl_window
+    patch -o deferred_deepao.py deferred_ssao.py < deepao.patch
+    python deferred_ssao.py                     # a window (or, with no display:
+    python deferred_deepao.py --window headless --backend egl --frames 3 --screenshot out.png)
 """
 
 from pathlib import Path
@@ -54,9 +54,10 @@ class DeferredRenderer(mglw.WindowConfig):
         self.gbuffer = self.ctx.framebuffer([self.g_view_z, self.g_normal, self.g_albedo],
                                             self.g_depth)
         self.geometry_prog = self.load_program("geometry.glsl")
-        self.shading_prog = self.load_program("shading.glsl")
+        self.shading_prog = self.load_program(vertex_shader="fullscreen.vert",
+                                              fragment_shader="shading.frag")
         self.quad = geometry.quad_fs()
-        self.ao = SSAO(self.ctx, self.load_program("ssao.glsl"), radius=0.5)
+        self.ao = SSAO(self.ctx, self.load_program, radius=0.5)
         self.frames = 0
 
     def on_render(self, time: float, frame_time: float):

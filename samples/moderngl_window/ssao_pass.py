@@ -7,8 +7,9 @@ from moderngl_window import geometry
 
 
 class SSAO:
-    def __init__(self, ctx, program, radius: float):
-        self.ctx, self.prog, self.radius = ctx, program, radius
+    def __init__(self, ctx, load_program, radius: float):
+        self.ctx, self.radius = ctx, radius
+        self.prog = load_program(vertex_shader="fullscreen.vert", fragment_shader="ssao.frag")
         rng = np.random.default_rng(7)
         k = rng.normal(size=(32, 3))
         k[:, 2] = np.abs(k[:, 2])

@@ -87,25 +87,51 @@ def test_sponza_window_under_xvfb(tmp_path, monkeypatch):
     assert (tmp_path / "s.png").is_file() and "2 frames" in r.stdout
 
 
+def _apply_patch(text: str, patch: str) -> str:
+    """A unified diff applied to ``text`` (context checked), as ``patch`` would."""
+    import re
+    src, out, at = text.splitlines(), [], 0
+    lines = patch.splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("@@"))
+    while k < len(lines):
+        start = int(re.match(r"@@ -(\d+)", lines[k]).group(1)) - 1
+        out += src[at:start]
+        at = start
+        k += 1
+        while k < len(lines) and not lines[k].startswith("@@"):
+            tag, body = lines[k][:1], lines[k][1:]
+            if tag in " -":
+                assert src[at] == body, f"patch context differs at line {at + 1}"
+                at += 1
+            if tag in " +":
+                out.append(body)
+            k += 1
+    return "\n".join(out + src[at:]) + "\n"
+
+
 def test_moderngl_window_port_is_three_changed_lines(tmp_path):
-    """samples/moderngl_window: the host renderer with its own SSAO and its DeepAO port differ
-    in exactly three lines (import, creation, render), and both run headless (EGL)."""
-    import difflib
+    """samples/moderngl_window: the host renderer with its own SSAO, and deepao.patch that
+    ports it in exactly three changed lines (import, creation, render); both run headless
+    (EGL) and the AO differs."""
+    import shutil
     import numpy as np
     from PIL import Image
     pytest.importorskip("moderngl_window")
-    folder = SAMPLES / "moderngl_window"
-    before = (folder / "deferred_ssao.py").read_text().splitlines()
-    after = (folder / "deferred_deepao.py").read_text().splitlines()
-    ops = [op for op in difflib.SequenceMatcher(a=before, b=after).get_opcodes()
-           if op[0] != "equal"]
-    assert [op[0] for op in ops] == ["replace"] * 3, ops
-    assert all(i2 - i1 == 1 and j2 - j1 == 1 for _, i1, i2, j1, j2 in ops), ops
+    folder = tmp_path / "mw"
+    shutil.copytree(SAMPLES / "moderngl_window", folder)
+    patch = (folder / "deepao.patch").read_text()
+    removed = [ln for ln in patch.splitlines() if ln.startswith("-") and not ln.startswith("---")]
+    added = [ln for ln in patch.splitlines() if ln.startswith("+") and not ln.startswith("+++")]
+    assert len(removed) == len(added) == 3, patch
+    (folder / "deferred_deepao.py").write_text(
+        _apply_patch((folder / "deferred_ssao.py").read_text(), patch))
     shots = {}
     for name in ("deferred_ssao.py", "deferred_deepao.py"):
         shot = tmp_path / f"{name}.png"
-        run(f"moderngl_window/{name}", "--window", "headless", "--backend", "egl",
-            "--frames", "2", "--screenshot", str(shot), cwd=tmp_path)
+        r = subprocess.run([sys.executable, str(folder / name), "--window", "headless",
+                            "--backend", "egl", "--frames", "2", "--screenshot", str(shot)],
+                           cwd=folder, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
         shots[name] = np.asarray(Image.open(shot)).astype(float)
         assert shots[name].shape == (240, 320, 3) and shots[name].std() > 5
     assert np.abs(shots["deferred_ssao.py"] - shots["deferred_deepao.py"]).mean() > 0.5

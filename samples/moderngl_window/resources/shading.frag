@@ -1,13 +1,5 @@
 #version 330
 // The host's lighting pass: albedo × (ambient × AO + diffuse).
-#if defined VERTEX_SHADER
-in vec3 in_position;
-out vec2 uv;
-void main() {
-    uv = in_position.xy * 0.5 + 0.5;
-    gl_Position = vec4(in_position, 1.0);
-}
-#elif defined FRAGMENT_SHADER
 in vec2 uv;
 uniform sampler2D g_normal;
 uniform sampler2D g_albedo;
@@ -20,4 +12,3 @@ void main() {
     float diffuse = max(dot(normalize(texture(g_normal, uv).xyz), -light_dir), 0.0);
     color = vec4(a.rgb * (0.6 * texture(ao, uv).r + 0.5 * diffuse), 1.0);
 }
-#endif

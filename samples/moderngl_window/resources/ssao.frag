@@ -1,14 +1,6 @@
 #version 330
 // The host's own SSAO (hemisphere kernel in view space, as in LearnOpenGL and
 // moderngl-window's example): what DeepAO replaces.
-#if defined VERTEX_SHADER
-in vec3 in_position;
-out vec2 uv;
-void main() {
-    uv = in_position.xy * 0.5 + 0.5;
-    gl_Position = vec4(in_position, 1.0);
-}
-#elif defined FRAGMENT_SHADER
 in vec2 uv;
 uniform sampler2D g_view_z;
 uniform sampler2D g_normal;
@@ -40,4 +32,3 @@ void main() {
     }
     ao = 1.0 - occ / 32.0;
 }
-#endif
