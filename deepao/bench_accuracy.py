@@ -344,3 +344,46 @@ def figure(report, views, preds, methods=FIGURE_METHODS, n_views=FIGURE_VIEWS) -
             tiles.append(images.label(preds[m][i], [name, f"SSIM {s:.3f}"]))
         rows.append(np.concatenate(tiles, axis=1))
     return np.concatenate(rows, axis=0)
+
+
+def variant_table(report_dirs) -> str:
+    """Markdown: every network of the given ``bench accuracy`` reports (the shipped model and
+    each ``--variants`` file) — parameters, MAC/pixel, then per report its compute-fp32 ms and
+    SSIM / RMSE, the columns named by dataset and split. Every number comes from the reports'
+    ``accuracy.json``; a network missing from a report gets an empty cell."""
+    reports = []
+    for d in report_dirs:
+        f = Path(d) / "accuracy.json"
+        if not f.is_file():
+            raise InputError(f"{d}: no accuracy.json (a `deepao bench accuracy` output folder?)")
+        reports.append(json.loads(f.read_text()))
+    nets: dict = {}
+    for k, rep in enumerate(reports):
+        for point in rep["points"].values():
+            net = point.get("network")
+            if net is not None:
+                row = nets.setdefault(net["file"], {"net": net, "cells": {}})
+                row["cells"][k] = point
+    if not nets:
+        raise InputError("these reports hold no network points with their facts (re-run "
+                         "`deepao bench accuracy`)")
+    head = ["network", "file", "parameters", "MAC/pixel"]
+    for rep in reports:
+        where = f"{rep.get('data', '?')} {rep['split']}, {rep['pairs']} views"
+        head += [f"GLSL ms ({where})", f"SSIM / RMSE ({where})"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    order = sorted(nets.values(), key=lambda r: -max(c["ssim"] for c in r["cells"].values()))
+    for row in order:
+        net = row["net"]
+        cells = [net["architecture"], f"`{net['file']}`", f"{net['params']:,}",
+                 f"{net['macs_per_pixel']:,.0f}"]
+        for k in range(len(reports)):
+            c = row["cells"].get(k)
+            cells += ["", ""] if c is None else [f"{c['ms']:.1f}",
+                                                 f"{c['ssim']:.4f} / {c['rmse']:.4f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    renderers = sorted({rep["renderer"] for rep in reports})
+    lines += ["", "Times: compute fp32, median wall ms of one warm frame, on " +
+              "; ".join(renderers) + " (each report's own run)."]
+    return "\n".join(lines) + "\n"
+
