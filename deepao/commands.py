@@ -16,7 +16,7 @@ from deepao.engine import exr, images
 from deepao.engine.camera import Camera, demo_camera
 from deepao.engine.context import create_context, info
 from deepao.engine.errors import InputError
-from deepao.engine.footprint import net_radius
+from deepao.engine.footprint import net_radius, network_view
 from deepao.engine.groundtruth import GroundTruthRenderer
 from deepao.engine.inference.model_file import load_frozen as engine_load_frozen
 from deepao.engine.inference.model_file import pick_backend
@@ -198,13 +198,12 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
     depth, normal = exr.read_gbuffer(gbuffer, depth_channel, normal_channels)
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
-    focal = cam = None
+    cam = None
     if camera:
         cam = Camera.load(camera)
         if (cam.height, cam.width) != depth.shape:
             raise InputError(f"--camera {camera}: {cam.width}x{cam.height} does not match the "
                              f"G-buffer's {depth.shape[1]}x{depth.shape[0]}")
-        focal = cam.focal_px
 
     def prior_of(spec, ctx=None):
         """The classical AO a prior model takes (None for others); it needs the camera."""
@@ -232,8 +231,10 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
         from deepao.model_export.export import resolve_model_file
         model = load_model(resolve_model_file(model_path) if model_path else
                            shipped_model_path())
-        ao = run_torch(model, depth, normal, radius, focal, prior=prior_of(model.cfg.prior))
         trained = model.train_focal_px
+        focal, offset = network_view(cam, depth, trained)
+        ao = run_torch(model, depth, normal, radius, focal, prior=prior_of(model.cfg.prior),
+                       depth_offset=offset)
         used = "torch (CPU)"
     else:
         from deepao.engine.inference.runtime import NeuralAO
@@ -243,8 +244,9 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
         chosen = pick_backend(ctx, backend)
         prior = prior_of(frozen.graph.prior_spec, ctx)
         nao = NeuralAO(ctx, frozen, chosen, fused=True, fp16=fp16)
-        ao = nao.run_arrays(depth, normal, radius, focal, prior=prior)
         trained = frozen.train_focal_px
+        focal, offset = network_view(cam, depth, trained)
+        ao = nao.run_arrays(depth, normal, radius, focal, prior=prior, depth_offset=offset)
         nao.release()
         used = f"{chosen}{' fp16' if fp16 else ''} on {info(ctx)}"
     out = Path(out)
@@ -254,7 +256,10 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
     images.write_png(out.with_suffix(".png"), ao)
     print(f"wrote {out} and {out.with_suffix('.png')} ({depth.shape[1]}x{depth.shape[0]}, "
           f"backend {used})")
-    if trained and focal is None:
+    if cam is not None and cam.orthographic:
+        print(f"orthographic camera: the network got R as given and its depths shifted by "
+              f"{offset:.6g} (see deepao.engine.footprint)")
+    elif trained and focal is None:
         print(f"note: no --camera, so the network got R as given; it was trained on images "
               f"of focal length {trained:.1f} px, and for others the camera lets it scale R "
               "(see deepao.engine.footprint)")

@@ -26,6 +26,11 @@ network reads its output as a fifth input.
 For deepao the network gets the radius scaled for the focal length in pixels of the image it
 runs on relative to its training images' (``footprint_exponent``; :mod:`.footprint`): a model
 trained at 256² then loses less accuracy at 1080p or at half resolution.
+
+Orthographic cameras (``Camera(projection="orthographic", ortho_height=...)`` or an
+orthographic ``projection=`` matrix) work with every method: the classical passes reconstruct
+positions with parallel rays; the network gets the orthographic footprint rule of
+:mod:`.footprint`, whose depth offset is read from the frame's depth (one readback per frame).
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from .context import make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISED, METHODS, PRESETS, AOSettings,
                           calibrated, calibration, classical_uniforms)
-from .footprint import check_exponent
+from .footprint import check_exponent, ortho_depth_offset
 
 __all__ = ["AmbientOcclusion", "AOSettings", "CALIBRATION_FILE", "METHODS", "PRESETS",
            "calibration"]
@@ -231,9 +236,8 @@ class AmbientOcclusion:
                 raise InputError(f"normal texture has {normal.components} components; expected "
                                  "3 or 4 (view-space x, y, z)")
         passes = 0
-        tan_half = math.tan(math.radians(camera.fov_y) / 2)
-        common = {"u_size": (w, h), "u_tan_half_fov": tan_half, "u_aspect": w / h,
-                  "u_flip_y": int(s.flip_y)}
+        common = {"u_size": (w, h), "u_aspect": w / h, "u_flip_y": int(s.flip_y),
+                  **camera.projection_uniforms()}
         # ---- pre-pass only when needed
         need_linear = s.depth_mode == "hardware"
         need_normals = normal is None
@@ -278,10 +282,17 @@ class AmbientOcclusion:
                 # a prior model: its classical pass first, from R as given, on the same buffers
                 prior, n = self._classical(depth, normal, camera, common, self._prior_settings)
                 passes += n
-            # the focal length of the image the network runs on (half of it at half-res)
-            out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y,
-                                   focal_px=focal_length_px(h, camera.fov_y),
-                                   footprint_exponent=s.footprint_exponent, prior_tex=prior)
+            # the focal length of the image the network runs on (half of it at half-res); an
+            # orthographic view has none: the network gets its depth offset instead
+            focal, offset = None, 0.0
+            if camera.orthographic:
+                offset = ortho_depth_offset(_read_floats(depth), camera.ortho_height / h,
+                                            self._neural.pack.train_focal_px)
+            else:
+                focal = focal_length_px(h, camera.fov_y)
+            out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y, focal_px=focal,
+                                   footprint_exponent=s.footprint_exponent, prior_tex=prior,
+                                   depth_offset=offset)
             passes += self._neural.n_passes
         else:
             out, n = self._classical(depth, normal, camera, common)

@@ -1,7 +1,11 @@
-"""Pinhole camera: JSON description, view/projection matrices and pixel-centre rays.
+"""Camera: JSON description, view/projection matrices and pixel-centre rays.
 
-OpenGL view space: the camera looks down −Z, +Y is up, +X right. Pixel row 0 is the top of the
-image; pixel (row i, column j) has its centre at NDC x = (2j + 1)/W − 1, y = 1 − (2i + 1)/H.
+Perspective (the default: ``fov_y`` degrees) or orthographic (``"projection":
+"orthographic"`` with ``"ortho_height"``, the view's height in world units; ``fov_y`` is then
+unused). OpenGL view space: the camera looks down −Z, +Y is up, +X right. Pixel row 0 is the
+top of the image; pixel (row i, column j) has its centre at NDC x = (2j + 1)/W − 1,
+y = 1 − (2i + 1)/H. Depth is linear view depth (−z) under both projections: an orthographic
+camera's geometry must lie in front of its eye plane (depth > 0; 0 means background).
 """
 
 from __future__ import annotations
@@ -15,7 +19,9 @@ import numpy as np
 
 from .errors import InputError
 
-_FIELDS = ("eye", "target", "up", "fov_y", "width", "height", "near", "far")
+_FIELDS = ("eye", "target", "up", "fov_y", "width", "height", "near", "far", "projection",
+           "ortho_height")
+PROJECTIONS = ("perspective", "orthographic")
 
 
 def focal_length_px(height: float, fov_y: float) -> float:
@@ -34,6 +40,8 @@ class Camera:
     height: int = 512
     near: float = 0.05
     far: float = 1000.0
+    projection: str = "perspective"
+    ortho_height: float | None = None     # orthographic: the view's height in world units
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
@@ -67,6 +75,20 @@ class Camera:
                     or not math.isfinite(v):
                 raise InputError(f"{where}: '{n}' must be a finite number, got {v!r}")
             setattr(self, n, float(v))
+        if self.projection not in PROJECTIONS:
+            raise InputError(f"{where}: 'projection' must be one of {', '.join(PROJECTIONS)}, "
+                             f"got {self.projection!r}")
+        if self.projection == "orthographic":
+            v = self.ortho_height
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \
+                    or not math.isfinite(v) or v <= 0:
+                raise InputError(f"{where}: an orthographic camera needs 'ortho_height' (the "
+                                 f"view's height in world units), a finite number > 0, got "
+                                 f"{v!r}")
+            self.ortho_height = float(v)
+        elif self.ortho_height is not None:
+            raise InputError(f"{where}: 'ortho_height' is for \"projection\": \"orthographic\"; "
+                             "this camera is perspective")
         if not 0.0 < self.fov_y < 180.0:
             raise InputError(f"{where}: 'fov_y' must be in (0, 180) degrees, got {self.fov_y}")
         if not 0.0 < self.near < self.far:
@@ -120,6 +142,8 @@ class Camera:
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in _FIELDS}
+        if not self.orthographic:       # perspective files stay as they were
+            del d["projection"], d["ortho_height"]
         d["eye"], d["target"], d["up"] = list(self.eye), list(self.target), list(self.up)
         return d
 
@@ -140,9 +164,28 @@ class Camera:
 
     # --------------------------------------------------------------------------- matrices
     @property
-    def focal_px(self) -> float:
-        """Vertical focal length in pixels: height / (2 tan(fov_y / 2))."""
-        return focal_length_px(self.height, self.fov_y)
+    def orthographic(self) -> bool:
+        return self.projection == "orthographic"
+
+    @property
+    def focal_px(self) -> float | None:
+        """Vertical focal length in pixels: height / (2 tan(fov_y / 2)); None for an
+        orthographic camera (it has none: a world length spans the same pixels at any depth)."""
+        return None if self.orthographic else focal_length_px(self.height, self.fov_y)
+
+    @property
+    def pixel_size(self) -> float | None:
+        """An orthographic camera's pixel spacing in world units (ortho_height / height);
+        None for a perspective one."""
+        return self.ortho_height / self.height if self.orthographic else None
+
+    def projection_uniforms(self) -> dict:
+        """The projection uniforms every classical pass reads (``glsl/ao_common.glsl``):
+        ``u_tan_half_fov`` (perspective) and ``u_ortho_half_height`` (0 for perspective)."""
+        if self.orthographic:
+            return {"u_tan_half_fov": 0.0, "u_ortho_half_height": 0.5 * self.ortho_height}
+        return {"u_tan_half_fov": math.tan(math.radians(self.fov_y) / 2.0),
+                "u_ortho_half_height": 0.0}
 
     @property
     def aspect(self) -> float:
@@ -166,9 +209,16 @@ class Camera:
         return m
 
     def projection_matrix(self) -> np.ndarray:
-        """OpenGL perspective projection, 4×4 float64."""
-        t = 1.0 / math.tan(math.radians(self.fov_y) / 2.0)
+        """OpenGL perspective (or orthographic) projection, 4×4 float64."""
         n, f = self.near, self.far
+        if self.orthographic:
+            m = np.eye(4)
+            m[0, 0] = 2.0 / (self.ortho_height * self.aspect)
+            m[1, 1] = 2.0 / self.ortho_height
+            m[2, 2] = -2.0 / (f - n)
+            m[2, 3] = -(f + n) / (f - n)
+            return m
+        t = 1.0 / math.tan(math.radians(self.fov_y) / 2.0)
         m = np.zeros((4, 4))
         m[0, 0] = t / self.aspect
         m[1, 1] = t
@@ -177,22 +227,50 @@ class Camera:
         m[3, 2] = -1.0
         return m
 
-    def view_rays(self) -> np.ndarray:
-        """H×W×3 float64 view-space directions through pixel centres, with z = −1."""
-        t = math.tan(math.radians(self.fov_y) / 2.0)
-        x = ((2.0 * np.arange(self.width) + 1.0) / self.width - 1.0) * t * self.aspect
-        y = (1.0 - (2.0 * np.arange(self.height) + 1.0) / self.height) * t
+    def _pixel_xy(self, scale: float) -> np.ndarray:
+        """H×W×3: pixel centres' NDC × (scale·aspect, scale), z = −1."""
+        x = ((2.0 * np.arange(self.width) + 1.0) / self.width - 1.0) * scale * self.aspect
+        y = (1.0 - (2.0 * np.arange(self.height) + 1.0) / self.height) * scale
         d = np.empty((self.height, self.width, 3))
         d[..., 0] = x[None, :]
         d[..., 1] = y[:, None]
         d[..., 2] = -1.0
         return d
 
+    def view_rays(self) -> np.ndarray:
+        """H×W×3 float64 view-space directions through pixel centres, with z = −1 (all
+        (0, 0, −1) for an orthographic camera). A point of linear depth d lies at
+        ``view_origins() + d · view_rays()``."""
+        if self.orthographic:
+            d = np.zeros((self.height, self.width, 3))
+            d[..., 2] = -1.0
+            return d
+        return self._pixel_xy(math.tan(math.radians(self.fov_y) / 2.0))
+
+    def view_origins(self) -> np.ndarray:
+        """H×W×3 view-space ray origins: 0 for a perspective camera, the pixel centres on the
+        eye plane (z = 0) for an orthographic one."""
+        if not self.orthographic:
+            return np.zeros((self.height, self.width, 3))
+        o = self._pixel_xy(0.5 * self.ortho_height)
+        o[..., 2] = 0.0
+        return o
+
+    def view_positions(self, depth: np.ndarray) -> np.ndarray:
+        """H×W×3 view-space positions of an H×W linear-depth image."""
+        return self.view_origins() + self.view_rays() * np.asarray(depth)[..., None]
+
     def world_rays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(origin (3,), H×W×3 unit world-space directions) through pixel centres."""
-        d = self.view_rays() @ self.basis()  # rows are r,u,back: v_world = v_view @ basis
+        """(origins, H×W×3 unit world-space directions) through pixel centres: the origin is
+        the eye (3,) for a perspective camera, H×W×3 points on the eye plane for an
+        orthographic one."""
+        b = self.basis()
+        d = self.view_rays() @ b  # rows are r,u,back: v_world = v_view @ basis
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
-        return np.asarray(self.eye, np.float64), d
+        eye = np.asarray(self.eye, np.float64)
+        if self.orthographic:
+            return eye + self.view_origins() @ b, d
+        return eye, d
 
 
 def demo_camera(scene, size: int) -> Camera:
@@ -208,9 +286,9 @@ def demo_camera(scene, size: int) -> Camera:
 def camera_from_matrices(projection, width: int, height: int, view=None) -> Camera:
     """A :class:`Camera` for a host's projection (and optional view) matrix
     (:mod:`.projection` reads them)."""
-    from .projection import as_matrix4, perspective_params, view_rotation
+    from .projection import as_matrix4, projection_params, view_rotation
 
-    params = perspective_params(projection, width, height)
+    params = projection_params(projection, width, height)
     if view is None:
         return Camera(width=int(width), height=int(height), **params)
     v = as_matrix4(view, "view")

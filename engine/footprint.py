@@ -15,6 +15,15 @@ nothing changes.
 
 Models whose training focal length is not recorded (trained on mixed FOVs, or exported before
 the field existed) are run with R as given.
+
+Orthographic views have no focal length: a world length spans the same pixels at every depth,
+``1 / pixel_size`` per unit (pixel_size = ortho_height / H). The network, trained on perspective
+images, is shown the perspective view closest to it: a camera with the training focal length
+placed where its pixel spacing equals the orthographic one, at depth z0 = f_train · pixel_size.
+It gets R as given and every geometry depth shifted by one offset (depth differences, the
+shape, stay exact), so that the view's reference depth — the median geometry depth — lands at
+z0, and no surface nearer than z0 / 4 (:func:`ortho_depth_offset`). Models with no recorded
+training focal length take the default recipe's (256² at 50°: 274.5 px).
 """
 
 from __future__ import annotations
@@ -25,6 +34,52 @@ from .camera import focal_length_px
 from .errors import InputError
 
 FOOTPRINT_EXPONENT = 0.625
+
+
+# the focal length orthographic views assume for models that record none: 256² at 50°
+ORTHO_FALLBACK_FOCAL_PX = focal_length_px(256, 50.0)
+
+
+def ortho_depth_offset(depth, pixel_size: float, trained_focal_px: float | None) -> float:
+    """The depth offset the network gets under an orthographic view of ``pixel_size`` world
+    units per pixel, from that view's linear depth image (any shape; 0 or non-finite =
+    background): z0 − median, raised so that the nearest surface lands at ≥ z0 / 4, where
+    z0 = f_train · pixel_size. 0 for an image with no geometry."""
+    import numpy as np
+
+    if not (isinstance(pixel_size, (int, float)) and math.isfinite(pixel_size)
+            and pixel_size > 0):
+        raise InputError(f"pixel_size must be a finite number > 0, got {pixel_size!r}")
+    d = np.asarray(depth, np.float32).ravel()
+    d = d[np.isfinite(d) & (d >= np.finfo(np.float32).tiny)]
+    if d.size == 0:
+        return 0.0
+    z0 = float(trained_focal_px or ORTHO_FALLBACK_FOCAL_PX) * float(pixel_size)
+    return float(max(z0 - float(np.median(d)), 0.25 * z0 - float(d.min())))
+
+
+def shift_depth(depth, offset: float):
+    """H×W float32 depth with ``offset`` added to its geometry pixels (what the network passes
+    do with ``u_depth_offset``; background stays background): the torch and numpy references'
+    input under an orthographic view."""
+    import numpy as np
+
+    d = np.asarray(depth, np.float32)
+    if not offset:
+        return d
+    geo = np.isfinite(d) & (d >= np.finfo(np.float32).tiny)
+    return np.where(geo, d + np.float32(offset), d).astype(np.float32)
+
+
+def network_view(camera, depth, trained_focal_px: float | None):
+    """(focal_px, depth_offset) the network runs with for ``camera`` (None: unknown) and its
+    H×W linear ``depth``: the focal length and offset 0 for a perspective camera, None and
+    :func:`ortho_depth_offset` for an orthographic one."""
+    if camera is None:
+        return None, 0.0
+    if getattr(camera, "orthographic", False):
+        return None, ortho_depth_offset(depth, camera.pixel_size, trained_focal_px)
+    return camera.focal_px, 0.0
 
 
 def train_focal_px(recipe: dict | None) -> float | None:

@@ -1,14 +1,15 @@
 """What a host already holds — a 4×4 projection (and view) matrix — turned into the few camera
-numbers the AO passes read: field of view, aspect, near and far (and, for world-space normals,
-the view rotation). :func:`deepao.engine.camera.camera_from_matrices` builds the Camera.
+numbers the AO passes read: field of view (or an orthographic view's height), aspect, near and
+far (and, for world-space normals, the view rotation). :func:`deepao.engine.camera.camera_from_matrices` builds the Camera.
 
 Matrices are taken as PyGLM ``mat4`` (``numpy.array(m)`` is the mathematical row-major
 layout), as a 4×4 numpy array or nested sequence in the mathematical layout (``m[3][2] = -1``
 for an OpenGL perspective), or as a flat sequence of 16 numbers in OpenGL's column-major order
 (what ``glUniformMatrix4fv(..., GL_FALSE, ...)`` takes). Supported: symmetric OpenGL
-perspective projections with square pixels, finite or infinite far plane. Anything else is
-refused with a one-line reason (an off-centre frustum, non-square pixels, an orthographic
-projection) rather than read wrongly.
+perspective projections with square pixels, finite or infinite far plane, and symmetric
+orthographic ones (``glm.ortho(-w/2, w/2, -h/2, h/2, near, far)``) with 0 < near < far.
+Anything else is refused with a one-line reason (an off-centre frustum or box, non-square
+pixels, an orthographic near plane at or behind the eye) rather than read wrongly.
 """
 
 from __future__ import annotations
@@ -44,13 +45,58 @@ def as_matrix4(m, what: str = "projection") -> np.ndarray:
     return a
 
 
+def projection_params(projection, width: int, height: int) -> dict:
+    """The Camera fields of a host's projection for a ``width``×``height`` image: fov_y
+    (degrees), near and far of a perspective one; projection, ortho_height, near and far of an
+    orthographic one. InputError naming what is not supported otherwise."""
+    p = as_matrix4(projection)
+    if abs(p[3, 3] - 1.0) < TOL and abs(p[3, 2]) < TOL and abs(p[3, 0]) < TOL \
+            and abs(p[3, 1]) < TOL:
+        return orthographic_params(p, width, height)
+    return perspective_params(p, width, height)
+
+
+def _check_aspect(sx: float, sy: float, width: int, height: int) -> None:
+    aspect = sy / sx
+    if abs(aspect - width / height) > 1e-3 * width / height:
+        raise InputError(f"projection: its aspect {aspect:.5g} is not the image's "
+                         f"{width}x{height} = {width / height:.5g} (non-square pixels are not "
+                         "supported)")
+
+
+def orthographic_params(projection, width: int, height: int) -> dict:
+    """projection, ortho_height (world units), near and far of a symmetric OpenGL
+    orthographic projection; InputError naming what is not supported otherwise."""
+    p = as_matrix4(projection)
+    if abs(p[0, 3]) > 1e-3 or abs(p[1, 3]) > 1e-3 or abs(p[0, 1]) > TOL or abs(p[1, 0]) > TOL \
+            or abs(p[0, 2]) > TOL or abs(p[1, 2]) > TOL:
+        raise InputError("projection: an off-centre or skewed orthographic box (entries "
+                         f"[0][3], [1][3] = {p[0, 3]:.4g}, {p[1, 3]:.4g}); only symmetric ones "
+                         "are supported")
+    if not (p[1, 1] > 0 and p[0, 0] > 0):
+        raise InputError("projection: [0][0] and [1][1] must be > 0 (2 / the view's width "
+                         "and height)")
+    _check_aspect(p[0, 0], p[1, 1], width, height)
+    a, b = p[2, 2], p[2, 3]
+    if not a < 0:
+        raise InputError(f"projection: orthographic [2][2] = {a:.4g} must be < 0 (-2 / (far - "
+                         "near)); a reversed-Z or Direct3D-style matrix? pass a Camera instead")
+    near, far = (b + 1.0) / a, (b - 1.0) / a
+    if not near > 0:
+        raise InputError(f"projection: orthographic near plane {near:.4g} is not > 0: linear "
+                         "view depth 0 means background, so every surface must lie in front of "
+                         "the eye; move the eye back by more than the near plane")
+    return {"projection": "orthographic", "ortho_height": float(2.0 / p[1, 1]),
+            "near": float(near), "far": float(far)}
+
+
 def perspective_params(projection, width: int, height: int) -> dict:
     """fov_y (degrees), near and far of a symmetric OpenGL perspective projection for a
     ``width``×``height`` image; InputError naming what is not supported otherwise."""
     p = as_matrix4(projection)
     if abs(p[3, 3] - 1.0) < TOL and abs(p[3, 2]) < TOL:
-        raise InputError("projection: an orthographic projection; only perspective "
-                         "projections are supported so far")
+        raise InputError("projection: an orthographic projection where a perspective one is "
+                         "needed (projection_params reads both)")
     if not (abs(p[3, 2] + 1.0) < TOL and abs(p[3, 3]) < TOL and abs(p[3, 0]) < TOL
             and abs(p[3, 1]) < TOL):
         raise InputError("projection: not an OpenGL perspective projection (its last row "
@@ -60,11 +106,7 @@ def perspective_params(projection, width: int, height: int) -> dict:
                          f"= {p[0, 2]:.4g}, {p[1, 2]:.4g}); only symmetric ones are supported")
     if not (p[1, 1] > 0 and p[0, 0] > 0):
         raise InputError("projection: [0][0] and [1][1] must be > 0 (1 / tan of the half FOV)")
-    aspect = p[1, 1] / p[0, 0]
-    if abs(aspect - width / height) > 1e-3 * width / height:
-        raise InputError(f"projection: its aspect {aspect:.5g} is not the image's "
-                         f"{width}x{height} = {width / height:.5g} (non-square pixels are not "
-                         "supported)")
+    _check_aspect(p[0, 0], p[1, 1], width, height)
     a, b = p[2, 2], p[2, 3]
     near = b / (a - 1.0)
     far = math.inf if abs(a + 1.0) < 1e-9 else b / (a + 1.0)

@@ -31,21 +31,33 @@ def _child(tris, cam_dict, q):
                            process=False)
     sc = pyrender.Scene()
     sc.add(pyrender.Mesh.from_trimesh(mesh, smooth=False))
-    pc = pyrender.PerspectiveCamera(yfov=np.radians(cam.fov_y), znear=cam.near, zfar=cam.far,
-                                    aspectRatio=cam.width / cam.height)
+    if cam.orthographic:
+        half = 0.5 * cam.ortho_height
+        pc = pyrender.OrthographicCamera(xmag=half * cam.aspect, ymag=half, znear=cam.near,
+                                         zfar=cam.far)
+    else:
+        pc = pyrender.PerspectiveCamera(yfov=np.radians(cam.fov_y), znear=cam.near,
+                                        zfar=cam.far, aspectRatio=cam.width / cam.height)
     sc.add(pc, pose=np.linalg.inv(cam.view_matrix()))
     r = pyrender.OffscreenRenderer(cam.width, cam.height)
     try:
         depth = r.render(sc, flags=pyrender.RenderFlags.DEPTH_ONLY)
     finally:
         r.delete()
-    q.put(np.asarray(depth, np.float32))
+    depth = np.asarray(depth, np.float64)
+    if cam.orthographic:
+        # pyrender 0.1.45 linearises every depth buffer as a perspective one; an orthographic
+        # buffer is linear in depth: undo its formula back to NDC z, then map that linearly
+        n, f, hit = cam.near, cam.far, depth > 0
+        ndc = (f + n - 2.0 * n * f / np.where(hit, depth, 1.0)) / (f - n)
+        depth = np.where(hit, n + 0.5 * (ndc + 1.0) * (f - n), 0.0)
+    q.put(depth.astype(np.float32))
 
 
 def normals_from_depth(depth: np.ndarray, camera: Camera) -> np.ndarray:
     """View-space unit normals from linear depth (row 0 at the top), 0 where no geometry."""
     h, w = depth.shape
-    p = camera.view_rays() * depth[..., None]
+    p = camera.view_positions(depth)
     valid = depth > 0
 
     def side(axis):

@@ -139,11 +139,11 @@ class AOTracer:
     # ----------------------------------------------------------------------- primary rays
     def primary(self, camera: Camera) -> PrimaryHits:
         """Cast one ray through each pixel centre."""
-        eye, d = camera.world_rays()
+        eye, d = camera.world_rays()     # eye: (3,), or H×W×3 for an orthographic camera
         h, w = camera.height, camera.width
         d = d.reshape(-1, 3)
-        o_local = (eye - self.centre).astype(np.float32)
-        origins = np.broadcast_to(o_local, d.shape).astype(np.float32)
+        o_local = np.broadcast_to(eye - self.centre, (h, w, 3)).reshape(-1, 3)
+        origins = o_local.astype(np.float32)
         dists = np.full(len(d), np.float32(camera.far))
         res = self._embree.run(origins, d.astype(np.float32), dists=dists, output=1)
         hit = res["geomID"] >= 0
@@ -157,7 +157,7 @@ class AOTracer:
         depth = np.where(hit, t * (d @ fwd), 0.0)
         hit &= depth >= camera.near
         depth = np.where(hit, depth, 0.0)
-        pos = (eye - self.centre)[None, :] + t[:, None] * d
+        pos = o_local + t[:, None] * d
         return PrimaryHits(depth.reshape(h, w).astype(np.float32), pos.reshape(h, w, 3),
                            np.where(hit[:, None], ng, 0.0).reshape(h, w, 3), hit.reshape(h, w))
 

@@ -1,6 +1,8 @@
 // Shared by the classical AO passes: G-buffer access and view-space reconstruction.
 // Textures are in the host's layout: u_flip_y = 1 when row 0 is the bottom (GL convention),
 // 0 when row 0 is the top (images loaded from EXR). Depth is linear view depth, 0 = none.
+// Projection: perspective (u_ortho_half_height = 0; u_tan_half_fov) or orthographic
+// (u_ortho_half_height = half the view's height in world units; u_tan_half_fov unused).
 
 uniform sampler2D u_depth;
 uniform sampler2D u_normal;
@@ -9,6 +11,7 @@ uniform float u_tan_half_fov;   // tan(fov_y / 2)
 uniform float u_aspect;         // width / height
 uniform int u_flip_y;
 uniform float u_radius;         // world-space radius R
+uniform float u_ortho_half_height;   // 0: perspective; > 0: orthographic, half its height
 
 const float PI = 3.14159265358979;
 
@@ -33,14 +36,24 @@ vec2 texel_of_ndc(vec2 n) {
 
 vec3 view_pos(vec2 t, float d) {
     vec2 n = ndc_of(t);
+    if (u_ortho_half_height > 0.0)
+        return vec3(n.x * u_ortho_half_height * u_aspect, n.y * u_ortho_half_height, -d);
     return vec3(n.x * u_tan_half_fov * u_aspect * d, n.y * u_tan_half_fov * d, -d);
 }
 
 // Texel position of a view-space point.
 vec2 project(vec3 p) {
+    if (u_ortho_half_height > 0.0)
+        return texel_of_ndc(p.xy / vec2(u_ortho_half_height * u_aspect, u_ortho_half_height));
     float d = -p.z;
     vec2 n = vec2(p.x / (u_tan_half_fov * u_aspect * d), p.y / (u_tan_half_fov * d));
     return texel_of_ndc(n);
+}
+
+// Unit direction of the primary ray through view-space point p (from the eye plane under an
+// orthographic projection).
+vec3 view_ray(vec3 p) {
+    return u_ortho_half_height > 0.0 ? vec3(0.0, 0.0, -1.0) : normalize(p);
 }
 
 vec3 normal_at(ivec2 t, vec3 p) {
@@ -55,7 +68,7 @@ vec3 normal_at(ivec2 t, vec3 p) {
         n = normal_of_edges(px, py);
         if (n == vec3(0.0)) return vec3(0.0, 0.0, 1.0);
     }
-    return dot(n, p) > 0.0 ? -n : n;
+    return dot(n, u_ortho_half_height > 0.0 ? vec3(0.0, 0.0, -1.0) : p) > 0.0 ? -n : n;
 }
 
 // Image coordinates (row 0 at the top) of texel t, and screen directions given in image
@@ -86,6 +99,7 @@ float ign(ivec2 t) {
 
 // Screen-space length (texels) of a world-space length at depth d.
 float texels_per_unit(float d) {
+    if (u_ortho_half_height > 0.0) return float(u_size.y) / (2.0 * u_ortho_half_height);
     return float(u_size.y) / (2.0 * u_tan_half_fov * d);
 }
 

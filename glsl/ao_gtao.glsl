@@ -14,7 +14,7 @@ void main() {
     float d;
     vec3 p, n;
     if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
-    vec3 v = normalize(-p);
+    vec3 v = -view_ray(p);
     float step_px, jitter, jitter2;
     march_setup(t, d, STEPS, step_px, jitter, jitter2);
     float vis = 0.0;

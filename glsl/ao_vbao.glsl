@@ -42,7 +42,7 @@ void main() {
     float d;
     vec3 p, n;
     if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
-    vec3 v = normalize(-p);
+    vec3 v = -view_ray(p);
     float step_px, jitter, jitter2;
     march_setup(t, d, STEPS, step_px, jitter, jitter2);
     float thick = u_thickness * u_radius;
@@ -65,7 +65,7 @@ void main() {
                 if (ds == 0.0) continue;
                 vec3 q = view_pos(vec2(si), ds);
                 vec3 front = q - p;
-                vec3 back = front + normalize(q) * thick;   // the surface pushed away
+                vec3 back = front + view_ray(q) * thick;   // the surface pushed away
                 float lf = length(front);
                 if (lf < 1e-12 || lf > u_radius) continue;
                 float fade = clamp((u_radius - lf) / max(u_falloff * u_radius, 1e-12), 0.0, 1.0);

@@ -12,6 +12,7 @@ uniform ivec2 u_size;
 uniform float u_near;
 uniform float u_far;
 uniform float u_tan_half_fov;
+uniform float u_ortho_half_height;   // 0: perspective; > 0: orthographic, half its height
 uniform float u_aspect;
 uniform int u_flip_y;
 #ifdef WORLD_NORMALS
@@ -30,6 +31,7 @@ float linear_depth(ivec2 t) {
     z = 1.0 - z;
 #endif
     if (!(z < 1.0) || !(z >= 0.0)) return 0.0;   // cleared far plane = no geometry
+    if (u_ortho_half_height > 0.0) return u_near + z * (u_far - u_near);   // linear in z
     float ndc = z * 2.0 - 1.0;
     return 2.0 * u_near * u_far / (u_far + u_near - ndc * (u_far - u_near));
 #else
@@ -40,6 +42,8 @@ float linear_depth(ivec2 t) {
 vec3 view_pos(ivec2 t, float d) {
     vec2 n = (vec2(t) + 0.5) / vec2(u_size) * 2.0 - 1.0;
     if (u_flip_y == 0) n.y = -n.y;
+    if (u_ortho_half_height > 0.0)
+        return vec3(n.x * u_ortho_half_height * u_aspect, n.y * u_ortho_half_height, -d);
     return vec3(n.x * u_tan_half_fov * u_aspect * d, n.y * u_tan_half_fov * d, -d);
 }
 
@@ -60,7 +64,7 @@ void main() {
             best[axis] = use_a ? pa : pb;
         }
         n = normal_of_edges(best[0], best[1]);
-        if (dot(n, p) > 0.0) n = -n;
+        if (dot(n, u_ortho_half_height > 0.0 ? vec3(0.0, 0.0, -1.0) : p) > 0.0) n = -n;
     }
 #endif
 #ifdef WORLD_NORMALS

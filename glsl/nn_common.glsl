@@ -86,6 +86,7 @@ uniform sampler2D u_normal;     // view-space normal in .xyz
 uniform ivec2 u_image_size;     // the real (unpadded) image size
 uniform float u_radius;         // world-space AO radius R
 uniform int u_flip_y;           // 1: host textures have row 0 at the bottom (GL convention)
+uniform float u_depth_offset;   // added to geometry's depth: 0, or the orthographic footprint
 
 ivec2 host_texel(ivec2 q) {
     return u_flip_y != 0 ? ivec2(q.x, u_image_size.y - 1 - q.y) : q;
@@ -110,7 +111,7 @@ vec4 fetch_input(ivec2 q, ivec2 size) {
     if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
     float len = sqrt(dot(n, n));
     n = len > 1e-12 ? n / len : vec3(0.0);
-    return vec4(clamp(d / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
+    return vec4(clamp((d + u_depth_offset) / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
 }
 #endif
 

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from deepao.engine.errors import InputError
-from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
+from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius, shift_depth
 
 from .model import DeepAO
 
@@ -24,16 +24,18 @@ def shipped_model_path() -> Path:
 def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: float,
               focal_px: float | None = None,
               footprint_exponent: float = FOOTPRINT_EXPONENT,
-              prior: np.ndarray | None = None) -> np.ndarray:
+              prior: np.ndarray | None = None, depth_offset: float = 0.0) -> np.ndarray:
     """H×W AO from H×W depth and H×W×3 normal; with ``focal_px`` (the image's focal length in
     pixels) the radius is scaled for the model's training focal length, as on the GLSL
     backends (:mod:`deepao.engine.footprint`). ``prior``: the H×W classical AO a prior model
-    takes (``deepao.engine.prior.PriorRenderer`` renders it from R as given)."""
+    takes (``deepao.engine.prior.PriorRenderer`` renders it from R as given).
+    ``depth_offset``: added to geometry depths, as the GLSL passes' ``u_depth_offset`` (an
+    orthographic view's, :func:`~deepao.engine.footprint.network_view`)."""
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
     radius = net_radius(radius, focal_px, getattr(model, "train_focal_px", None),
                         footprint_exponent)
-    d = torch.from_numpy(np.ascontiguousarray(depth, np.float32))[None, None]
+    d = torch.from_numpy(np.ascontiguousarray(shift_depth(depth, depth_offset)))[None, None]
     n = torch.from_numpy(np.ascontiguousarray(normal.transpose(2, 0, 1), np.float32))[None]
     p = None if prior is None else \
         torch.from_numpy(np.ascontiguousarray(prior, np.float32))[None, None]

@@ -165,14 +165,41 @@ static float *read_floats(const char *path, size_t count, const char *what) {
     return (float *)b;
 }
 
+static int cmp_float(const void *a, const void *b) {
+    float x = *(const float *)a, y = *(const float *)b;
+    return (x > y) - (x < y);
+}
+
+/* pack.json "projection" (engine/footprint.py ortho_depth_offset): with z0 the depth where the
+ * training focal length's pixel spacing is the orthographic one, the offset that puts the
+ * median geometry depth at z0 and no surface nearer than z0 / 4; 0 without geometry */
+static double ortho_depth_offset(const float *depth, size_t n, double z0) {
+    float *g = malloc(n * sizeof *g);
+    if (!g) die("out of memory");
+    size_t m = 0;
+    for (size_t i = 0; i < n; i++)
+        if (isfinite(depth[i]) && depth[i] >= 1.17549435e-38f) g[m++] = depth[i];
+    double off = 0;
+    if (m) {
+        qsort(g, m, sizeof *g, cmp_float);
+        double med = m % 2 ? g[m / 2] : 0.5 * ((double)g[m / 2 - 1] + g[m / 2]);
+        double a = z0 - med, b = 0.25 * z0 - g[0];
+        off = a > b ? a : b;
+    }
+    free(g);
+    return off;
+}
+
 int main(int argc, char **argv) {
     const char *pack_dir = NULL, *depth_path = NULL, *normal_path = NULL, *out_path = NULL;
     int w = 0, h = 0, flip_y = 0, timing = 0;
     double radius = 0, fov_y = 0;   /* fov_y 0: the network gets R as given */
+    double ortho_height = 0;        /* > 0: an orthographic camera of this view height */
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--size") && i + 2 < argc) { w = atoi(argv[++i]); h = atoi(argv[++i]); }
         else if (!strcmp(argv[i], "--radius") && i + 1 < argc) radius = atof(argv[++i]);
         else if (!strcmp(argv[i], "--fov-y") && i + 1 < argc) fov_y = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--ortho-height") && i + 1 < argc) ortho_height = atof(argv[++i]);
         else if (!strcmp(argv[i], "--depth") && i + 1 < argc) depth_path = argv[++i];
         else if (!strcmp(argv[i], "--normal") && i + 1 < argc) normal_path = argv[++i];
         else if (!strcmp(argv[i], "--out") && i + 1 < argc) out_path = argv[++i];
@@ -180,10 +207,13 @@ int main(int argc, char **argv) {
         else if (!strcmp(argv[i], "--time")) timing = 1;
         else if (!strcmp(argv[i], "--help")) {
             printf("usage: deepao_host PACK_DIR --size W H --radius R --depth depth.f32 "
-                   "--normal normal.f32 --out ao.f32 [--fov-y DEG] [--flip-y] [--time]\n"
+                   "--normal normal.f32 --out ao.f32 [--fov-y DEG | --ortho-height H] [--flip-y] "
+                   "[--time]\n"
                    "  --fov-y: the camera's vertical FOV; with it the network gets R scaled "
                    "for the image's focal length (pack.json footprint); a pack with a "
-                   "classical prior needs it (its prior passes reconstruct positions)\n");
+                   "classical prior needs it (its prior passes reconstruct positions)\n"
+                   "  --ortho-height: an orthographic camera instead, its view height in "
+                   "world units (pack.json projection)\n");
             return 0;
         } else if (argv[i][0] != '-' && !pack_dir) pack_dir = argv[i];
         else die("unknown or incomplete argument '%s' (see --help)", argv[i]);
@@ -192,6 +222,9 @@ int main(int argc, char **argv) {
         die("need PACK_DIR, --size W H, --depth, --normal and --out (see --help)");
     if (!(radius > 0) || !isfinite(radius)) die("--radius must be a finite number > 0");
     if (fov_y != 0 && !(fov_y > 0 && fov_y < 180)) die("--fov-y must be in (0, 180) degrees");
+    if (ortho_height != 0 && !(ortho_height > 0 && isfinite(ortho_height)))
+        die("--ortho-height must be a finite number > 0 (world units)");
+    if (ortho_height > 0 && fov_y != 0) die("pass --fov-y or --ortho-height, not both");
 
     char path[4096];
     snprintf(path, sizeof path, "%s/pack.json", pack_dir);
@@ -209,14 +242,14 @@ int main(int argc, char **argv) {
     const jval *fp = json_get(doc, "footprint");
     const jval *f_train = fp ? json_get(fp, "train_focal_px") : NULL;
     const jval *f_exp = fp ? json_get(fp, "exponent") : NULL;
-    if (fov_y > 0 && f_train && f_train->type == J_NUM && f_exp && f_exp->type == J_NUM) {
+    if (ortho_height == 0 && fov_y > 0 && f_train && f_train->type == J_NUM && f_exp && f_exp->type == J_NUM) {
         double f = h / (2.0 * tan(fov_y * 3.14159265358979323846 / 360.0));
         radius *= pow(f / f_train->num, f_exp->num);
     }
     const jval *prior = json_get(doc, "prior");
-    if (prior && prior->type != J_NULL && fov_y == 0)
+    if (prior && prior->type != J_NULL && fov_y == 0 && ortho_height == 0)
         die("%s: this model renders a classical AO prior (pack.json 'prior': %s %s), which "
-            "needs the camera: pass --fov-y DEG", path, jstr(prior, "method", "prior"),
+            "needs the camera: pass --fov-y DEG or --ortho-height H", path, jstr(prior, "method", "prior"),
             jstr(prior, "preset", "prior"));
     const char *target = jstr(doc, "target", "the pack");
     int compute = !strcmp(target, "compute");
@@ -246,6 +279,14 @@ int main(int argc, char **argv) {
     /* inputs and output */
     float *depth = read_floats(depth_path, (size_t)w * h, "depth");
     float *normal = read_floats(normal_path, (size_t)w * h * 3, "normal");
+    double depth_offset = 0;        /* the network's input shift (pack.json projection) */
+    if (ortho_height > 0) {
+        const jval *f_o = fp ? json_get(fp, "ortho_focal_px") : NULL;
+        if (!f_o || f_o->type != J_NUM || !(f_o->num > 0))
+            die("%s: footprint.ortho_focal_px missing: a pack from before orthographic "
+                "support; rebuild it", path);
+        depth_offset = ortho_depth_offset(depth, (size_t)w * h, f_o->num * ortho_height / h);
+    }
     snprintf(textures[0].name, 128, "input:depth");
     textures[0].tex = make_tex(w, h, GL_R32F, GL_RED, depth, GL_NEAREST);
     snprintf(textures[1].name, 128, "input:normal");
@@ -344,7 +385,12 @@ int main(int argc, char **argv) {
         if ((loc = glGetUniformLocation(prog, "u_radius")) >= 0) GL(glUniform1f(loc, (float)r));
         if ((loc = glGetUniformLocation(prog, "u_flip_y")) >= 0) GL(glUniform1i(loc, flip_y));
         if ((loc = glGetUniformLocation(prog, "u_tan_half_fov")) >= 0)
-            GL(glUniform1f(loc, (float)tan(fov_y * 3.14159265358979323846 / 360.0)));
+            GL(glUniform1f(loc, ortho_height > 0 ? 0.0f
+                                : (float)tan(fov_y * 3.14159265358979323846 / 360.0)));
+        if ((loc = glGetUniformLocation(prog, "u_ortho_half_height")) >= 0)
+            GL(glUniform1f(loc, (float)(0.5 * ortho_height)));
+        if ((loc = glGetUniformLocation(prog, "u_depth_offset")) >= 0)
+            GL(glUniform1f(loc, (float)depth_offset));
         if ((loc = glGetUniformLocation(prog, "u_aspect")) >= 0)
             GL(glUniform1f(loc, (float)((double)w / h)));
         const jval *un = json_get(p, "uniforms");     /* a classical pass's constants */

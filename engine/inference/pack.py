@@ -32,7 +32,8 @@ is the AO radius R scaled for the image's focal length as ``footprint`` says
 Self-contained (version 4): a model with a classical prior carries it as ordinary passes at
 the head of the list (:func:`prior_passes`): fragment passes (whatever the pack's target) that
 add ``uniforms`` (their constant uniforms) and ``radius_scale`` (``u_radius`` = R as given ×
-it), read ``u_tan_half_fov`` and ``u_aspect`` from the host's camera, and write the image-size
+it), read ``u_tan_half_fov``, ``u_ortho_half_height`` and ``u_aspect`` from the host's camera
+(``projection`` in pack.json: perspective or orthographic), and write the image-size
 R32F texture ``prior`` (``textures``: ``"size": "image"``) that the network passes sample.
 So a host runs one list from depth and normals alone (``host_uniforms`` in pack.json).
 """
@@ -48,7 +49,7 @@ import numpy as np
 
 from deepao.engine.atomic import atomic_write_text
 from deepao.engine.errors import InputError
-from deepao.engine.footprint import FOOTPRINT_EXPONENT
+from deepao.engine.footprint import FOOTPRINT_EXPONENT, ORTHO_FALLBACK_FOCAL_PX
 from deepao.engine.format import FrozenModel
 
 from . import codegen, plan as planner
@@ -163,9 +164,25 @@ HOST_UNIFORMS = {
     "u_radius": "classical passes (with radius_scale): R * radius_scale, R as given; network "
                 "passes: the footprint rule",
     "u_flip_y": "1 when row 0 of the inputs is the bottom, else 0",
-    "u_tan_half_fov": "tan(fov_y / 2) of the camera (classical passes)",
+    "u_tan_half_fov": "tan(fov_y / 2) of the camera (classical passes); 0 when orthographic",
+    "u_ortho_half_height": "orthographic camera: half its view height in world units; 0 for a "
+                           "perspective camera (classical passes)",
+    "u_depth_offset": "network input passes: 0 for a perspective camera; orthographic: the "
+                      "offset of \"projection\" in pack.json",
     "u_aspect": "W / H (classical passes)",
     "uniforms": "a pass's own constant uniforms, as listed (float)"}
+
+
+# how a host passes its camera's projection (pack.json "projection"; engine/footprint.py)
+PROJECTION_DOC = {
+    "perspective": "u_tan_half_fov = tan(fov_y / 2), u_ortho_half_height = 0, u_depth_offset = 0;"
+                   " u_radius of the network passes by the footprint rule",
+    "orthographic": "u_ortho_half_height = ortho_height / 2 (world units), u_tan_half_fov = 0; "
+                    "the network passes get u_radius = R as given and u_depth_offset = "
+                    "max(z0 - median(d), z0 / 4 - min(d)) over the frame's geometry depths d, "
+                    f"z0 = train_focal_px * ortho_height / H (train_focal_px null: "
+                    f"{ORTHO_FALLBACK_FOCAL_PX:.4f}); "
+                    "depth is linear view depth, > 0 for every surface"}
 
 
 def _pass_entry(p: planner.Pass, files: dict) -> dict:
@@ -241,9 +258,11 @@ def save_pack(pack: Pack, folder) -> Path:
                        "sha256": hashlib.sha256(pack.blob).hexdigest()},
            "footprint": {"train_focal_px": pack.train_focal_px,
                          "exponent": FOOTPRINT_EXPONENT,
+                         "ortho_focal_px": pack.train_focal_px or ORTHO_FALLBACK_FOCAL_PX,
                          "rule": "u_radius = R * (f / train_focal_px)^exponent, f = H / "
                                  "(2 tan(fov_y / 2)) of the image the pack runs on; R as is "
                                  "when train_focal_px is null"},
+           "projection": PROJECTION_DOC,
            "passes": passes, "checksum": _checksum(pack)}
     atomic_write_text(folder / "pack.json", json.dumps(doc, indent=1))
     return folder / "pack.json"

@@ -265,18 +265,23 @@ class NeuralAO:
 
     def run(self, depth_tex, normal_tex, radius: float, flip_y: bool = False,
             focal_px: float | None = None, footprint_exponent: float = FOOTPRINT_EXPONENT,
-            prior_tex=None, fov_y: float | None = None):
+            prior_tex=None, fov_y: float | None = None, ortho_height: float | None = None,
+            depth_offset: float = 0.0):
         """Run on host textures (R32F-like depth, RGB(A) normal); returns the R32F AO texture.
 
         A model with a classical prior (:attr:`prior`) renders it with the pack's own prior
-        passes, which need the camera's vertical field of view ``fov_y`` (degrees); or pass
-        ``prior_tex``, that classical AO already rendered (R32F, the depth's size and layout:
-        what :class:`~deepao.engine.ao_pass.AmbientOcclusion` does), and they are skipped.
+        passes, which need the camera: its vertical field of view ``fov_y`` (degrees), or
+        ``ortho_height`` (world units) for an orthographic view; or pass ``prior_tex``, that
+        classical AO already rendered (R32F, the depth's size and layout: what
+        :class:`~deepao.engine.ao_pass.AmbientOcclusion` does), and they are skipped.
 
         ``focal_px``: the focal length in pixels of these textures' image
         (``Camera.focal_px``); with it the network gets R scaled for its training focal length
-        (:func:`~deepao.engine.footprint.net_radius`), without it R as given. The result is
-        owned by this object and overwritten by the next call.
+        (:func:`~deepao.engine.footprint.net_radius`), without it R as given.
+        ``depth_offset`` is added to every geometry depth the network reads (0 for a
+        perspective view; an orthographic one's from
+        :func:`~deepao.engine.footprint.ortho_depth_offset`). The result is owned by this
+        object and overwritten by the next call.
         """
         ctx = self.ctx
         if not radius > 0 or not np.isfinite(radius):
@@ -301,17 +306,25 @@ class NeuralAO:
                                  f"depth texture {w}x{h}: they must match")
             textures.check_dtype(prior_tex, "prior", textures.LINEAR_DEPTH_DTYPES,
                                  "an R32F/R16F classical AO texture")
-        elif classical and not (fov_y is not None and 0 < fov_y < 180):
+        elif classical and ortho_height is None and not (fov_y is not None and 0 < fov_y < 180):
             raise InputError(f"this model renders its classical prior ({self.prior['method']} "
                              f"{self.prior['preset']}), which needs the camera: pass fov_y "
-                             f"(degrees, in (0, 180)), got {fov_y!r}")
+                             f"(degrees, in (0, 180)) or ortho_height, got fov_y={fov_y!r}")
+        if ortho_height is not None and not (math.isfinite(ortho_height) and ortho_height > 0):
+            raise InputError(f"ortho_height must be a finite number > 0, got {ortho_height!r}")
+        if not math.isfinite(depth_offset):
+            raise InputError(f"depth_offset must be finite, got {depth_offset!r}")
         make_current(ctx)
         if self._size != (w, h):
             self._allocate(w, h)
         inputs = {"input:depth": depth_tex, "input:normal": normal_tex}
         if prior_tex is not None:
             inputs["prior"] = prior_tex
-        tan_half = math.tan(math.radians(fov_y) / 2) if fov_y else None
+        if ortho_height is not None:
+            tan_half, ortho_half = 0.0, 0.5 * float(ortho_height)
+        else:
+            tan_half = math.tan(math.radians(fov_y) / 2) if fov_y else None
+            ortho_half = 0.0
         n = len(self.pack.passes)
         for k, p in enumerate(self.pack.passes):
             if p.classical and prior_tex is not None:
@@ -326,7 +339,8 @@ class NeuralAO:
                 r = world_radius * p.radius_scale if p.radius_scale is not None else radius
                 for uname, val in (("u_image_size", (w, h)), ("u_radius", float(r)),
                                    ("u_flip_y", int(flip_y)), ("u_tan_half_fov", tan_half),
-                                   ("u_aspect", w / h)):
+                                   ("u_ortho_half_height", ortho_half), ("u_aspect", w / h),
+                                   ("u_depth_offset", float(depth_offset))):
                     if uname in shader and val is not None:
                         shader[uname].value = val
             for uname, val in (p.uniforms or {}).items():
@@ -383,9 +397,11 @@ class NeuralAO:
     def run_arrays(self, depth: np.ndarray, normal: np.ndarray, radius: float,
                    focal_px: float | None = None,
                    footprint_exponent: float = FOOTPRINT_EXPONENT,
-                   prior: np.ndarray | None = None, fov_y: float | None = None) -> np.ndarray:
+                   prior: np.ndarray | None = None, fov_y: float | None = None,
+                   ortho_height: float | None = None, depth_offset: float = 0.0) -> np.ndarray:
         """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal (row 0 at the
-        top), read AO. A prior model takes its H×W ``prior``, or renders it (``fov_y``)."""
+        top), read AO. A prior model takes its H×W ``prior``, or renders it (``fov_y`` or
+        ``ortho_height``)."""
         depth = np.ascontiguousarray(depth, np.float32)
         normal = np.ascontiguousarray(normal, np.float32)
         if depth.ndim != 2 or normal.shape != depth.shape + (3,):
@@ -403,7 +419,8 @@ class NeuralAO:
             pt = self.ctx.texture((w, h), 1, prior.tobytes(), dtype="f4")
         try:
             out = self.run(dt, nt, radius, focal_px=focal_px,
-                           footprint_exponent=footprint_exponent, prior_tex=pt, fov_y=fov_y)
+                           footprint_exponent=footprint_exponent, prior_tex=pt, fov_y=fov_y,
+                           ortho_height=ortho_height, depth_offset=depth_offset)
             ao = np.frombuffer(out.read(), np.float32).reshape(h, w).copy()
         finally:
             dt.release()

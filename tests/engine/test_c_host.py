@@ -161,3 +161,24 @@ def test_c_host_runs_a_prior_model_from_depth_and_normals(egl_ctx, host, tmp_pat
         assert "prior" not in doc["inputs"] and doc["textures"]["prior"]["size"] == "image"
         c = _run_host(host, pack, tmp_path, 40, 24, "--fov-y", str(cam.fov_y))
         assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, target)).max() <= 1e-5
+
+
+def test_c_host_runs_an_orthographic_frame(egl_ctx, host, tmp_path):
+    """--ortho-height: the pack's prior passes reconstruct positions with parallel rays and the
+    network gets pack.json's orthographic depth offset (from the frame's depth); the host's
+    frame equals the Python AO pass under the same orthographic camera (≤ 1e-5)."""
+    import json
+    from deepao.training.model import UNetConfig
+    torch.manual_seed(6)
+    fz = freeze(DeepAO(UNetConfig(prior={"method": "gtao", "preset": "low"})).eval())
+    cam, gb = _room_view(egl_ctx, tmp_path, 40, 24, projection="orthographic",
+                         ortho_height=3.0)
+    pack = tmp_path / "ortho"
+    save_pack(build_pack(fz, "compute"), pack)
+    doc = json.loads((pack / "pack.json").read_text())
+    assert "orthographic" in doc["projection"] and doc["footprint"]["ortho_focal_px"] > 0
+    c = _run_host(host, pack, tmp_path, 40, 24, "--ortho-height", "3.0")
+    py = _python_frame(egl_ctx, fz, gb, cam, 0.5, "compute")
+    assert np.abs(c - py).max() <= 1e-5
+    persp = _run_host(host, pack, tmp_path, 40, 24, "--fov-y", "50")
+    assert np.abs(c - persp).max() > 1e-3          # the projection is in effect

@@ -12,13 +12,20 @@ from deepao.engine.procedural import SceneSpec, generate
 from deepao.engine.pyrender_gbuffer import normals_from_depth, render_pyrender_gbuffer
 
 
-@pytest.fixture(scope="module")
-def pair():
+@pytest.fixture(scope="module", params=["perspective", "orthographic"])
+def pair(request):
     from deepao.engine.context import create_context
     scene = generate(SceneSpec("room", 3))
     lo, hi = scene.bounds()
-    cam = Camera(eye=tuple(lo + (hi - lo) * [0.2, 0.5, 0.8]), target=tuple((lo + hi) / 2),
-                 width=64, height=48, near=0.05, far=100)
+    eye = lo + (hi - lo) * [0.2, 0.5, 0.8]
+    proj = {}
+    if request.param == "orthographic":
+        # from outside the room, so the near plane cuts no box (pyrender culls back faces,
+        # we do not: a cut box would show its inside to us only)
+        eye = (lo + hi) / 2 + (eye - (lo + hi) / 2) * 4
+        proj = {"projection": "orthographic", "ortho_height": float(np.linalg.norm(hi - lo))}
+    cam = Camera(eye=tuple(eye), target=tuple((lo + hi) / 2),
+                 width=64, height=48, near=0.05, far=100, **proj)
     ours = render_gbuffer(create_context("egl"), scene, cam, face_normals=True)
     theirs = render_pyrender_gbuffer(scene, cam)
     return cam, ours, theirs
