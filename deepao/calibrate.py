@@ -3,7 +3,9 @@ against its reference): for every method *and every preset*, a coarse grid over
 (radius_scale, power) and then a finer grid around its best point, on training pairs spread
 evenly over the training scenes, maximising mean SSIM − mean RMSE. The power is floored at
 0.25 (see ``POWERS``); ``at_grid_edge`` marks optima on the grid's border. Writes
-``engine/calibration.json`` (atomically). Run it with ``deepao calibrate --data DIR``."""
+``engine/calibration.json`` (atomically); methods not recalibrated keep their values, and each
+preset names the dataset it was calibrated on (``datasets`` lists their pairs and scenes). Run
+it with ``deepao calibrate --data DIR [--methods M ...]``."""
 
 from __future__ import annotations
 
@@ -70,14 +72,17 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
     texs = [(ctx.texture(d.shape[::-1], 1, d.tobytes(), dtype="f4"),
              ctx.texture(d.shape[::-1], 3, np.ascontiguousarray(n).tobytes(), dtype="f4"))
             for d, n, *_ in views]
-    result = {"dataset": m["recipe"]["name"], "pairs": len(views),
-              "scenes": sorted({p["scene"] for p in pick}),
-              "objective": "mean SSIM - mean RMSE",
+    name = m["recipe"]["name"]
+    result = {"objective": "mean SSIM - mean RMSE",
               "grid": {"radius_scale": list(RADIUS_SCALES), "power": list(POWERS),
-                       "refine": list(REFINE)}}
+                       "refine": list(REFINE)},
+              "datasets": {}}
     if out and Path(out).is_file():          # keep methods not recalibrated this time
-        old = json.loads(Path(out).read_text())
+        old = upgrade(json.loads(Path(out).read_text()))
         result.update({k: v for k, v in old.items() if k in PRESETS})
+        result["datasets"] = dict(old.get("datasets", {}))
+    # where each method was calibrated: its presets name a dataset described here
+    result["datasets"][name] = {"pairs": len(views), "scenes": sorted({p["scene"] for p in pick})}
     jobs = [(meth, pre) for meth in (methods or PRESETS) for pre in PRESETS[meth]]
 
     def score(ao, rs, pw):
@@ -116,6 +121,7 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
                 or pw0 in (POWERS[0], POWERS[-1])
             result.setdefault(meth, {})[pre] = {
                 "radius_scale": best[1], "power": best[2], "calibrated_on": pre,
+                "dataset": name,
                 "train_ssim": best[3], "train_rmse": best[4], "at_grid_edge": bool(on_edge)}
             bar.set_postfix_str(f"{meth}-{pre}: r×{best[1]} p {best[2]} SSIM {best[3]:.3f}")
     finally:
@@ -123,20 +129,39 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
         for dt, nt in texs:
             dt.release()
             nt.release()
+    used = {v["dataset"] for meth in PRESETS for v in result.get(meth, {}).values()}
+    result["datasets"] = {k: v for k, v in result["datasets"].items() if k in used}
     atomic_write_text(out, json.dumps(result, indent=1))
     from deepao.engine.ao_pass import calibration
     calibration.cache_clear()
     return result
 
 
+def upgrade(result: dict) -> dict:
+    """A calibration file from before per-method provenance (one top-level dataset, pairs and
+    scenes for every method) in today's layout: its methods name that dataset."""
+    if "datasets" in result or "dataset" not in result:
+        return result
+    r = {k: v for k, v in result.items() if k not in ("dataset", "pairs", "scenes")}
+    r["datasets"] = {result["dataset"]: {"pairs": result.get("pairs"),
+                                         "scenes": result.get("scenes", [])}}
+    for meth in PRESETS:
+        for v in r.get(meth, {}).values():
+            v.setdefault("dataset", result["dataset"])
+    return r
+
+
 def format_calibration(result: dict) -> str:
-    lines = [f"calibrated on {result['pairs']} training pairs of {len(result.get('scenes', []))} "
-             f"scenes ({result['dataset']}), objective {result['objective']}",
-             "", "| method | preset | radius scale | power | train SSIM | train RMSE |",
-             "|---|---|---|---|---|---|"]
+    result = upgrade(result)
+    lines = [f"objective {result['objective']}; training pairs per dataset: " + ", ".join(
+                 f"{k} {v['pairs']} pairs of {len(v['scenes'])} scenes"
+                 for k, v in result.get("datasets", {}).items()),
+             "", "| method | preset | calibrated on | radius scale | power | train SSIM | "
+                 "train RMSE |",
+             "|---|---|---|---|---|---|---|"]
     for meth in PRESETS:
         for pre, v in result.get(meth, {}).items():
             edge = " (grid edge)" if v.get("at_grid_edge") else ""
-            lines.append(f"| {meth} | {pre} | {v['radius_scale']} | {v['power']}{edge} | "
-                         f"{v['train_ssim']:.4f} | {v['train_rmse']:.4f} |")
+            lines.append(f"| {meth} | {pre} | {v.get('dataset', '?')} | {v['radius_scale']} | "
+                         f"{v['power']}{edge} | {v['train_ssim']:.4f} | {v['train_rmse']:.4f} |")
     return "\n".join(lines)

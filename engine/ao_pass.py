@@ -46,8 +46,8 @@ from . import shader_source, textures
 from .camera import Camera, focal_length_px
 from .context import make_current, release_framebuffers
 from .errors import InputError
-from .ao_settings import (CALIBRATION_FILE, DENOISED, METHODS, PRESETS, AOSettings,
-                          calibrated, calibration, classical_uniforms)
+from .ao_settings import (CALIBRATION_FILE, METHODS, PRESETS, AOSettings, calibration,
+                          classical_passes)
 from .footprint import check_exponent, ortho_depth_offset
 
 __all__ = ["AmbientOcclusion", "AOSettings", "CALIBRATION_FILE", "METHODS", "PRESETS",
@@ -333,30 +333,30 @@ class AmbientOcclusion:
                 prog[k].value = v
 
     def _classical(self, depth, normal, camera, common, s=None):
+        """The classical method's passes (:func:`~.ao_settings.classical_passes`) → (AO
+        texture, passes run)."""
         s = s or self.settings
         w, h = depth.size
-        defines = dict(PRESETS[s.method][s.preset])
-        prog, vao = self._program(f"ao_{s.method}.glsl", defines)
-        (raw,), fbo = self._target("ao_raw", (w, h))
-        depth.use(0)
-        normal.use(1)
-        values = dict(common, u_depth=0, u_normal=1,
-                      u_radius=float(s.radius) * calibrated(s, "radius_scale"),
-                      **classical_uniforms(s))
-        self._set(prog, values)
-        if "SAMPLES" in defines and "u_kernel" in prog:
-            prog["u_kernel"].write(_kernel(defines["SAMPLES"], s.method == "ssao"))
-        self._draw(vao, fbo, (w, h))
-        if s.method not in DENOISED or not s.denoise:
-            return raw, 1
-        dprog, dvao = self._program("ao_denoise.glsl", {})
-        (out,), dfbo = self._target("ao_denoised", (w, h))
-        raw.use(0)
-        depth.use(1)
-        self._set(dprog, {"u_ao": 0, "u_depth": 1, "u_size": (w, h),
-                          "u_sharpness": s.denoise_sharpness})
-        self._draw(dvao, dfbo, (w, h))
-        return out, 2
+        out = None
+        passes = classical_passes(s)
+        for k, cp in enumerate(passes):
+            prog, vao = self._program(cp.shader, cp.defines)
+            (tex,), fbo = self._target("ao_denoised" if cp.denoise else "ao_raw", (w, h))
+            if cp.denoise:
+                out.use(0)
+                depth.use(1)
+                values = {"u_ao": 0, "u_depth": 1, "u_size": (w, h)}
+            else:
+                depth.use(0)
+                normal.use(1)
+                values = dict(common, u_depth=0, u_normal=1,
+                              u_radius=float(s.radius) * cp.radius_scale)
+            self._set(prog, dict(values, **cp.uniforms))
+            if "SAMPLES" in cp.defines and "u_kernel" in prog:
+                prog["u_kernel"].write(_kernel(cp.defines["SAMPLES"], s.method == "ssao"))
+            self._draw(vao, fbo, (w, h))
+            out = tex
+        return out, len(passes)
 
     def _camera_of(self, camera, projection, view, size) -> Camera:
         w, h = size

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .footprint import FOOTPRINT_EXPONENT
@@ -77,3 +77,29 @@ def classical_uniforms(s: AOSettings) -> dict:
     R × :func:`calibrated` radius scale, set per frame."""
     return {"u_power": calibrated(s, "power"), "u_bias": s.bias, "u_falloff": s.falloff,
             "u_angle_bias": s.angle_bias, "u_thickness": s.thickness}
+
+
+@dataclass(frozen=True)
+class ClassicalPass:
+    """One pass of a classical method: its shader file, defines and constant uniforms. The AO
+    pass reads depth and normals and has ``radius_scale`` (``u_radius`` = R × it); the
+    denoise (``radius_scale`` None) reads the AO pass's output (``u_ao``) and depth."""
+    shader: str
+    defines: dict = field(default_factory=dict)
+    uniforms: dict = field(default_factory=dict)
+    radius_scale: float | None = None
+
+    @property
+    def denoise(self) -> bool:
+        return self.radius_scale is None
+
+
+def classical_passes(s: AOSettings) -> list:
+    """The passes of classical method ``s.method`` with settings ``s``, in order: one
+    description for the AO pass (:mod:`.ao_pass`) and the shader packs' prior passes."""
+    first = ClassicalPass(f"ao_{s.method}.glsl", dict(PRESETS[s.method][s.preset]),
+                          classical_uniforms(s), calibrated(s, "radius_scale"))
+    if s.method not in DENOISED or not s.denoise:
+        return [first]
+    return [first, ClassicalPass("ao_denoise.glsl",
+                                 uniforms={"u_sharpness": float(s.denoise_sharpness)})]

@@ -179,12 +179,17 @@ def load_checkpoint(path: Path) -> dict:
 
 def _init_weights(config: TrainConfig) -> dict:
     """The state dict of ``config.init`` (a model file of the run's architecture), which the
-    run starts from: a fine-tune. Its optimiser state starts fresh."""
+    run starts from: a fine-tune. Its optimiser state starts fresh. A prior model may start
+    from one with another prior spec (a prior swap: the same weights, another classical
+    input); every other field of the model config must match."""
     src = load_model(config.init)
     want = UNetConfig.from_dict(config.model).to_dict()
-    if src.cfg.to_dict() != want:
-        raise InputError(f"init {config.init}: its model config {src.cfg.to_dict()} differs "
-                         f"from the run's {want}")
+    have = src.cfg.to_dict()
+    if ("prior" in have) != ("prior" in want) or \
+            {k: v for k, v in have.items() if k != "prior"} != \
+            {k: v for k, v in want.items() if k != "prior"}:
+        raise InputError(f"init {config.init}: its model config {have} differs from the run's "
+                         f"{want}")
     return src.state_dict()
 
 

@@ -125,37 +125,34 @@ PRIOR_TEXTURE = {"level": 0, "format": "r32f", "size": "image"}
 
 
 def prior_passes(spec: dict) -> list:
-    """A prior model's classical prior as pack passes: the method's fragment pass (the AO
-    pass's own shader, defines and uniforms: :func:`~deepao.engine.ao_settings.
-    classical_uniforms`) into ``prior_raw`` and, for a denoised method, the depth-aware
-    denoise into :data:`PRIOR` (else the first pass writes it), at image size."""
+    """A prior model's classical prior as pack passes: the AO pass's own passes
+    (:func:`~deepao.engine.ao_settings.classical_passes`: shader, defines, uniforms) as
+    fragment passes at image size — the method's pass into ``prior_raw`` and, for a denoised
+    method, the depth-aware denoise into :data:`PRIOR` (else the first pass writes it)."""
     from deepao.engine import shader_source
-    from deepao.engine.ao_settings import DENOISED, PRESETS, AOSettings, classical_uniforms
+    from deepao.engine.ao_settings import AOSettings, classical_passes
     from deepao.engine.prior import resolve
 
-    spec = resolve(spec)
-    s = AOSettings(**{k: v for k, v in spec.items()})
-    defines = dict(PRESETS[s.method][s.preset])
-    if "SAMPLES" in defines:
+    s = AOSettings(**resolve(spec))
+    passes = classical_passes(s)
+    if "SAMPLES" in passes[0].defines:
         raise InputError(f"prior {s.method}: packs carry gtao, hbao and vbao priors (this "
                          "method's kernel is a uniform array)")
-    denoised = s.method in DENOISED and s.denoise
 
     def stages(name, defs):
         return {stage: shader_source.load_source(name, kind, defs).text
                 for stage, kind in (("vertex", "VERTEX_SHADER"), ("fragment", "FRAGMENT_SHADER"))}
-    first = planner.Pass(f"prior_{s.method}", 0, [], "prior_raw" if denoised else PRIOR, None,
-                         crop=True, shaders=stages(f"ao_{s.method}.glsl", defines),
-                         samplers=[["u_depth", "input:depth"], ["u_normal", "input:normal"]],
-                         sizes={"u_size": "image"}, has_input=True,
-                         uniforms=classical_uniforms(s), radius_scale=float(s.radius_scale))
-    if not denoised:
-        return [first]
-    return [first, planner.Pass("prior_denoise", 0, [], PRIOR, None, crop=True,
-                                shaders=stages("ao_denoise.glsl", {}),
-                                samplers=[["u_ao", "prior_raw"], ["u_depth", "input:depth"]],
-                                sizes={"u_size": "image"}, has_input=True,
-                                uniforms={"u_sharpness": float(s.denoise_sharpness)})]
+    out = []
+    for k, cp in enumerate(passes):
+        last = k == len(passes) - 1
+        samplers = [["u_ao", "prior_raw"], ["u_depth", "input:depth"]] if cp.denoise else \
+            [["u_depth", "input:depth"], ["u_normal", "input:normal"]]
+        out.append(planner.Pass(
+            "prior_denoise" if cp.denoise else f"prior_{s.method}", 0, [],
+            PRIOR if last else "prior_raw", None, crop=True, shaders=stages(cp.shader, cp.defines),
+            samplers=samplers, sizes={"u_size": "image"}, has_input=True, uniforms=cp.uniforms,
+            radius_scale=None if cp.denoise else float(cp.radius_scale)))
+    return out
 
 
 # what the host sets in every pass whose program has the uniform (pack.json "host_uniforms")

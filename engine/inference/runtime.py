@@ -151,10 +151,13 @@ class NeuralAO:
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
                                    tile)
         make_current(ctx)
-        # GL objects per pass, in pass order
-        self._programs, self._vaos, self._ubos = [], [], []
-        for p in self.pack.passes:
-            self._compile(p)
+        # GL objects per pass, in pass order; a prior model's classical prior passes compile
+        # on their first run (under AmbientOcclusion, which renders the prior, they never run)
+        n = len(self.pack.passes)
+        self._programs, self._vaos, self._ubos = [None] * n, [None] * n, [None] * n
+        for k, p in enumerate(self.pack.passes):
+            if not p.classical:
+                self._compile(k)
         self._size = None
         self._tensors = {}                # tensor -> texture (shared by lifetime)
         self._textures = []               # the textures, each once
@@ -169,8 +172,10 @@ class NeuralAO:
         return self.pack.passes
 
     # ------------------------------------------------------------------ setup
-    def _compile(self, p):
+    def _compile(self, k: int):
+        """Compile pass ``k``'s program (and its weights buffer) into slot ``k``."""
         ctx = self.ctx
+        p = self.pack.passes[k]
         from deepao.engine.shader_source import Source, _compile
         if "compute" in p.shaders:
             src = Source(p.shaders["compute"], (p.name,))
@@ -192,9 +197,7 @@ class NeuralAO:
         for unit, (uname, _) in enumerate(p.samplers):
             if uname in shader:
                 shader[uname].value = unit
-        self._programs.append(shader)
-        self._vaos.append(vao)
-        self._ubos.append(ubo)
+        self._programs[k], self._vaos[k], self._ubos[k] = shader, vao, ubo
 
     def _level_size(self, level):
         h, w = self._padded
@@ -329,6 +332,8 @@ class NeuralAO:
         for k, p in enumerate(self.pack.passes):
             if p.classical and prior_tex is not None:
                 continue            # the host gave the prior
+            if self._programs[k] is None:
+                self._compile(k)
             shader, vao, ubo = self._programs[k], self._vaos[k], self._ubos[k]
             for unit, (uname, tex) in enumerate(p.samplers):
                 (inputs[tex] if tex in inputs else self._tensors[tex]).use(unit)

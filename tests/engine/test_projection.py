@@ -113,6 +113,13 @@ def test_warmup_compiles_before_the_first_frame(egl_ctx, view):
     assert len(ao._programs) >= 2                        # the prior's GTAO + denoise
     ao.render_arrays(gb.depth, gb.normal, cam)
     assert len(ao._programs) + ao._neural.n_passes == programs   # nothing new compiled
+    # the pack's own prior passes never run here (the AO pass renders the prior): they are
+    # not compiled; NeuralAO compiles them on its first run without a prior texture
+    neural = ao._neural
+    classical = [k for k, p in enumerate(neural.passes) if p.classical]
+    assert classical and all(neural._programs[k] is None for k in classical)
+    neural.run_arrays(gb.depth, gb.normal, 0.5, fov_y=cam.fov_y)
+    assert all(neural._programs[k] is not None for k in classical)
     ao.release()
 
 

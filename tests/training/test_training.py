@@ -191,6 +191,22 @@ def test_l2_term_and_fine_tune_from_a_model(tiny_data, tmp_path):
         assert not (tmp_path / "bad").exists()
 
 
+def test_init_may_swap_the_prior_spec_only(tmp_path):
+    """A prior model fine-tunes from one with another classical prior (the same weights, a
+    new input); any other difference in the model config is refused."""
+    from deepao.training.model import save_model
+    from deepao.training.train import _init_weights
+    gtao = UNetConfig(prior={"method": "gtao", "preset": "low"})
+    save_model(tmp_path / "g.pt", DeepAO(gtao))
+    vbao = UNetConfig(prior={"method": "vbao", "preset": "low"}).to_dict()
+    sd = _init_weights(TrainConfig(init=str(tmp_path / "g.pt"), model=vbao))
+    DeepAO(UNetConfig.from_dict(vbao)).load_state_dict(sd)        # loads as is
+    for model, msg in ((UNetConfig().to_dict(), "differs"),
+                       (dict(vbao, widths=[4, 8, 16, 64]), "differs")):
+        with pytest.raises(InputError, match=msg):
+            _init_weights(TrainConfig(init=str(tmp_path / "g.pt"), model=model))
+
+
 def test_footprint_ref_scales_radii_and_is_recorded(tiny_data, tmp_path):
     from deepao.engine.footprint import FOOTPRINT_EXPONENT, train_focal_px
     from deepao.model_export.export import frozen_from_torch
@@ -389,13 +405,23 @@ def test_calibrate_fits_every_preset(tiny_data, tmp_path, capsys):
     import json
     from deepao.cli import main
     out = tmp_path / "cal.json"
+    # a file from before per-method provenance: its other methods keep their dataset
+    out.write_text(json.dumps({"dataset": "older", "pairs": 9, "scenes": ["a"],
+                               "gtao": {"low": {"radius_scale": 2.0, "power": 1.0,
+                                                "train_ssim": 0.5, "train_rmse": 0.1}}}))
     assert main(["calibrate", "--data", str(tiny_data), "--pairs", "2", "--methods", "ssao",
                  "--out", str(out)]) == 0
     cal = json.loads(out.read_text())
     assert set(cal["ssao"]) == {"low", "medium", "high"}
+    name = json.loads((tiny_data / "manifest.json").read_text())["recipe"]["name"]
     for pre, v in cal["ssao"].items():
         assert v["calibrated_on"] == pre and 0 <= v["train_ssim"] <= 1 and v["power"] > 0
-    assert cal["pairs"] == 2 and "| ssao | high |" in capsys.readouterr().out
+        assert v["dataset"] == name
+    assert cal["gtao"]["low"]["dataset"] == "older" and cal["gtao"]["low"]["radius_scale"] == 2
+    assert cal["datasets"] == {"older": {"pairs": 9, "scenes": ["a"]},
+                               name: {"pairs": 2, "scenes": cal["datasets"][name]["scenes"]}}
+    printed = capsys.readouterr().out
+    assert f"| ssao | high | {name} |" in printed and "| gtao | low | older |" in printed
     assert main(["calibrate", "--data", str(tiny_data), "--methods", "vxao",
                  "--out", str(out)]) == 2
     assert "unknown method" in capsys.readouterr().err
