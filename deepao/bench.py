@@ -212,10 +212,12 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     rows = []
     # (backend, fused, fp16, store, kernel): the first is the default path (store "auto":
     # storage buffers on llvmpipe), the second the same with imageStore, side by side; kernel
-    # "tile": 3×3 convs through a shared-memory tile per work group (codegen tile=True)
+    # "tile": 3×3 convs through a shared-memory tile per work group, "winograd": Winograd
+    # F(2×2, 3×3) on 2×2 blocks (codegen.KERNELS)
     variants = variants or [("compute", True, False, "auto", "default"),
                             ("compute", True, False, "image", "default"),
                             ("compute", True, False, "auto", "tile"),
+                            ("compute", True, False, "auto", "winograd"),
                             ("compute", False, False, "auto", "default"),
                             ("compute", True, True, "auto", "default"),
                             ("fragment", True, False, "auto", "default"),
@@ -229,7 +231,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
         flops = network_flops(frozen, w, h)
-        naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store, tile=kernel == "tile")
+        naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store, kernel=kernel)
                 for backend, fused, fp16, store, kernel in variants]
         # a prior model's network rows read a fixed prior texture; its classical pass is
         # timed on its own row ("prior …") on the same input
@@ -376,8 +378,9 @@ def format_inference(result: dict) -> str:
                  "interleaved in each repeat; GFLOP/s from the median; store: how compute "
                  "passes write (image = imageStore, buffer = storage buffer copied into the "
                  "texture; intermediates include those buffers); kernel: default (one "
-                 "invocation per pixel or pixel block, registers) or tile (3×3 convs read a "
-                 "shared-memory input tile per 8×8 work group); max err vs torch: max |AO − "
+                 "invocation per pixel or pixel block, registers), tile (3×3 convs read a "
+                 "shared-memory input tile per 8×8 work group) or winograd (3×3 convs as "
+                 "Winograd F(2×2, 3×3) on 2×2 blocks); max err vs torch: max |AO − "
                  "torch's AO| on this input; the first row per size is the default path.")
     if result.get("prior"):
         lines.append("\nThis model takes a classical AO prior: the network rows (and torch) "

@@ -139,18 +139,16 @@ class _Emitter:
             self.mat4s.append(key)
             return [f"{indent}{acc} += W[{len(self.mat4s) - 1}] * {x};"]
         if key not in self._terms:      # a block's pixels share their weights
-            terms = []
-            for i, c in enumerate(weight_mat4(self.model, self._ops[key[0]], *key[1:])):
-                rows = [r for r in range(4) if c[r] != 0]    # padding lanes are exact zeros
-                if len(rows) == 4:
-                    terms.append(("", _vec4(c), "xyzw"[i]))
-                elif rows:
-                    vals = ", ".join(_lit(c[r]) for r in rows)
-                    w = vals if len(rows) == 1 else f"vec{len(rows)}({vals})"
-                    terms.append(("." + "".join("xyzw"[r] for r in rows), w, "xyzw"[i]))
-            self._terms[key] = terms
+            self._terms[key] = _literal_terms(weight_mat4(self.model, self._ops[key[0]],
+                                                          *key[1:]))
         return [f"{indent}{acc}{lanes} += {w} * {x}.{comp};"
                 for lanes, w, comp in self._terms[key]]
+
+    def mac_matrix(self, acc: str, x: str, mat: np.ndarray, indent: str) -> list:
+        """``acc += M · x`` for a literal mat4 given by its columns (Winograd's transformed
+        weights)."""
+        return [f"{indent}{acc}{lanes} += {w} * {x}.{comp};"
+                for lanes, w, comp in _literal_terms(mat)]
 
     def bias(self, key: tuple) -> str:
         """The bias vec4 of (op output, out group): a literal, or the block's ``B[k]``."""
@@ -158,6 +156,22 @@ class _Emitter:
             self.biases.append(key)
             return f"B[{len(self.biases) - 1}]"
         return _vec4(bias_vec4(self.model, self._ops[key[0]], key[1]))
+
+
+def _literal_terms(mat) -> list:
+    """A mat4 (its 4 columns: one vec4 of outputs per input lane) as literal multiply-add
+    terms ``[(output lanes, weight literal, input lane)]``; zero rows — padding lanes — left
+    out."""
+    terms = []
+    for i, c in enumerate(mat):
+        rows = [r for r in range(4) if c[r] != 0]    # padding lanes are exact zeros
+        if len(rows) == 4:
+            terms.append(("", _vec4(c), "xyzw"[i]))
+        elif rows:
+            vals = ", ".join(_lit(c[r]) for r in rows)
+            w = vals if len(rows) == 1 else f"vec{len(rows)}({vals})"
+            terms.append(("." + "".join("xyzw"[r] for r in rows), w, "xyzw"[i]))
+    return terms
 
 
 # ---------------------------------------------------------------- fetch: the pass's inputs
@@ -252,6 +266,77 @@ def _shared_up_pool_cells(up_pool: dict) -> tuple:
             return f"up_pool_tap(p + ivec2({dx}, {dy}), {size_u}, {src_u}, {corners})"
         taps[gi] = tap_expr
     return prologue, taps
+
+
+# Winograd F(2×2, 3×3) (Lavin & Gray 2016): a 2×2 output block of a 3×3 conv from its 4×4
+# input patch d as Y = Aᵀ [(G g Gᵀ) ⊙ (Bᵀ d B)] A — 16 mat4 products per (out, in) group pair
+# instead of the direct block's 36
+WINO_BT = np.array([[1, 0, -1, 0], [0, 1, 1, 0], [0, -1, 1, 0], [0, 1, 0, -1]], np.float64)
+WINO_G = np.array([[1, 0, 0], [0.5, 0.5, 0.5], [0.5, -0.5, 0.5], [0, 0, 1]], np.float64)
+WINO_AT = np.array([[1, 1, 1, 0], [0, 1, -1, -1]], np.float64)
+
+
+def winograd_mat4(model: FrozenModel, op, i: int, j: int, out_group: int,
+                  in_group: int) -> np.ndarray:
+    """Entry (i, j) of G g Gᵀ for one packed (out group, in group) weight block, as a mat4's
+    columns (float32): g[a][b] is the weight of tap (dx, dy) = (b − 1, a − 1)."""
+    acc = np.zeros((4, 4))
+    for a in range(3):
+        for b in range(3):
+            c = WINO_G[i, a] * WINO_G[j, b]
+            if c:
+                acc += c * weight_mat4(model, op, a * 3 + b, out_group, in_group)
+    return acc.astype(np.float32)
+
+
+def _signed_sum(terms) -> str:
+    """``a + b - c`` of (coefficient ±1, expression) pairs (zero coefficients left out)."""
+    out = ""
+    for c, x in terms:
+        if c == 0:
+            continue
+        sign = "-" if c < 0 else ("+" if out else "")
+        out += f" {sign} {x}" if out else f"{sign}{x}"
+    return out.strip() or "vec4(0.0)"
+
+
+def _winograd_transforms(e: _Emitter, fetchers) -> list:
+    """Compute, ``kernel="winograd"``: after the block's 4×4 patch (:func:`_block_patch`, block
+    2), the input transform Bᵀ d B of every input group and the 16 products
+    ``m{o}_{i}_{j}`` of every output group."""
+    p, lines = e.p, []
+    op = e._ops[p.conv.output]
+    for gi, _ in fetchers:
+        for i in range(4):
+            for c in range(4):
+                lines.append(f"    vec4 w{gi}_{i}_{c} = " + _signed_sum(
+                    (WINO_BT[i, r], f"x{gi}_{r}_{c}") for r in range(4)) + ";")
+        for i in range(4):
+            for j in range(4):
+                lines.append(f"    vec4 v{gi}_{i}_{j} = " + _signed_sum(
+                    (WINO_BT[j, c], f"w{gi}_{i}_{c}") for c in range(4)) + ";")
+    for o in p.out_groups:
+        for i in range(4):
+            for j in range(4):
+                m = f"m{o}_{i}_{j}"
+                lines.append(f"    vec4 {m} = vec4(0.0);")
+                for gi, _ in fetchers:
+                    lines.extend(e.mac_matrix(m, f"v{gi}_{i}_{j}",
+                                              winograd_mat4(e.model, op, i, j, o, gi), "    "))
+    return lines
+
+
+def _winograd_pixel(e: _Emitter, partial_tex, bx: int, by: int, ind: str) -> list:
+    """``acc{o}`` of block pixel (bx, by): bias, partial sum and Aᵀ m A's entry."""
+    p, b = e.p, []
+    for o in p.out_groups:
+        init = e.bias((p.conv.output, o)) if p.bias else "vec4(0.0)"
+        y = _signed_sum((WINO_AT[by, i] * WINO_AT[bx, j], f"m{o}_{i}_{j}")
+                        for i in range(4) for j in range(4))
+        b.append(f"{ind}vec4 acc{o} = {init} + ({y});")
+        if p.partial_in:
+            b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
+    return b
 
 
 # ------------------------------------------------------------------ conv: one output pixel
@@ -380,7 +465,11 @@ def _output_decls(p: Pass, target: str, store: str, fp16: bool) -> list:
     return [out_decl(k, fmt, "uvec2" if fp16 else "vec4") for k in range(len(p.out_groups))]
 
 
-def _check(p: Pass, target: str, weights: str, block, store: str, tile: bool = False) -> int:
+KERNELS = ("default", "tile", "winograd")
+
+
+def _check(p: Pass, target: str, weights: str, block, store: str,
+           kernel: str = "default") -> int:
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
     if p.output == "ao" and not p.crop:
@@ -390,14 +479,20 @@ def _check(p: Pass, target: str, weights: str, block, store: str, tile: bool = F
                          "('buffer' needs the compute target)")
     if weights not in WEIGHTS:
         raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
-    tiled = tile and target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
-    if tile and (target != "compute" or weights != "literal"):
-        raise ValueError("tile=True needs the compute target (shared memory) and literal "
-                         "weights")
-    if tiled and block not in (None, 1):
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel={kernel!r}: expected one of {', '.join(KERNELS)}")
+    if kernel != "default" and (target != "compute" or weights != "literal"):
+        raise ValueError(f"kernel={kernel!r} needs the compute target and literal weights "
+                         "(tile: shared memory; winograd: a 2×2 block's literal products)")
+    conv3 = p.conv is not None and p.conv.kind == "conv3x3"
+    if kernel == "tile" and conv3 and block not in (None, 1):
         raise ValueError(f"block={block}: shared-memory tiles compute one pixel an invocation")
+    if kernel == "winograd" and conv3 and block not in (None, 2):
+        raise ValueError(f"block={block}: Winograd F(2×2, 3×3) computes a 2×2 block an "
+                         "invocation")
     if block is None:
-        block = 1 if tiled else choose_block(p, target, weights)
+        block = {"tile": 1, "winograd": 2}.get(kernel, 0) if conv3 else 0
+        block = block or choose_block(p, target, weights)
     if block not in BLOCKS or (block > 1 and (target != "compute" or weights != "literal")):
         raise ValueError(f"block={block}: expected one of {BLOCKS}; blocks > 1 need a compute "
                          "target and literal weights")
@@ -406,7 +501,7 @@ def _check(p: Pass, target: str, weights: str, block, store: str, tile: bool = F
 
 def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
              weights: str = "literal", block: int | None = None,
-             store: str = "image", tile: bool = False) -> Pass:
+             store: str = "image", kernel: str = "default") -> Pass:
     """GLSL for pass ``p``: a copy of ``p`` with the program's fields filled (``shaders``,
     ``samplers``, ``sizes``, ``has_input``, ``block``, and ``mat4s``/``biases`` with
     ``weights="ubo"``).
@@ -420,15 +515,19 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     ``imageStore``; ``"buffer"`` writes output binding k to the shader storage buffer at
     binding k, row-major over the output's texture (``vec4`` per texel; ``float`` for the AO;
     with fp16 two ``packHalf2x16`` words) — the host then copies it into the texture
-    (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy). ``tile`` (compute,
-    3×3 convs; a kernel variant, off by default): each 8×8 work group reads its input tile with
-    a one-pixel halo into shared memory once, and the taps read it from there.
+    (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy). ``kernel`` (compute,
+    literal weights; variants for 3×3 convs, :data:`KERNELS`): ``"default"`` as above;
+    ``"tile"``: each 8×8 work group reads its input tile with a one-pixel halo into shared
+    memory once, and the taps read it from there; ``"winograd"``: Winograd F(2×2, 3×3) on
+    2×2 blocks (16 mat4 products per group pair instead of 36; the same AO within float
+    rounding).
 
     The parts: :func:`_fetchers` (the inputs), :func:`_accumulate` (the conv of one pixel),
     :func:`_finish` (activation, head, mask), :func:`_store`, around one :class:`_Emitter`.
     """
-    block = _check(p, target, weights, block, store, tile)
-    tile = tile and target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
+    block = _check(p, target, weights, block, store, kernel)
+    conv3 = target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
+    tile, wino = conv3 and kernel == "tile", conv3 and kernel == "winograd"
     e = _Emitter(p, model, weights)
     extra = list(p.head_extra or [])
     has_prior = any(s.kind == "prior" for s in p.used_sources() + extra)
@@ -451,8 +550,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         shared_prologue, shared = _shared_up_pool_cells(up_pool)
 
     def pixel(bx, by, ind):
-        b = _accumulate(e, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind,
-                        tile)
+        b = _winograd_pixel(e, partial_tex, bx, by, ind) if wino else \
+            _accumulate(e, fetchers, taps, partial_tex, shared, block, halo, bx, by, ind, tile)
         tail, result = _finish(e, head_fetch, ind)
         return b + tail + _store(p, target, store, fp16, result, ind)
 
@@ -463,6 +562,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         body.append("    if (outside(p, u_out_size)) return;")
     elif target == "compute":
         body.extend(_block_patch(fetchers, block, halo))
+        if wino:
+            body.extend(_winograd_transforms(e, fetchers))
     if block == 1:
         if p.conv is not None:
             body.append("    vec4 x;")

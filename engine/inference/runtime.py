@@ -109,8 +109,9 @@ class NeuralAO:
             the same bits, ~25% faster on llvmpipe, whose imageStore is slow) or ``"auto"``
             (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
-        tile: compute 3×3 convs read their input through a shared-memory tile per work group
-            (a kernel variant for ``deepao bench inference``; off by default).
+        kernel: the compute 3×3 convs' kernel variant (``deepao bench inference`` compares
+            them): ``"default"``, ``"tile"`` (a shared-memory input tile per work group) or
+            ``"winograd"`` (Winograd F(2×2, 3×3) on 2×2 blocks); :data:`codegen.KERNELS`.
         keep_intermediates: give every intermediate tensor a texture of its own, so that
             :meth:`read_tensor` can read any of them after a run (debugging, parity tests);
             by default tensors share textures by lifetime (:func:`texture_slots`).
@@ -119,7 +120,7 @@ class NeuralAO:
     def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
                  fp16: bool = False, limits: planner.Limits | None = None,
                  weights: str = "literal", store: str = "auto",
-                 keep_intermediates: bool = False, tile: bool = False):
+                 keep_intermediates: bool = False, kernel: str = "default"):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
@@ -148,8 +149,14 @@ class NeuralAO:
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
+            if kernel not in codegen.KERNELS:
+                raise InputError(f"kernel={kernel!r}: expected one of "
+                                 f"{', '.join(codegen.KERNELS)}")
+            if kernel != "default" and (backend != "compute" or weights != "literal"):
+                raise InputError(f"kernel={kernel!r} needs the compute backend and literal "
+                                 "weights")
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
-                                   tile)
+                                   kernel)
         make_current(ctx)
         # GL objects per pass, in pass order; a prior model's classical prior passes compile
         # on their first run (under AmbientOcclusion, which renders the prior, they never run)

@@ -177,28 +177,43 @@ def test_whole_model_matches_torch(egl_ctx, default_model, backend, fused, size,
         nao.release()
 
 
+@pytest.mark.parametrize("kernel", ["tile", "winograd"])
 @pytest.mark.parametrize("fused", [True, False])
-def test_shared_memory_tiles_match_torch(egl_ctx, default_model, fused, rng):
-    """The shared-memory tile kernel variant: 3×3 convs read one (8 + 2)² tile per work group;
-    the same AO as torch at odd sizes (partial work groups, padding), fused and unfused;
-    other kernels refuse it."""
+def test_kernel_variants_match_torch(egl_ctx, default_model, fused, kernel, rng):
+    """The 3×3 conv kernel variants — shared-memory tiles (one (8 + 2)² tile per work group)
+    and Winograd F(2×2, 3×3) on 2×2 blocks — give torch's AO at odd sizes (partial work groups
+    and blocks, padding), fused and unfused; other targets, weights and blocks refuse them."""
     from deepao.engine.inference import codegen
     m, fm = default_model
+    marker = {"tile": "barrier();", "winograd": "vec4 v0_3_3 ="}[kernel]
     for size in ((1, 1), (17, 9), (131, 77)):
         d, n = gbuffer_like(rng, *size)
-        nao = NeuralAO(egl_ctx, fm, "compute", fused, tile=True)
+        nao = NeuralAO(egl_ctx, fm, "compute", fused, kernel=kernel)
         try:
             srcs = "".join(p.shaders["compute"] for p in nao.pack.passes)
-            assert "shared vec4" in srcs and "barrier();" in srcs
+            assert marker in srcs
             assert_close(nao.run_arrays(d, n, 0.7), torch_ao(m, d, n, 0.7), ATOL_MODEL,
-                         what=f"tile {size}")
+                         what=f"{kernel} {size}")
         finally:
             nao.release()
     p = plan.fused_plan(fm)[0]
+    wrong_block = 2 if kernel == "tile" else 4
     for kw in ({"target": "fragment"}, {"target": "compute", "weights": "ubo"},
-               {"target": "compute", "block": 2}):
-        with pytest.raises(ValueError, match="tile|block"):
-            codegen.generate(p, fm, tile=True, **kw)
+               {"target": "compute", "block": wrong_block}):
+        with pytest.raises(ValueError, match="kernel|block"):
+            codegen.generate(p, fm, kernel=kernel, **kw)
+    with pytest.raises(ValueError, match="kernel="):
+        codegen.generate(p, fm, "compute", kernel="fft")
+
+
+def test_winograd_transform_is_the_direct_conv():
+    """Aᵀ [(G g Gᵀ) ⊙ (Bᵀ d B)] A is the 2×2 block of the 3×3 correlation of d with g."""
+    from deepao.engine.inference.codegen import WINO_AT, WINO_BT, WINO_G
+    r = np.random.default_rng(3)
+    d, g = r.normal(size=(4, 4)), r.normal(size=(3, 3))
+    y = WINO_AT @ ((WINO_G @ g @ WINO_G.T) * (WINO_BT @ d @ WINO_BT.T)) @ WINO_AT.T
+    direct = np.array([[np.sum(d[i:i + 3, j:j + 3] * g) for j in range(2)] for i in range(2)])
+    np.testing.assert_allclose(y, direct, atol=1e-12)
 
 
 @pytest.mark.parametrize("backend", ["compute", "fragment"])
