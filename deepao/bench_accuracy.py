@@ -26,6 +26,7 @@ from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 
 from deepao.engine.metrics import mean_metrics
+from deepao.engine.ao_settings import PRESETS, calibration
 from deepao.engine.prior import CLASSICAL
 from deepao.training.dataset import build_scene, load_manifest
 
@@ -123,8 +124,12 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
         if network is not None:
             r["network"] = {k: v for k, v in network.items() if k not in ("frozen", "label")}
         unmeasured = gl_ms is not None and gl_timer_ms(gl_ms, ms) is None
+        # a classical preset's calibration dataset (engine/calibration.json: per method)
+        cal = calibration().get(name, {}).get(setting.split()[0], {}).get("dataset") \
+            if name in PRESETS else None
         r.update(method=name, setting=setting, ms=ms, gl_ms=gl_timer_ms(gl_ms, ms),
-                 gl_timer_saw_no_work=unmeasured, temporal=_temporal(views, aos))
+                 gl_timer_saw_no_work=unmeasured, temporal=_temporal(views, aos),
+                 calibrated_on=cal)
         results[f"{name} {setting}"] = r
         preds[f"{name} {setting}"] = aos
 
@@ -282,8 +287,8 @@ def _write(out_dir, report, views, preds):
              f"{report['resolution'][0]}x{report['resolution'][1]}; GT temporal change "
              f"{report['gt_temporal']}", "",
              "| method | setting | SSIM | RMSE | MAE | PSNR | halo RMSE | crease RMSE | temporal Δ "
-             "| ms (wall) | ms (GL timer) | ×deepao compute | Pareto |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| ms (wall) | ms (GL timer) | ×deepao compute | Pareto | calibrated on |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, v in sorted(pts.items(), key=lambda kv: -kv[1]["ssim"]):
         t = "" if v["temporal"] is None else f"{v['temporal']:.4f}"
         g = "n/a¹" if v.get("gl_timer_saw_no_work") else \
@@ -292,9 +297,11 @@ def _write(out_dir, report, views, preds):
                      f"{v['mae']:.4f} | {v['psnr']:.2f} | {v['halo_rmse']:.4f} | "
                      f"{v['crease_rmse']:.4f} | {t} | {v['ms']:.1f} | {g} | "
                      f"{report['ratios'].get(k, float('nan')):.2f} | "
-                     f"{'★' if k in front else ''} |")
+                     f"{'★' if k in front else ''} | {v.get('calibrated_on') or ''} |")
     lines += ["", "ms (wall): median over the views of one warm frame with `finish()`; "
-              "ms (GL timer): GL_TIME_ELAPSED around the same frame (empty for CPU methods).",
+              "ms (GL timer): GL_TIME_ELAPSED around the same frame (empty for CPU methods); "
+              "calibrated on: the dataset a classical preset's radius scale and power were "
+              "fitted on (`deepao calibrate`, engine/calibration.json).",
               "¹ the timer query saw no work: this driver runs compute dispatches outside GL "
               "timer queries (llvmpipe does), so only the wall time measures them."]
     atomic_write_text(out_dir / "report.md", "\n".join(lines) + "\n")
