@@ -237,3 +237,27 @@ def test_scaling_a_scene_and_its_radius_leaves_a_prior_model_unchanged(egl_ctx, 
     finally:
         ao.release()
     assert np.abs(a - b).max() <= 1e-3 and np.abs(a - 1).max() > 0.05
+
+
+@pytest.mark.parametrize("spec,names", [
+    ({"method": "vbao", "preset": "low"}, ["prior_vbao", "prior_denoise"]),
+    ({"method": "hbao", "preset": "low"}, ["prior_hbao"])])
+def test_packs_carry_every_horizon_prior(egl_ctx, view, spec, names):
+    """A vbao- or hbao-prior model's pack carries that method's passes (the AO pass's own
+    description: shader, defines, calibrated uniforms; the denoise where the method has one),
+    and its self-rendered frame equals the AO pass's (which renders the prior itself)."""
+    cam, gb = view
+    torch.manual_seed(7)
+    fz = freeze(DeepAO(UNetConfig(prior=spec)).eval())
+    pack = build_pack(fz, "compute")
+    assert [p.name for p in pack.passes if p.classical] == names
+    first = next(p for p in pack.passes if p.classical)
+    assert first.uniforms["u_power"] == pytest.approx(resolve(spec)["power"])
+    nao = NeuralAO(egl_ctx, pack)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False)
+    try:
+        own = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, fov_y=cam.fov_y)
+        assert np.abs(own - ao.render_arrays(gb.depth, gb.normal, cam)).max() <= 1e-5
+    finally:
+        nao.release()
+        ao.release()
