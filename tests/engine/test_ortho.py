@@ -244,7 +244,9 @@ def perspective_hashes(ctx) -> dict:
     hw = np.where(gb.depth > 0, 0.5 * zndc + 0.5, 1.0).astype(np.float32)
     out = {}
     for method in METHODS:
-        kw = {"model": model} if method == "deepao" else {"preset": "medium"}
+        # fixed settings, not the calibration file's (a recalibration is not a change here)
+        kw = {"model": model} if method == "deepao" else \
+            {"preset": "medium", "radius_scale": 1.0, "power": 1.0}
         ao = AmbientOcclusion(ctx, method, **kw)      # one pass: the network compiles once
         for tag, mode, depth, normal in [("linear", "linear", gb.depth, gb.normal),
                                          ("hardware", "hardware", hw, gb.normal),
@@ -265,9 +267,9 @@ def machine(ctx) -> str:
 
 
 def test_perspective_results_unchanged_bit_for_bit(egl_ctx):
-    """The hashes were recorded before orthographic support landed (and checked equal after it
-    on all 34 method/preset/input-path images). Bit-exact output holds for one renderer and CPU,
-    so another machine skips."""
+    """The hashes were recorded with the code from before orthographic support (commit
+    cb5322f, fixed settings); the new code gives the same bits. Bit-exact output holds for one
+    renderer and CPU, so another machine skips."""
     golden = json.loads(GOLDEN.read_text())
     if golden["machine"] != machine(egl_ctx):
         pytest.skip(f"golden hashes are for {golden['machine']!r}; this is {machine(egl_ctx)}")
