@@ -23,7 +23,10 @@ CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
 # spec field -> type; "radius_scale"/"power" default to the calibrated values
 SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
-             "denoise_sharpness": float}
+             "denoise_sharpness": float, "thickness": float}
+# fields only some methods have (others' specs stay as they were before these existed)
+METHOD_KEYS = {"thickness": ("vbao",)}
+POSITIVE = ("radius_scale", "power", "thickness")
 
 
 def resolve(spec, where: str = "prior") -> dict:
@@ -50,6 +53,11 @@ def resolve(spec, where: str = "prior") -> dict:
     for key, kind in SPEC_KEYS.items():
         if key in out:
             continue
+        if method not in METHOD_KEYS.get(key, (method,)):
+            if key in spec:
+                raise InputError(f"{where}: {key} applies to {', '.join(METHOD_KEYS[key])} "
+                                 f"only, not {method}")
+            continue
         if key in spec:
             v = spec[key]
         elif key in ("radius_scale", "power"):
@@ -60,10 +68,9 @@ def resolve(spec, where: str = "prior") -> dict:
             if not isinstance(v, bool):
                 raise InputError(f"{where}: {key} must be true or false, got {v!r}")
         elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or v < 0 or (key in ("radius_scale", "power") and v <= 0):
+                or v < 0 or (key in POSITIVE and v <= 0):
             raise InputError(f"{where}: {key} must be a finite number "
-                             f"{'> 0' if key in ('radius_scale', 'power') else '>= 0'}, "
-                             f"got {v!r}")
+                             f"{'> 0' if key in POSITIVE else '>= 0'}, got {v!r}")
         out[key] = kind(v)
     return out
 

@@ -34,8 +34,14 @@ def test_spec_is_resolved_with_the_calibrated_values():
     assert s["denoise"] is True and s["method"] == "gtao" and s["preset"] == "low"
     assert resolve(s) == s                                     # a resolved spec is fixed
     assert resolve(dict(SPEC, power=2.0))["power"] == 2.0
+    # a vbao spec records its thickness too (so a later default cannot change the prior);
+    # other methods' specs have no such field
+    assert resolve({"method": "vbao", "preset": "low"})["thickness"] == 0.5
+    assert "thickness" not in s
     for bad, msg in (({"method": "deepao"}, "method"), ({"method": "gtao", "preset": "x"},
-                     "preset"), (dict(SPEC, power=-1.0), "power"), (dict(SPEC, colour=1),
+                     "preset"), (dict(SPEC, thickness=1.0), "vbao only"),
+                     ({"method": "vbao", "thickness": 0.0}, "thickness"),
+                     (dict(SPEC, power=-1.0), "power"), (dict(SPEC, colour=1),
                      "unknown field"), (dict(SPEC, denoise=1), "denoise"), ("gtao", "dict")):
         with pytest.raises(InputError, match=msg):
             resolve(bad, "here")
