@@ -44,8 +44,11 @@ def _points(quick: bool, model=None, variants=()):
            ("deepao", {"backend": "compute", "resolution": 0.5}, "compute fp32 half-res", None)]
     for path in variants:       # width variants: other trained configs, same settings
         net = _network(path)
-        pts.append(("deepao", {"backend": "compute", "model": net["frozen"]},
-                    f"compute fp32 {net['label']}", net))
+        setting = f"compute fp32 {net['label']}"
+        if any(p[2] == setting for p in pts):
+            raise InputError(f"--variants: {path} has the same label as another variant "
+                             f"({net['label']}); every variant needs its own folder")
+        pts.append(("deepao", {"backend": "compute", "model": net["frozen"]}, setting, net))
     for m in CLASSICAL:
         for preset in (("medium",) if quick else ("low", "medium", "high")):
             pts.append((m, {"preset": preset}, preset, None))
@@ -56,8 +59,8 @@ def _points(quick: bool, model=None, variants=()):
 
 def _network(path):
     """A network's frozen model (loaded once; ``None``: the shipped one) and its facts: the
-    file, parameters, MAC/pixel, and a label such as '[widths 4-8-16-32 up 32-16-8-4, no prior,
-    33,941 params]'."""
+    file, parameters, MAC/pixel, and a label such as '[mirror: widths 4-8-16-32 up 32-16-8-4, no
+    prior, 33,941 params]' (the model's folder first)."""
     from deepao.commands import load_frozen
     from deepao.training.infer import shipped_model_path
     from deepao.training.model import DeepAO, UNetConfig
@@ -71,7 +74,10 @@ def _network(path):
     else:
         name += ", no prior"
     params = DeepAO(cfg).n_parameters()
-    return {"frozen": frozen, "label": f"[{name}, {params:,} params]", "architecture": name,
+    # the model's folder names it too: two variants of one architecture are two points
+    where = f"{Path(path).parent.name}: " if path else ""
+    return {"frozen": frozen, "label": f"[{where}{name}, {params:,} params]",
+            "architecture": name,
             "file": str(path) if path else f"shipped ({shipped_model_path().parent.name})",
             "params": params,
             "macs_per_pixel": frozen.graph.macs_per_pixel()}
