@@ -30,8 +30,8 @@ def test_passes_match_the_scene_file(egl_ctx, tmp_path, effects, passes):
         from deepao.engine.inference.model_file import load_frozen
         net = NeuralAO(egl_ctx, load_frozen(None))
         passes = 2 + net.n_passes
-        if net.prior is not None:      # a prior model runs its classical pass (+ denoise) too
-            passes += 1 + int(net.prior["method"] == "gtao" and net.prior["denoise"])
+        # a prior model runs its classical passes too (the method's, + a denoise for some)
+        passes += sum(p.classical for p in net.passes)
         net.release()
         assert passes >= 2 + 2 * 4     # at least 2 per U-Net level
     assert p.passes_last_frame == passes
