@@ -70,6 +70,14 @@ def active() -> bool:
     return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
 
 
+def barrier() -> None:
+    """Wait for every process (nothing in a world of one)."""
+    if active():
+        import torch.distributed as dist
+
+        dist.barrier()
+
+
 def average_gradients(params) -> None:
     """All-reduce and average the gradients of ``params`` in one flat bucket."""
     import torch.distributed as dist

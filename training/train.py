@@ -204,7 +204,11 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     data = Path(data)
     ckpt_path = run / "checkpoint.pt"
     init = None
-    if run.exists() and (run / "config.json").is_file():
+    # every process sees the folder as it was before rank 0 writes its config.json into it
+    # (else a slower rank finds a fresh run "already there")
+    had_run = run.exists() and (run / "config.json").is_file()
+    distributed.barrier()
+    if had_run:
         saved = TrainConfig(**json.loads((run / "config.json").read_text()))
         if not resume:
             raise InputError(f"--out {run}: already holds a run; pass --resume to continue it "
