@@ -364,6 +364,11 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
     settings = {v["setting"] for v in rep["points"].values() if v["method"] == "deepao"}
     assert {"compute fp32 unfused", "compute fp32 half-res"} <= settings
     assert any("widths 2-4" in s for s in settings), settings
+    assert any(s.startswith("compute fp32 [narrow: ") for s in settings), settings
+    # two variants with one label would be one point: refused before anything runs
+    with pytest.raises(InputError, match="same label"):
+        bench_accuracy(tiny_data, tmp_path / "dup", quick=True, progress=False,
+                       variants=[str(narrow / "best.pt"), str(narrow / "best.pt")])
     for v in rep["points"].values():
         assert all(math.isfinite(v[k]) for k in ("ssim", "rmse", "mae", "psnr", "ms"))
         assert v["gl_ms"] is None or math.isfinite(v["gl_ms"])
