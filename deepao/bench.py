@@ -153,7 +153,7 @@ def _torch_runner(model_path, depth, normal, prior=None):
 
 FRAME_METHODS = [("deepao", None), ("gtao", "low"), ("gtao", "medium"), ("gtao", "high"),
                  ("hbao", "low"), ("hbao", "medium"), ("hbao", "high"), ("ssao", "medium"),
-                 ("crytek", "medium")]
+                 ("crytek", "medium"), ("vbao", "low"), ("vbao", "medium"), ("vbao", "high")]
 
 
 class _Frame:

@@ -104,7 +104,7 @@ def test_bench_inference_small(tmp_path, capsys):
     # what a frame costs: every method's whole frame, the shipped one with its prior's passes
     frames = {x["backend"][7:]: x for x in rows if x.get("frame")}
     assert {"gtao low", "gtao medium", "gtao high", "hbao medium", "ssao medium",
-            "crytek medium"} <= set(frames)
+            "crytek medium", "vbao low", "vbao high"} <= set(frames)
     shipped = next(v for k, v in frames.items() if k.startswith("deepao"))
     assert shipped["passes"] > frames["gtao low"]["passes"] == 2
     assert "What a frame costs" in text
