@@ -43,12 +43,12 @@ import moderngl
 import numpy as np
 
 from . import shader_source, textures
-from .camera import Camera, focal_length_px
+from .camera import Camera
 from .context import make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, METHODS, PRESETS, AOSettings, calibration,
                           classical_passes)
-from .footprint import check_exponent, ortho_depth_offset
+from .footprint import check_exponent, network_view
 
 __all__ = ["AmbientOcclusion", "AOSettings", "CALIBRATION_FILE", "METHODS", "PRESETS",
            "calibration"]
@@ -284,12 +284,8 @@ class AmbientOcclusion:
                 passes += n
             # the focal length of the image the network runs on (half of it at half-res); an
             # orthographic view has none: the network gets its depth offset instead
-            focal, offset = None, 0.0
-            if camera.orthographic:
-                offset = ortho_depth_offset(_read_floats(depth), camera.ortho_height / h,
-                                            self._neural.pack.train_focal_px)
-            else:
-                focal = focal_length_px(h, camera.fov_y)
+            focal, offset = network_view(camera, lambda: _read_floats(depth),
+                                         self._neural.pack.train_focal_px, h)
             out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y, focal_px=focal,
                                    footprint_exponent=s.footprint_exponent, prior_tex=prior,
                                    depth_offset=offset)

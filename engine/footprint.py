@@ -71,15 +71,19 @@ def shift_depth(depth, offset: float):
     return np.where(geo, d + np.float32(offset), d).astype(np.float32)
 
 
-def network_view(camera, depth, trained_focal_px: float | None):
-    """(focal_px, depth_offset) the network runs with for ``camera`` (None: unknown) and its
-    H×W linear ``depth``: the focal length and offset 0 for a perspective camera, None and
-    :func:`ortho_depth_offset` for an orthographic one."""
+def network_view(camera, depth, trained_focal_px: float | None, height: int | None = None):
+    """(focal_px, depth_offset) the network runs with for ``camera`` (None: unknown) on an
+    image ``height`` pixels high (default the camera's; half of it at half resolution): the
+    focal length and offset 0 for a perspective camera, None and :func:`ortho_depth_offset`
+    of the H×W linear ``depth`` for an orthographic one. ``depth`` may be a callable that
+    returns it, so a perspective frame reads nothing back."""
     if camera is None:
         return None, 0.0
+    h = height or camera.height
     if getattr(camera, "orthographic", False):
-        return None, ortho_depth_offset(depth, camera.pixel_size, trained_focal_px)
-    return camera.focal_px, 0.0
+        d = depth() if callable(depth) else depth
+        return None, ortho_depth_offset(d, camera.ortho_height / h, trained_focal_px)
+    return focal_length_px(h, camera.fov_y), 0.0
 
 
 def train_focal_px(recipe: dict | None) -> float | None:
