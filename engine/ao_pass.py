@@ -125,7 +125,9 @@ class AmbientOcclusion:
         # a prior model's classical pass: these settings with its recorded spec (derived here,
         # not per frame)
         spec = self._neural.prior if s.method == "deepao" and self._neural is not None else None
-        self._prior_settings = None if spec is None else dataclasses.replace(s, **spec)
+        # (its resolution is relative to the network's: full unless the spec says half)
+        self._prior_settings = None if spec is None else dataclasses.replace(
+            s, **{"resolution": 1.0, **spec})
 
     @staticmethod
     def _validate(s: AOSettings) -> None:
@@ -280,7 +282,7 @@ class AmbientOcclusion:
             prior = None
             if self._prior_settings is not None:
                 # a prior model: its classical pass first, from R as given, on the same buffers
-                prior, n = self._classical(depth, normal, camera, common, self._prior_settings)
+                prior, n = self._prior(depth, normal, camera, common)
                 passes += n
             # the focal length of the image the network runs on (half of it at half-res); an
             # orthographic view has none: the network gets its depth offset instead
@@ -294,32 +296,44 @@ class AmbientOcclusion:
             out, n = self._classical(depth, normal, camera, common)
             passes += n
         if s.resolution != 1.0:
-            out = self._upsample(out, depth, full_depth)
+            out = self._upsample(out, depth, full_depth, s.denoise_sharpness)
             passes += 1
         self.passes_last_frame = passes
         return out
 
-    def _downsample(self, depth, normal):
+    def _prior(self, depth, normal, camera, common):
+        """A prior model's classical prior at the network's resolution → (texture, passes):
+        its passes on the network's buffers, or for a half-resolution prior (spec
+        ``resolution: 0.5``) on their 2×2 downsample, upsampled depth-aware to the network's
+        size — the chain the AO pass runs for a classical method at half resolution."""
+        ps = self._prior_settings
+        if ps.resolution == 1.0:
+            return self._classical(depth, normal, camera, common, ps)
+        d_lo, n_lo = self._downsample(depth, normal, "prior_half")
+        lo, n = self._classical(d_lo, n_lo, camera, dict(common, u_size=d_lo.size), ps, "prior_")
+        return self._upsample(lo, d_lo, depth, ps.denoise_sharpness, "prior_full"), n + 2
+
+    def _downsample(self, depth, normal, key="half"):
         w, h = depth.size
         size = ((w + 1) // 2, (h + 1) // 2)
         prog, vao = self._program("ao_downsample.glsl", {})
-        (dtex, ntex), fbo = self._target("half", size, 1, 4)
+        (dtex, ntex), fbo = self._target(key, size, 1, 4)
         depth.use(0)
         normal.use(1)
         self._set(prog, {"u_depth": 0, "u_normal": 1, "u_src_size": (w, h)})
         self._draw(vao, fbo, size)
         return dtex, ntex
 
-    def _upsample(self, ao_lo, depth_lo, depth):
+    def _upsample(self, ao_lo, depth_lo, depth, sharpness, key="ao_full"):
         w, h = depth.size
         prog, vao = self._program("ao_upsample.glsl", {})
-        (out,), fbo = self._target("ao_full", (w, h))
+        (out,), fbo = self._target(key, (w, h))
         ao_lo.use(0)
         depth_lo.use(1)
         depth.use(2)
         # the upsample's depth similarity uses the same sharpness as the GTAO denoise
         self._set(prog, {"u_ao": 0, "u_depth_lo": 1, "u_depth": 2, "u_lo_size": depth_lo.size,
-                         "u_sharpness": self.settings.denoise_sharpness})
+                         "u_sharpness": sharpness})
         self._draw(vao, fbo, (w, h))
         return out
 
@@ -328,16 +342,16 @@ class AmbientOcclusion:
             if k in prog:
                 prog[k].value = v
 
-    def _classical(self, depth, normal, camera, common, s=None):
+    def _classical(self, depth, normal, camera, common, s=None, key=""):
         """The classical method's passes (:func:`~.ao_settings.classical_passes`) → (AO
-        texture, passes run)."""
+        texture, passes run); ``key`` prefixes its targets' names."""
         s = s or self.settings
         w, h = depth.size
         out = None
         passes = classical_passes(s)
         for k, cp in enumerate(passes):
             prog, vao = self._program(cp.shader, cp.defines)
-            (tex,), fbo = self._target("ao_denoised" if cp.denoise else "ao_raw", (w, h))
+            (tex,), fbo = self._target(key + ("ao_denoised" if cp.denoise else "ao_raw"), (w, h))
             if cp.denoise:
                 out.use(0)
                 depth.use(1)

@@ -3,7 +3,9 @@ calibrated GTAO ``low``) as a fifth input and add it at its head (a learned resi
 network learns the corrections to a cheap classical estimate instead of AO from scratch.
 
 A prior is described by a *spec*, a dict of the classical method's settings (the fields of
-:data:`SPEC_KEYS`). :func:`resolve` fills in every field — the calibrated radius scale and
+:data:`SPEC_KEYS`; ``resolution: 0.5`` renders it at half the network's resolution on a 2×2
+downsample and upsamples it depth-aware, as the AO pass does for a classical method: a
+quarter of the prior's cost). :func:`resolve` fills in every field — the calibrated radius scale and
 power of that method and preset included — so a model records the exact prior it was trained
 with and later calibration changes cannot alter it. Every path computes the prior with the same
 GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO pass itself for
@@ -23,10 +25,13 @@ CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
 # spec field -> type; "radius_scale"/"power" default to the calibrated values
 SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
-             "denoise_sharpness": float, "thickness": float}
+             "denoise_sharpness": float, "thickness": float, "resolution": float}
 # fields only some methods have (others' specs stay as they were before these existed)
 METHOD_KEYS = {"thickness": ("vbao",)}
 POSITIVE = ("radius_scale", "power", "thickness")
+# optional fields -> (default, allowed values): recorded only where they differ from the default,
+# so a spec written before the field existed resolves to what it was
+OPTIONAL = {"resolution": (1.0, (1.0, 0.5))}
 
 
 def resolve(spec, where: str = "prior") -> dict:
@@ -53,6 +58,15 @@ def resolve(spec, where: str = "prior") -> dict:
     for key, kind in SPEC_KEYS.items():
         if key in out:
             continue
+        if key in OPTIONAL:
+            default, allowed = OPTIONAL[key]
+            v = spec.get(key, default)
+            if isinstance(v, bool) or v not in allowed:
+                raise InputError(f"{where}: {key} must be one of "
+                                 f"{', '.join(map(str, allowed))}, got {v!r}")
+            if v != default:
+                out[key] = kind(v)
+            continue
         if method not in METHOD_KEYS.get(key, (method,)):
             if key in spec:
                 raise InputError(f"{where}: {key} applies to {', '.join(METHOD_KEYS[key])} "
@@ -76,8 +90,9 @@ def resolve(spec, where: str = "prior") -> dict:
 
 
 def describe(spec: dict) -> str:
+    half = ", at half resolution" if spec.get("resolution", 1.0) != 1.0 else ""
     return f"{spec['method']} {spec['preset']} (radius scale {spec['radius_scale']:.3g}, " \
-           f"power {spec['power']:.3g})"
+           f"power {spec['power']:.3g}{half})"
 
 
 def check_given(spec: dict | None, given: bool, hint: str = "pass prior=") -> None:

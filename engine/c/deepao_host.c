@@ -150,6 +150,8 @@ static texture *find_tex(const char *name) {
 
 static void size_of_level(const jval *lv, int pw, int ph, int w, int h, int *ow, int *oh) {
     if (lv->type == J_STR && !strcmp(lv->str, "image")) { *ow = w; *oh = h; return; }
+    /* a half-resolution prior's passes: half the image, rounded up */
+    if (lv->type == J_STR && !strcmp(lv->str, "half")) { *ow = (w + 1) / 2; *oh = (h + 1) / 2; return; }
     if (lv->type != J_NUM || lv->num < 0 || lv->num > 16) die("pack.json: bad level");
     *ow = pw >> (int)lv->num;
     *oh = ph >> (int)lv->num;
@@ -305,13 +307,19 @@ int main(int argc, char **argv) {
         x->level = (int)jnum(t, "level", t->key);
         const char *fmt = jstr(t, "format", t->key);
         const jval *size = json_get(t, "size");
-        if (size && size->type == J_STR && !strcmp(size->str, "image")) {
-            /* a classical pass's output (the prior): R32F at the image size */
-            if (strcmp(fmt, "r32f")) die("pack.json: texture %s: image-size textures are r32f", t->key);
-            x->fmt = GL_R32F;
-            x->w = w;
-            x->h = h;
-            x->tex = make_tex(w, h, GL_R32F, GL_RED, NULL, GL_NEAREST);
+        if (size && size->type == J_STR) {
+            /* a classical pass's whole texture (the prior, a half-resolution prior's
+             * intermediates): R32F or RGBA32F at the image size or half of it, sampled NEAREST */
+            int half = !strcmp(size->str, "half");
+            if (!half && strcmp(size->str, "image"))
+                die("pack.json: texture %s: size '%s' (expected image or half)", t->key, size->str);
+            int rgba = !strcmp(fmt, "rgba32f");
+            if (!rgba && strcmp(fmt, "r32f"))
+                die("pack.json: texture %s: whole-image textures are r32f or rgba32f", t->key);
+            x->fmt = rgba ? GL_RGBA32F : GL_R32F;
+            x->w = half ? (w + 1) / 2 : w;
+            x->h = half ? (h + 1) / 2 : h;
+            x->tex = make_tex(x->w, x->h, x->fmt, rgba ? GL_RGBA : GL_RED, NULL, GL_NEAREST);
             continue;
         }
         x->fmt = !strcmp(fmt, "rgba16f") ? GL_RGBA16F : GL_RGBA32F;

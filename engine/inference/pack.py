@@ -12,9 +12,10 @@ exactly this description, in memory or loaded from a folder.
 
 pack.json fields per pass: ``name``, ``shaders`` ({"compute": file} or {"vertex", "fragment"}),
 ``samplers`` ([uniform, texture] in unit order), ``outputs`` (textures in image-binding /
-draw-buffer order), ``sizes`` ({uniform: level or "image"}), ``weights`` ([offset, bytes] or
-null: the weights are literals in the code; else bind at uniform block binding 0),
-``dispatch`` (level or "image": the size W×H to cover), ``block`` (compute: each invocation of
+draw-buffer order), ``sizes`` ({uniform: level, "image" or "half"}), ``weights`` ([offset,
+bytes] or null: the weights are literals in the code; else bind at uniform block binding 0),
+``dispatch`` (level, "image" or "half": the size W×H to cover; "half" is ⌈W/2⌉×⌈H/2⌉ of the
+image), ``block`` (compute: each invocation of
 the 8×8 local size computes a block×block pixel block, so dispatch ⌈W / (8·block)⌉ ×
 ⌈H / (8·block)⌉ groups; fragment: one full-screen triangle into W×H, block 1).
 Top-level ``store`` says how compute passes write their outputs: ``"image"`` — output k is
@@ -35,7 +36,9 @@ add ``uniforms`` (their constant uniforms) and ``radius_scale`` (``u_radius`` = 
 it), read ``u_tan_half_fov``, ``u_ortho_half_height`` and ``u_aspect`` from the host's camera
 (``projection`` in pack.json: perspective or orthographic), and write the image-size
 R32F texture ``prior`` (``textures``: ``"size": "image"``) that the network passes sample.
-So a host runs one list from depth and normals alone (``host_uniforms`` in pack.json).
+A half-resolution prior's passes also write half-size textures (``"size": "half"``, R32F, the
+downsampled normals RGBA32F; sampled NEAREST like ``prior``). So a host runs one list from
+depth and normals alone (``host_uniforms`` in pack.json).
 """
 
 from __future__ import annotations
@@ -95,7 +98,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     textures, out, blob = {}, [], bytearray()
     if model.graph.prior_spec is not None:
         out = prior_passes(model.graph.prior_spec)
-        textures.update({p.output: dict(PRIOR_TEXTURE) for p in out})
+        textures.update(prior_textures(out))
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store,
                              kernel=kernel if target == "compute" else "default")
@@ -121,14 +124,18 @@ PASS_FIELDS = ("name", "shaders", "samplers", "outputs", "sizes", "weights", "di
 CLASSICAL_FIELDS = ("uniforms", "radius_scale")
 HOST_PRIOR = "input:prior"      # what a network pass samples for the prior (codegen)
 PRIOR = "prior"                 # the texture the pack's prior passes write
-PRIOR_TEXTURE = {"level": 0, "format": "r32f", "size": "image"}
+PRIOR_HALF, PRIOR_HALF_DEPTH, PRIOR_HALF_NORMAL = "prior_half", "prior_half_depth", \
+    "prior_half_normal"         # a half-resolution prior's textures (half size)
 
 
 def prior_passes(spec: dict) -> list:
     """A prior model's classical prior as pack passes: the AO pass's own passes
     (:func:`~deepao.engine.ao_settings.classical_passes`: shader, defines, uniforms) as
-    fragment passes at image size — the method's pass into ``prior_raw`` and, for a denoised
-    method, the depth-aware denoise into :data:`PRIOR` (else the first pass writes it)."""
+    fragment passes — the method's pass into ``prior_raw`` and, for a denoised method, the
+    depth-aware denoise into :data:`PRIOR` (else the first pass writes it), at image size.
+    A half-resolution prior (spec ``resolution: 0.5``) runs them at the half size
+    (``"half"``: ⌈W/2⌉×⌈H/2⌉) on the inputs' 2×2 nearest-geometry downsample and upsamples the
+    result depth-aware into :data:`PRIOR`: the chain the AO pass runs for it."""
     from deepao.engine import shader_source
     from deepao.engine.ao_settings import AOSettings, classical_passes
     from deepao.engine.prior import resolve
@@ -138,20 +145,49 @@ def prior_passes(spec: dict) -> list:
     if "SAMPLES" in passes[0].defines:
         raise InputError(f"prior {s.method}: packs carry gtao, hbao and vbao priors (this "
                          "method's kernel is a uniform array)")
+    half = s.resolution != 1.0
+    size = "half" if half else "image"
 
     def stages(name, defs):
         return {stage: shader_source.load_source(name, kind, defs).text
                 for stage, kind in (("vertex", "VERTEX_SHADER"), ("fragment", "FRAGMENT_SHADER"))}
+
+    def classical(name, shader, defs, samplers, output, sizes, uniforms, radius_scale=None,
+                  on=size):
+        return planner.Pass(name, 0, [], output, None, crop=True, shaders=stages(shader, defs),
+                            samplers=samplers, sizes=sizes, has_input=True, uniforms=uniforms,
+                            radius_scale=radius_scale, half=on == "half")
+    depth, normal = "input:depth", "input:normal"
     out = []
+    if half:
+        out.append(classical("prior_downsample", "ao_downsample.glsl", {},
+                             [["u_depth", depth], ["u_normal", normal]],
+                             [PRIOR_HALF_DEPTH, PRIOR_HALF_NORMAL], {"u_src_size": "image"}, {}))
+        depth, normal = PRIOR_HALF_DEPTH, PRIOR_HALF_NORMAL
     for k, cp in enumerate(passes):
         last = k == len(passes) - 1
-        samplers = [["u_ao", "prior_raw"], ["u_depth", "input:depth"]] if cp.denoise else \
-            [["u_depth", "input:depth"], ["u_normal", "input:normal"]]
-        out.append(planner.Pass(
-            "prior_denoise" if cp.denoise else f"prior_{s.method}", 0, [],
-            PRIOR if last else "prior_raw", None, crop=True, shaders=stages(cp.shader, cp.defines),
-            samplers=samplers, sizes={"u_size": "image"}, has_input=True, uniforms=cp.uniforms,
-            radius_scale=None if cp.denoise else float(cp.radius_scale)))
+        samplers = [["u_ao", "prior_raw"], ["u_depth", depth]] if cp.denoise else \
+            [["u_depth", depth], ["u_normal", normal]]
+        target = (PRIOR_HALF if half else PRIOR) if last else "prior_raw"
+        out.append(classical("prior_denoise" if cp.denoise else f"prior_{s.method}", cp.shader,
+                             cp.defines, samplers, target, {"u_size": size}, cp.uniforms,
+                             None if cp.denoise else float(cp.radius_scale)))
+    if half:
+        out.append(classical("prior_upsample", "ao_upsample.glsl", {},
+                             [["u_ao", PRIOR_HALF], ["u_depth_lo", PRIOR_HALF_DEPTH],
+                              ["u_depth", "input:depth"]], PRIOR, {"u_lo_size": "half"},
+                             {"u_sharpness": float(s.denoise_sharpness)}, on="image"))
+    return out
+
+
+def prior_textures(passes: list) -> dict:
+    """The whole textures :func:`prior_passes` write: pack.json ``textures`` entries (R32F,
+    the half-size normals RGBA32F; ``"size"``: their size rule)."""
+    out = {}
+    for p in passes:
+        for t in p.outputs:
+            out[t] = {"level": 0, "format": "rgba32f" if t == PRIOR_HALF_NORMAL else "r32f",
+                      "size": p.dispatch}
     return out
 
 
@@ -195,11 +231,11 @@ def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
     outputs = d["outputs"]
     if outputs == ["ao"]:
         output, groups = "ao", [0]
-    elif "uniforms" in d:                   # a classical pass: one whole texture
-        if len(outputs) != 1:
-            raise InputError(f"pass {d['name']}: a classical pass writes one texture, got "
+    elif "uniforms" in d:                   # a classical pass: whole textures
+        if not outputs or not all(isinstance(t, str) for t in outputs):
+            raise InputError(f"pass {d['name']}: a classical pass writes whole textures, got "
                              f"{outputs!r}")
-        output, groups = outputs[0], None
+        output, groups = outputs[0] if len(outputs) == 1 else list(outputs), None
     else:
         try:
             parsed = [planner.parse_texture(t) for t in outputs]
@@ -209,7 +245,7 @@ def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
             raise InputError(f"pass {d['name']}: outputs {outputs!r}: expected [\"ao\"] or "
                              "groups of one tensor, as [\"tensor:0\", \"tensor:1\", …]")
         output, groups = parsed[0][0], [g for _, g in parsed]
-    image = d["dispatch"] == "image"
+    image = d["dispatch"] in planner.SIZE_RULES
     uniforms = d.get("uniforms")
     if uniforms is not None and not (isinstance(uniforms, dict) and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in uniforms.values())):
@@ -217,7 +253,8 @@ def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
     return planner.Pass(d["name"], 0 if image else d["dispatch"], [], output, groups,
                         crop=image, shaders=shaders, samplers=[list(s) for s in d["samplers"]],
                         sizes=d["sizes"], weights=d["weights"], has_input=d["has_input"],
-                        block=d["block"], uniforms=uniforms, radius_scale=d.get("radius_scale"))
+                        block=d["block"], uniforms=uniforms, radius_scale=d.get("radius_scale"),
+                        half=d["dispatch"] == "half")
 
 
 def _checksum(pack: Pack) -> str:

@@ -72,7 +72,7 @@ class Pass:
     shaders: dict | None = None       # stage -> source text (in memory) / file name (on disk)
     samplers: list | None = None      # [[uniform, texture]] in unit order: "input:depth",
     #                                   "input:normal", "input:prior" or "tensor:group"
-    sizes: dict | None = None         # size uniform -> level | "image"
+    sizes: dict | None = None         # size uniform -> level | "image" | "half"
     weights: list | None = None       # [offset, nbytes] in the pack's blob; None = literals
     has_input: bool = False           # reads the host inputs (u_image_size, u_radius, …)
     block: int = 1                    # compute: output pixels per invocation side
@@ -81,15 +81,17 @@ class Pass:
     # ---- classical passes (a prior model's prior, :func:`pack.prior_passes`) only
     uniforms: dict | None = None      # constant uniforms: {name: number}
     radius_scale: float | None = None  # u_radius = R (as given) × this, not the footprint rule
+    half: bool = False                # covers the half size ⌈W/2⌉×⌈H/2⌉ (a half-res prior)
 
     @property
     def outputs(self) -> list:
         """The textures this pass writes, in image-binding / draw-buffer order: "ao", the
-        groups of a tensor, or (``out_groups`` None: a classical pass) one whole texture."""
+        groups of a tensor, or (``out_groups`` None: a classical pass) whole textures (one, or
+        a list of them)."""
         if self.output == "ao":
             return ["ao"]
         if self.out_groups is None:
-            return [self.output]
+            return list(self.output) if isinstance(self.output, (list, tuple)) else [self.output]
         return [tensor_texture(self.output, g) for g in self.out_groups]
 
     @property
@@ -99,8 +101,9 @@ class Pass:
 
     @property
     def dispatch(self):
-        """The size the pass covers: its level, or ``"image"`` (the final, cropped pass)."""
-        return "image" if self.crop else self.level
+        """The size the pass covers: its level, ``"image"`` (the final, cropped pass) or
+        ``"half"`` (⌈W/2⌉×⌈H/2⌉: a half-resolution prior's passes)."""
+        return "half" if self.half else "image" if self.crop else self.level
 
     @property
     def texture_units(self) -> int:
@@ -121,6 +124,9 @@ class Pass:
         return [s for s, g0 in self._starts() if _groups_used(s, g0, self.in_groups)]
 
 
+# whole-texture size rules of classical passes (a prior model's prior): the image's size, or
+# half of it rounded up (⌈W/2⌉×⌈H/2⌉, a half-resolution prior)
+SIZE_RULES = ("image", "half")
 HOST_SOURCES = ("input", "prior")     # read from the host's textures, not a tensor
 
 

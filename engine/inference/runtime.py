@@ -31,6 +31,7 @@ from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
 from deepao.engine.prior import check_given
 
 from . import codegen, plan as planner
+from .plan import SIZE_RULES
 from .reference import padded_size
 
 
@@ -210,6 +211,14 @@ class NeuralAO:
         h, w = self._padded
         return (w >> level, h >> level)
 
+    def _rule_size(self, size):
+        """A size uniform's or dispatch's value: a level of the padded size, the image's
+        (``"image"``) or half of it rounded up (``"half"``)."""
+        if size not in SIZE_RULES:
+            return self._level_size(size)
+        w, h = self._size
+        return (w, h) if size == "image" else ((w + 1) // 2, (h + 1) // 2)
+
     def _allocate(self, w, h):
         ctx = self.ctx
         self._release_targets()
@@ -223,8 +232,9 @@ class NeuralAO:
         for name, spec in self.pack.textures.items():
             slot = slots[name]
             if slot not in by_slot:
-                if spec.get("size") == "image":         # a classical pass's R32F output
-                    tex = ctx.texture((w, h), 1, dtype="f4")
+                if spec.get("size") in SIZE_RULES:      # a classical pass's whole texture
+                    tex = ctx.texture(self._rule_size(spec["size"]),
+                                      1 if spec["format"] == "r32f" else 4, dtype="f4")
                     tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
                 else:
                     dtype = "f2" if spec["format"] == "rgba16f" else "f4"
@@ -346,7 +356,7 @@ class NeuralAO:
                 (inputs[tex] if tex in inputs else self._tensors[tex]).use(unit)
             for uname, level in p.sizes.items():
                 if uname in shader:
-                    shader[uname].value = (w, h) if level == "image" else self._level_size(level)
+                    shader[uname].value = self._rule_size(level)
             if p.has_input:
                 r = world_radius * p.radius_scale if p.radius_scale is not None else radius
                 for uname, val in (("u_image_size", (w, h)), ("u_radius", float(r)),
@@ -360,7 +370,7 @@ class NeuralAO:
                     shader[uname].value = float(val)
             if ubo is not None:
                 ubo.bind_to_uniform_block(0)
-            ow, oh = (w, h) if p.dispatch == "image" else self._level_size(p.dispatch)
+            ow, oh = self._rule_size(p.dispatch)
             if "compute" in p.shaders:
                 targets = [self._out if t == "ao" else self._tensors[t] for t in p.outputs]
                 staged = self.pack.store == "buffer"

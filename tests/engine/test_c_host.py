@@ -163,6 +163,20 @@ def test_c_host_runs_a_prior_model_from_depth_and_normals(egl_ctx, host, tmp_pat
         assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, target)).max() <= 1e-5
 
 
+def test_c_host_runs_a_half_resolution_prior(egl_ctx, host, tmp_path):
+    """A half-resolution prior's passes (half-size textures and draws, a two-target
+    downsample) run in the host as in the Python AO pass (≤ 1e-5), at an odd size."""
+    from deepao.training.model import UNetConfig
+    torch.manual_seed(7)
+    fz = freeze(DeepAO(UNetConfig(prior={"method": "vbao", "preset": "low",
+                                         "resolution": 0.5})).eval())
+    cam, gb = _room_view(egl_ctx, tmp_path, 41, 25)
+    pack = tmp_path / "half"
+    save_pack(build_pack(fz, "compute"), pack)
+    c = _run_host(host, pack, tmp_path, 41, 25, "--fov-y", str(cam.fov_y))
+    assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, "compute")).max() <= 1e-5
+
+
 def test_c_host_runs_an_orthographic_frame(egl_ctx, host, tmp_path):
     """--ortho-height: the pack's prior passes reconstruct positions with parallel rays and the
     network gets pack.json's orthographic depth offset (from the frame's depth); the host's

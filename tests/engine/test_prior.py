@@ -267,3 +267,70 @@ def test_packs_carry_every_horizon_prior(egl_ctx, view, spec, names):
     finally:
         nao.release()
         ao.release()
+
+
+HALF = {"method": "vbao", "preset": "low", "resolution": 0.5}
+
+
+def test_a_half_resolution_prior_is_the_half_resolution_classical_pass(egl_ctx, view):
+    """A spec with ``resolution: 0.5`` (a cheaper prior): the prior is the method's AO pass at
+    half resolution (2×2 nearest-geometry downsample, depth-aware upsample), bit for bit, in
+    the trainer's renderer and under the AO pass; the spec records the field only when set."""
+    cam, gb = view
+    assert "resolution" not in resolve({"method": "vbao", "preset": "low"})
+    assert "resolution" not in resolve(dict(HALF, resolution=1.0))
+    assert resolve(HALF)["resolution"] == 0.5 and resolve(resolve(HALF)) == resolve(HALF)
+    for bad in (0.25, True, "half"):
+        with pytest.raises(InputError, match="resolution must be one of 1.0, 0.5"):
+            resolve(dict(HALF, resolution=bad), "here")
+    pr = PriorRenderer(HALF, egl_ctx)
+    half = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", resolution=0.5,
+                                 flip_y=False)
+    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), half)
+    classical.configure(resolution=1.0)
+    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - half).max() > 0.01
+    classical.release()
+    torch.manual_seed(8)
+    m = DeepAO(UNetConfig(prior=HALF)).eval()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(torch.randn_like(p) * 0.1)
+    want = run_torch(m, gb.depth, gb.normal, 0.5, prior=half)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=freeze(m), flip_y=False)
+    try:
+        assert np.abs(ao.render_arrays(gb.depth, gb.normal, cam) - want).max() <= ATOL
+        # downsample, VBAO, its denoise and the upsample, then the network
+        assert ao.passes_last_frame == ao._neural.n_passes + 4
+    finally:
+        ao.release()
+
+
+def test_a_pack_carries_a_half_resolution_prior(egl_ctx, view, tmp_path):
+    """The pack's prior passes for a half-resolution prior: the downsample, the method's passes
+    and the upsample, with half-size textures (``"size": "half"``); saved and loaded, its
+    self-rendered frame equals the AO pass's (which renders the prior itself)."""
+    cam, gb = view
+    torch.manual_seed(9)
+    fz = freeze(DeepAO(UNetConfig(prior=HALF)).eval())
+    for target in ("compute", "fragment"):
+        pack = build_pack(fz, target)
+        assert [p.name for p in pack.passes if p.classical] == \
+            ["prior_downsample", "prior_vbao", "prior_denoise", "prior_upsample"]
+        assert [p.dispatch for p in pack.passes if p.classical] == \
+            ["half", "half", "half", "image"]
+        assert pack.textures["prior_half_normal"] == {"level": 0, "format": "rgba32f",
+                                                      "size": "half"}
+        assert pack.textures["prior"]["size"] == "image"
+        save_pack(pack, tmp_path / target)
+        nao = NeuralAO(egl_ctx, load_pack(tmp_path / target))
+        ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, backend=target,
+                              flip_y=False)
+        try:
+            own = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px,
+                                 fov_y=cam.fov_y)
+            assert np.abs(own - ao.render_arrays(gb.depth, gb.normal, cam)).max() <= 1e-5
+        finally:
+            nao.release()
+            ao.release()
