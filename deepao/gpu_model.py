@@ -110,6 +110,23 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     return out
 
 
+def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
+    """A prior model's prior passes: the classical method at the image size, or for a
+    half-resolution prior at ⌈W/2⌉×⌈H/2⌉ between the 2×2 downsample (reads 4 depth and 1
+    normal texel, writes a depth and an RGBA32F normal per half-size pixel) and the depth-aware
+    upsample (reads the depth, 4 AO + 4 depth taps from the cache, writes the prior)."""
+    if spec.get("resolution", 1.0) == 1.0:
+        return classical_costs(spec["method"], spec["preset"], width, height,
+                               spec.get("denoise", True))
+    hw, hh = (width + 1) // 2, (height + 1) // 2
+    lo, n = hw * hh, width * height
+    return [PassCost("prior downsample", lo * 8, lo * (4 * 4 + 12), lo * (4 + 16))] + \
+        [PassCost(f"{c.name} (half res)", c.flops, c.bytes_read, c.bytes_written, c.bytes_worst)
+         for c in classical_costs(spec["method"], spec["preset"], hw, hh,
+                                  spec.get("denoise", True))] + \
+        [PassCost("prior upsample", n * 40, n * 4 + lo * 8, n * 4)]
+
+
 def frame_costs(frozen, width: int, height: int) -> dict:
     """Every method's frame: the shipped model (its prior's passes + the network) and each
     classical method and preset."""
@@ -117,8 +134,7 @@ def frame_costs(frozen, width: int, height: int) -> dict:
     prior = frozen.graph.prior_spec
     net = network_costs(frozen, width, height)
     if prior is not None:
-        net = classical_costs(prior["method"], prior["preset"], width, height,
-                              prior.get("denoise", True)) + net
+        net = prior_costs(prior, width, height) + net
     frames["deepao (shipped)"] = net
     for method, presets in PRESETS.items():
         for preset in presets:

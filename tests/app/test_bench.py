@@ -40,6 +40,15 @@ def test_gpu_cost_model(capsys):
         assert all(p.ms(g, worst=True) >= p.ms(g) for p in passes for g in GPUS)
     lo, hi = (classical_costs("gtao", k, 64, 64)[0].flops for k in ("low", "high"))
     assert hi > 4 * lo                                     # 8×12 vs 2×6 taps per side
+    # a half-resolution prior: a quarter of the classical work, plus its down- and upsample
+    from deepao.gpu_model import prior_costs
+    full = prior_costs({"method": "vbao", "preset": "low"}, 1920, 1080)
+    half = prior_costs({"method": "vbao", "preset": "low", "resolution": 0.5}, 1920, 1080)
+    assert [p.name for p in full] == ["vbao low", "vbao denoise"]
+    assert [p.name for p in half] == ["prior downsample", "vbao low (half res)",
+                                      "vbao denoise (half res)", "prior upsample"]
+    ratio = sum(p.flops for p in half) / sum(p.flops for p in full)
+    assert 0.25 < ratio < 0.3
     assert main(["bench", "inference", "--gpu-model", "--res", "640x360"]) == 0
     out = capsys.readouterr().out
     assert "t = Σ_passes max(FLOPs / peak, bytes / bandwidth)" in out and "640x360" in out
