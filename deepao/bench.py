@@ -211,17 +211,18 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     make_current(ctx)
     rows = []
     # (backend, fused, fp16, store, kernel): the first is the default path (store "auto":
-    # storage buffers on llvmpipe), the second the same with imageStore, side by side; kernel
-    # "tile": 3×3 convs through a shared-memory tile per work group, "winograd": Winograd
-    # F(2×2, 3×3) on 2×2 blocks (codegen.KERNELS)
-    variants = variants or [("compute", True, False, "auto", "default"),
-                            ("compute", True, False, "image", "default"),
+    # storage buffers on llvmpipe; kernel "auto": Winograd F(2×2, 3×3) on 2×2 blocks), the
+    # second the same with imageStore, side by side; kernel "direct": one invocation per pixel
+    # or pixel block, "tile": 3×3 convs through a shared-memory tile per work group
+    # (codegen.KERNELS)
+    variants = variants or [("compute", True, False, "auto", "winograd"),
+                            ("compute", True, False, "image", "winograd"),
+                            ("compute", True, False, "auto", "direct"),
                             ("compute", True, False, "auto", "tile"),
-                            ("compute", True, False, "auto", "winograd"),
-                            ("compute", False, False, "auto", "default"),
-                            ("compute", True, True, "auto", "default"),
-                            ("fragment", True, False, "auto", "default"),
-                            ("fragment", False, False, "auto", "default")]
+                            ("compute", False, False, "auto", "winograd"),
+                            ("compute", True, True, "auto", "winograd"),
+                            ("fragment", True, False, "auto", "direct"),
+                            ("fragment", False, False, "auto", "direct")]
     peak, peak_how = cpu_peak_gflops()
     rng = np.random.default_rng(0)
     for (w, h) in resolutions:
@@ -377,7 +378,7 @@ def format_inference(result: dict) -> str:
                  "finish(), median and minimum over the repeats, torch and the GL variants "
                  "interleaved in each repeat; GFLOP/s from the median; store: how compute "
                  "passes write (image = imageStore, buffer = storage buffer copied into the "
-                 "texture; intermediates include those buffers); kernel: default (one "
+                 "texture; intermediates include those buffers); kernel: direct (one "
                  "invocation per pixel or pixel block, registers), tile (3×3 convs read a "
                  "shared-memory input tile per 8×8 work group) or winograd (3×3 convs as "
                  "Winograd F(2×2, 3×3) on 2×2 blocks); max err vs torch: max |AO − "

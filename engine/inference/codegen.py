@@ -465,11 +465,19 @@ def _output_decls(p: Pass, target: str, store: str, fp16: bool) -> list:
     return [out_decl(k, fmt, "uvec2" if fp16 else "vec4") for k in range(len(p.out_groups))]
 
 
-KERNELS = ("default", "tile", "winograd")
+KERNELS = ("direct", "tile", "winograd")
+
+
+def pick_kernel(kernel: str, target: str, weights: str) -> str:
+    """``"auto"`` → the fastest kernel measured (``deepao bench inference``): Winograd for
+    compute passes with literal weights, else direct; any other value as given."""
+    if kernel == "auto":
+        return "winograd" if target == "compute" and weights == "literal" else "direct"
+    return kernel
 
 
 def _check(p: Pass, target: str, weights: str, block, store: str,
-           kernel: str = "default") -> int:
+           kernel: str = "direct") -> int:
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
     if p.output == "ao" and not p.crop:
@@ -481,7 +489,7 @@ def _check(p: Pass, target: str, weights: str, block, store: str,
         raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
     if kernel not in KERNELS:
         raise ValueError(f"kernel={kernel!r}: expected one of {', '.join(KERNELS)}")
-    if kernel != "default" and (target != "compute" or weights != "literal"):
+    if kernel != "direct" and (target != "compute" or weights != "literal"):
         raise ValueError(f"kernel={kernel!r} needs the compute target and literal weights "
                          "(tile: shared memory; winograd: a 2×2 block's literal products)")
     conv3 = p.conv is not None and p.conv.kind == "conv3x3"
@@ -501,7 +509,7 @@ def _check(p: Pass, target: str, weights: str, block, store: str,
 
 def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
              weights: str = "literal", block: int | None = None,
-             store: str = "image", kernel: str = "default") -> Pass:
+             store: str = "image", kernel: str = "direct") -> Pass:
     """GLSL for pass ``p``: a copy of ``p`` with the program's fields filled (``shaders``,
     ``samplers``, ``sizes``, ``has_input``, ``block``, and ``mat4s``/``biases`` with
     ``weights="ubo"``).
@@ -516,7 +524,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     binding k, row-major over the output's texture (``vec4`` per texel; ``float`` for the AO;
     with fp16 two ``packHalf2x16`` words) — the host then copies it into the texture
     (llvmpipe's ``imageStore`` costs ~20 ns a texel, more than the copy). ``kernel`` (compute,
-    literal weights; variants for 3×3 convs, :data:`KERNELS`): ``"default"`` as above;
+    literal weights; variants for 3×3 convs, :data:`KERNELS`): ``"direct"`` as above;
     ``"tile"``: each 8×8 work group reads its input tile with a one-pixel halo into shared
     memory once, and the taps read it from there; ``"winograd"``: Winograd F(2×2, 3×3) on
     2×2 blocks (16 mat4 products per group pair instead of 36; the same AO within float

@@ -84,12 +84,13 @@ def _gather(model: FrozenModel, p: planner.Pass) -> np.ndarray | None:
 
 def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool = False,
                limits: planner.Limits | None = None, weights: str = "literal",
-               store: str = "image", kernel: str = "default") -> Pack:
+               store: str = "image", kernel: str = "auto") -> Pack:
     """Plan, split and generate every pass; ``weights``: ``"literal"`` (in the shader code,
     the fast default) or ``"ubo"`` (uniform blocks from ``weights.bin``); ``store`` (compute):
     ``"image"`` (imageStore) or ``"buffer"`` (storage buffers the host copies into the
     textures, faster on llvmpipe; see :func:`codegen.generate`); ``kernel``: the compute 3×3
-    convs' kernel variant (:data:`codegen.KERNELS`: default, tile, winograd)."""
+    convs' kernel variant (:data:`codegen.KERNELS`: direct, tile, winograd; ``"auto"``, the
+    default: :func:`codegen.pick_kernel`, Winograd for compute with literal weights)."""
     if target != "compute":
         store = "image"     # fragment passes write their render targets
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
@@ -101,7 +102,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         textures.update(prior_textures(out))
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store,
-                             kernel=kernel if target == "compute" else "default")
+                             kernel=codegen.pick_kernel(kernel, target, weights))
         # the network reads the prior the pack's own prior passes rendered
         p.samplers = [[u, PRIOR if t == HOST_PRIOR else t] for u, t in p.samplers]
         w = _gather(model, p)

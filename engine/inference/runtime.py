@@ -111,8 +111,10 @@ class NeuralAO:
             (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
         kernel: the compute 3×3 convs' kernel variant (``deepao bench inference`` compares
-            them): ``"default"``, ``"tile"`` (a shared-memory input tile per work group) or
-            ``"winograd"`` (Winograd F(2×2, 3×3) on 2×2 blocks); :data:`codegen.KERNELS`.
+            them): ``"direct"``, ``"tile"`` (a shared-memory input tile per work group),
+            ``"winograd"`` (Winograd F(2×2, 3×3) on 2×2 blocks; :data:`codegen.KERNELS`) or
+            ``"auto"`` (default: Winograd for the compute backend with literal weights, the
+            fastest measured; else direct).
         keep_intermediates: give every intermediate tensor a texture of its own, so that
             :meth:`read_tensor` can read any of them after a run (debugging, parity tests);
             by default tensors share textures by lifetime (:func:`texture_slots`).
@@ -121,7 +123,7 @@ class NeuralAO:
     def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
                  fp16: bool = False, limits: planner.Limits | None = None,
                  weights: str = "literal", store: str = "auto",
-                 keep_intermediates: bool = False, kernel: str = "default"):
+                 keep_intermediates: bool = False, kernel: str = "auto"):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
@@ -150,10 +152,11 @@ class NeuralAO:
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
-            if kernel not in codegen.KERNELS:
-                raise InputError(f"kernel={kernel!r}: expected one of "
+            if kernel not in ("auto",) + codegen.KERNELS:
+                raise InputError(f"kernel={kernel!r}: expected 'auto' or one of "
                                  f"{', '.join(codegen.KERNELS)}")
-            if kernel != "default" and (backend != "compute" or weights != "literal"):
+            kernel = codegen.pick_kernel(kernel, backend, weights)
+            if kernel != "direct" and (backend != "compute" or weights != "literal"):
                 raise InputError(f"kernel={kernel!r} needs the compute backend and literal "
                                  "weights")
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,

@@ -44,9 +44,14 @@ def hashes() -> dict:
     model = fixed_model()
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for target, fused, fp16, weights, store in CONFIGS:
-            pack = build_pack(model, target, fused, fp16, weights=weights, store=store)
-            key = f"{target} fused={fused} fp16={fp16} {weights} {store}"
+        # the direct conv kernel under the configuration's own key (as recorded before the
+        # kernel variants), and the default kernel ("auto": Winograd) where it differs
+        runs = [(c, "direct", "") for c in CONFIGS] + \
+            [(c, "auto", " auto") for c in CONFIGS if c[0] == "compute" and c[3] == "literal"]
+        for (target, fused, fp16, weights, store), kernel, suffix in runs:
+            pack = build_pack(model, target, fused, fp16, weights=weights, store=store,
+                              kernel=kernel)
+            key = f"{target} fused={fused} fp16={fp16} {weights} {store}{suffix}"
             out[key] = [hashlib.sha256(json.dumps(p.shaders, sort_keys=True).encode()).hexdigest()
                         for p in pack.passes]
             folder = Path(tmp, key.replace(" ", "_").replace("=", ""))

@@ -234,15 +234,17 @@ def test_ubo_weights_match_torch(egl_ctx, default_model, backend, size, rng):
 @pytest.mark.parametrize("fused", [True, False])
 @pytest.mark.parametrize("size", [(1, 1), (17, 9), (40, 24)])
 def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng):
-    """Storage-buffer outputs copied into the textures give the image path's bits (fp32),
-    in both row orders; with fp16 both stay within the fp16 tolerance of the reference that
-    emulates fp16 storage. "auto" takes the buffer path on llvmpipe only."""
+    """Storage-buffer outputs copied into the textures give the image path's bits (fp32,
+    direct kernel), in both row orders; the Winograd kernel (the default) within 1e-6 (LLVM
+    contracts its transforms' sums into FMAs differently in the two shaders: ~1 ulp); with
+    fp16 both stay within the fp16 tolerance of the reference that emulates fp16 storage.
+    "auto" takes the buffer path on llvmpipe only."""
     from deepao.engine.context import info
     m, fm = default_model
     d, n = gbuffer_like(rng, *size)
-    for fp16 in (False, True):
-        a = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="image")
-        b = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="buffer")
+    for fp16, kernel in ((False, "direct"), (False, "auto"), (True, "auto")):
+        a = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="image", kernel=kernel)
+        b = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="buffer", kernel=kernel)
         try:
             assert (a.pack.store, b.pack.store) == ("image", "buffer")
             assert "imageStore" not in "".join(p.shaders["compute"] for p in b.pack.passes)
@@ -260,8 +262,10 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
                     want = (want[::-1] if flip else want).ravel()
                     assert_close(ra, want, 5e-3, what=f"image fp16 flip={flip}")
                     assert_close(rb, want, 5e-3, what=f"buffer fp16 flip={flip}")
-                else:
+                elif kernel == "direct":
                     assert np.array_equal(ra, rb), f"fused={fused} {size} flip={flip}"
+                else:
+                    assert_close(rb, ra, 1e-6, what=f"winograd fused={fused} flip={flip}")
             # staging is counted, each shared texture once
             unique = {id(t): t for t in b._tensors.values()}.values()
             assert b._staging and b.intermediate_bytes() == \
@@ -293,13 +297,17 @@ def test_literal_weights_and_blocks(default_model):
     with pytest.raises(ValueError, match="non-finite"):
         codegen._lit(np.inf)
     _, fm = default_model
-    pk = build_pack(fm, "compute")
+    pk = build_pack(fm, "compute", kernel="direct")
     blocks = {p.name: (p.block, p.dispatch) for p in pk.passes}
     assert blocks["conv_down0_conv"] == (4, 0) and blocks["conv_up3_conv"] == (4, "image")
     assert blocks["conv_down2_conv"] == (2, 2)
     assert all(b == 1 for b, lvl in blocks.values() if lvl == fm.graph.levels - 1), blocks
     assert all(p.weights is None for p in pk.passes) and pk.blob == b""
     assert all(p.block == 1 for p in build_pack(fm, "fragment").passes)
+    # the default kernel ("auto"): Winograd F(2×2, 3×3) for every compute 3×3 conv
+    auto = build_pack(fm, "compute")
+    conv3 = [p for p in auto.passes if "vec4 v0_3_3 =" in p.shaders["compute"]]
+    assert conv3 and all(p.block == 2 for p in conv3)
     with pytest.raises(ValueError, match="block"):
         codegen.generate(plan.fused_plan(fm)[0], fm, "fragment", block=2)
     with pytest.raises(ValueError, match="block"):
