@@ -29,6 +29,19 @@ uint sector_bits(float a0, float b0) {
     return hi & ~lo;
 }
 
+// sin of a face's angle from the projected normal on one side, clamped to ±pi/2: the angle is
+// sgn·acos(c) − gamma for c = cos(angle from v), in [−pi/2, 3pi/2] on side + and
+// [−3pi/2, pi/2] on side −, so where its cosine is negative it lies beyond the side's end
+// (the clamp gives sgn); else sin(sgn·A − gamma) = sgn·sin A·cos gamma − cos A·sin gamma with
+// cos A = c, sin A = sqrt(1 − c²). No transcendentals per tap (acos and sin cost most of
+// a tap on a CPU rasteriser); the same value as sin(clamp(sgn·acos(c) − gamma)) within
+// rounding. The clamped sine rises with the angle, so min/max of it order the faces.
+float side_sin(float c, float sgn, float cg, float sg) {
+    c = clamp(c, -1.0, 1.0);
+    float s = sqrt(max(1.0 - c * c, 0.0));
+    return c * cg + sgn * s * sg < 0.0 ? sgn : sgn * s * cg - c * sg;
+}
+
 // set bits of x (bitCount needs GLSL 4.00; these passes are GLSL 3.30)
 int popcount32(uint x) {
     x = x - ((x >> 1u) & 0x55555555u);
@@ -54,6 +67,7 @@ void main() {
         vec2 dir;
         float np_len, gamma;
         if (!slice_frame(phi, t, d, p, n, v, dir, np_len, gamma)) continue;
+        float cg = cos(gamma), sg = sin(gamma);
         uint mask = 0u;
         for (int side = 0; side < 2; ++side) {
             float sgn = side == 0 ? 1.0 : -1.0;
@@ -70,15 +84,14 @@ void main() {
                 if (lf < 1e-12 || lf > u_radius) continue;
                 float fade = clamp((u_radius - lf) / max(u_falloff * u_radius, 1e-12), 0.0, 1.0);
                 if (fade <= 0.0) continue;
-                // front and back faces as angles from v on this side (acos: no wrap-around,
-                // the back face tends towards pi, behind the surface), then from the normal
-                float hf = sgn * acos(clamp(dot(front / lf, v), -1.0, 1.0));
-                float hb = sgn * acos(clamp(dot(normalize(back), v), -1.0, 1.0));
-                float lo = clamp(min(hf, hb) - gamma, -0.5 * PI, 0.5 * PI);
-                float hi = clamp(max(hf, hb) - gamma, -0.5 * PI, 0.5 * PI);
+                // front and back faces as angles from v on this side (no wrap-around: the
+                // back face tends towards pi, behind the surface), then from the normal, as
+                // the sines of those angles (side_sin)
+                float sf = side_sin(dot(front / lf, v), sgn, cg, sg);
+                float sb = side_sin(dot(normalize(back), v), sgn, cg, sg);
                 // cosine-weighted sectors: uniform in sin(angle); a fading occluder covers
                 // a proportionally narrower range
-                float a = 0.5 * (sin(lo) + 1.0), b = 0.5 * (sin(hi) + 1.0);
+                float a = 0.5 * (min(sf, sb) + 1.0), b = 0.5 * (max(sf, sb) + 1.0);
                 mask |= sector_bits(a, a + (b - a) * fade);
             }
         }

@@ -245,7 +245,8 @@ def perspective_hashes(ctx) -> dict:
     out = {}
     for method in METHODS:
         # fixed settings, not the calibration file's (a recalibration is not a change here)
-        kw = {"model": model} if method == "deepao" else \
+        # (deepao: the direct conv kernel, which the hashes were recorded with)
+        kw = {"model": model, "kernel": "direct"} if method == "deepao" else \
             {"preset": "medium", "radius_scale": 1.0, "power": 1.0}
         ao = AmbientOcclusion(ctx, method, **kw)      # one pass: the network compiles once
         for tag, mode, depth, normal in [("linear", "linear", gb.depth, gb.normal),
@@ -268,8 +269,10 @@ def machine(ctx) -> str:
 
 def test_perspective_results_unchanged_bit_for_bit(egl_ctx):
     """The hashes were recorded with the code from before orthographic support (commit
-    cb5322f, fixed settings); the new code gives the same bits. Bit-exact output holds for one
-    renderer and CPU, so another machine skips."""
+    cb5322f, fixed settings); the new code gives the same bits. VBAO's three were recorded
+    again when its taps lost their acos and sin (a deliberate change: the same angles within
+    rounding; deepao keeps the direct conv kernel it was recorded with). Bit-exact output
+    holds for one renderer and CPU, so another machine skips."""
     golden = json.loads(GOLDEN.read_text())
     if golden["machine"] != machine(egl_ctx):
         pytest.skip(f"golden hashes are for {golden['machine']!r}; this is {machine(egl_ctx)}")
