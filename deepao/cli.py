@@ -172,6 +172,10 @@ def _add_pack(sub):
                    help="compute outputs: image (imageStore; default, for GPUs) or buffer "
                         "(storage buffers the host copies into the textures; faster on "
                         "llvmpipe)")
+    p.add_argument("--kernel", default="auto", choices=("auto", "direct", "tile", "winograd"),
+                   help="compute 3x3 convs: auto (default: winograd with literal weights, the "
+                        "fastest measured; else direct), direct, tile (shared-memory input "
+                        "tiles) or winograd (Winograd F(2x2, 3x3); compute, literal weights)")
     p.set_defaults(func=_cmd_pack)
 
 
@@ -181,8 +185,11 @@ def _cmd_pack(args):
     if args.store == "buffer" and args.target != "compute":
         raise InputError("--store buffer needs --target compute (fragment passes write "
                          "render targets)")
+    if args.kernel not in ("auto", "direct") and (args.target != "compute"
+                                                  or args.weights != "literal"):
+        raise InputError(f"--kernel {args.kernel} needs --target compute and --weights literal")
     pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
-                      weights=args.weights, store=args.store)
+                      weights=args.weights, store=args.store, kernel=args.kernel)
     f = save_pack(pack, args.out)
     n_classical = sum(p.classical for p in pack.passes)
     extra = f" (+ {n_classical} classical prior passes)" if n_classical else ""

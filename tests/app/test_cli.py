@@ -177,3 +177,19 @@ def test_render_runs_only_the_effects_a_scene_file_names(tmp_path, capsys, name,
     if "ao gtao" not in ran and "ao deepao" not in ran:
         assert not (tmp_path / "o" / "ao.exr").exists()
     assert main(["render", str(scene_file), "--out", str(tmp_path / "cli"), "--size", "16"]) == 0
+
+
+def test_pack_kernel_option(tmp_path, capsys):
+    """``deepao pack --kernel``: the default packs Winograd 3×3 convs (compute, literal
+    weights), ``direct`` does not; a kernel a target cannot run is one line, exit 2."""
+    assert main(["pack", "--out", str(tmp_path / "auto")]) == 0
+    assert main(["pack", "--out", str(tmp_path / "direct"), "--kernel", "direct"]) == 0
+
+    def winograd(folder):
+        return any("vec4 v0_3_3 =" in f.read_text() for f in folder.glob("*.comp"))
+    assert winograd(tmp_path / "auto") and not winograd(tmp_path / "direct")
+    capsys.readouterr()
+    assert main(["pack", "--out", str(tmp_path / "f"), "--target", "fragment",
+                 "--kernel", "winograd"]) == 2
+    assert "--kernel winograd needs --target compute" in capsys.readouterr().err
+    assert not (tmp_path / "f").exists()
