@@ -9,7 +9,7 @@ behaviour beyond what is stated are left out.
 
 * The network's passes are the planner's own (fused, split to default limits): FLOPs count the
   multiply-adds of every conv (and fused head) on padded channel lanes — what the generated
-  code executes; bytes count each input texel once (a conv's 3×3 neighbourhood and a pooled or
+  direct-kernel code executes (Winograd's 3×3 convs do 16/36 of those products); bytes count each input texel once (a conv's 3×3 neighbourhood and a pooled or
   upsampled read come from the cache) and each output texel once, at 16 bytes a texel (8 with
   fp16 storage), 4 for the host's depth and the prior, 12 for normals.
 * The classical passes are counted from their shaders' loops (``glsl/ao_*.glsl`` with the
@@ -167,5 +167,8 @@ def format_gpu_model(frozen, width: int = 1920, height: int = 1080) -> str:
         lines.append(f"| **{frame}** | **{len(passes)} passes** | "
                      f"{sum(p.flops for p in passes) / 1e9:.2f} | | | | {tot} |")
     lines += ["", "Ranges: classical taps from cache (each texel once) – every tap from DRAM. "
-              "Network bytes: each input and output texel once (16 B a texel, fp32)."]
+              "Network bytes: each input and output texel once (16 B a texel, fp32). Network "
+              "FLOPs: the direct kernel's multiply-adds; Winograd F(2x2, 3x3), the compute "
+              "packs' default, does 16 of every 36 of a 3x3 conv's products (plus its "
+              "transforms), so its compute bound is lower and its bytes the same."]
     return "\n".join(lines)
