@@ -211,16 +211,16 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     make_current(ctx)
     rows = []
     # (backend, fused, fp16, store, kernel): the first is the default path (store "auto":
-    # storage buffers on llvmpipe; kernel "auto": Winograd F(2×2, 3×3) on 2×2 blocks), the
-    # second the same with imageStore, side by side; kernel "direct": one invocation per pixel
-    # or pixel block, "tile": 3×3 convs through a shared-memory tile per work group
+    # storage buffers on llvmpipe; kernel "direct": one invocation per pixel or pixel block),
+    # the second the same with imageStore, side by side; "winograd": Winograd F(2×2, 3×3) on
+    # 2×2 blocks, "tile": 3×3 convs through a shared-memory tile per work group
     # (codegen.KERNELS)
-    variants = variants or [("compute", True, False, "auto", "winograd"),
-                            ("compute", True, False, "image", "winograd"),
-                            ("compute", True, False, "auto", "direct"),
+    variants = variants or [("compute", True, False, "auto", "direct"),
+                            ("compute", True, False, "image", "direct"),
+                            ("compute", True, False, "auto", "winograd"),
                             ("compute", True, False, "auto", "tile"),
-                            ("compute", False, False, "auto", "winograd"),
-                            ("compute", True, True, "auto", "winograd"),
+                            ("compute", False, False, "auto", "direct"),
+                            ("compute", True, True, "auto", "direct"),
                             ("fragment", True, False, "auto", "direct"),
                             ("fragment", False, False, "auto", "direct")]
     peak, peak_how = cpu_peak_gflops()

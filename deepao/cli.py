@@ -173,9 +173,9 @@ def _add_pack(sub):
                         "(storage buffers the host copies into the textures; faster on "
                         "llvmpipe)")
     p.add_argument("--kernel", default="auto", choices=("auto", "direct", "tile", "winograd"),
-                   help="compute 3x3 convs: auto (default: winograd with literal weights, the "
-                        "fastest measured; else direct), direct, tile (shared-memory input "
-                        "tiles) or winograd (Winograd F(2x2, 3x3); compute, literal weights)")
+                   help="compute 3x3 convs: auto (default: direct), direct, tile "
+                        "(shared-memory input tiles) or winograd (Winograd F(2x2, 3x3)); tile "
+                        "and winograd need compute and literal weights")
     p.set_defaults(func=_cmd_pack)
 
 

@@ -469,11 +469,10 @@ KERNELS = ("direct", "tile", "winograd")
 
 
 def pick_kernel(kernel: str, target: str, weights: str) -> str:
-    """``"auto"`` → the fastest kernel measured (``deepao bench inference``): Winograd for
-    compute passes with literal weights, else direct; any other value as given."""
-    if kernel == "auto":
-        return "winograd" if target == "compute" and weights == "literal" else "direct"
-    return kernel
+    """``"auto"`` → the default kernel: direct. (Two quiet ``deepao bench inference`` runs on
+    llvmpipe disagreed: Winograd −11 % in one, +32 % at 512² and +12 % at 1080p in the next;
+    so Winograd stays an option, not the default.) Any other value as given."""
+    return "direct" if kernel == "auto" else kernel
 
 
 def _check(p: Pass, target: str, weights: str, block, store: str,

@@ -90,7 +90,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     ``"image"`` (imageStore) or ``"buffer"`` (storage buffers the host copies into the
     textures, faster on llvmpipe; see :func:`codegen.generate`); ``kernel``: the compute 3×3
     convs' kernel variant (:data:`codegen.KERNELS`: direct, tile, winograd; ``"auto"``, the
-    default: :func:`codegen.pick_kernel`, Winograd for compute with literal weights)."""
+    default: :func:`codegen.pick_kernel`, direct)."""
     if target != "compute":
         store = "image"     # fragment passes write their render targets
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)

@@ -113,8 +113,7 @@ class NeuralAO:
         kernel: the compute 3×3 convs' kernel variant (``deepao bench inference`` compares
             them): ``"direct"``, ``"tile"`` (a shared-memory input tile per work group),
             ``"winograd"`` (Winograd F(2×2, 3×3) on 2×2 blocks; :data:`codegen.KERNELS`) or
-            ``"auto"`` (default: Winograd for the compute backend with literal weights, the
-            fastest measured; else direct).
+            ``"auto"`` (default: direct; :func:`codegen.pick_kernel` says why).
         keep_intermediates: give every intermediate tensor a texture of its own, so that
             :meth:`read_tensor` can read any of them after a run (debugging, parity tests);
             by default tensors share textures by lifetime (:func:`texture_slots`).

@@ -180,14 +180,14 @@ def test_render_runs_only_the_effects_a_scene_file_names(tmp_path, capsys, name,
 
 
 def test_pack_kernel_option(tmp_path, capsys):
-    """``deepao pack --kernel``: the default packs Winograd 3×3 convs (compute, literal
-    weights), ``direct`` does not; a kernel a target cannot run is one line, exit 2."""
+    """``deepao pack --kernel``: ``winograd`` packs Winograd 3×3 convs, the default (direct)
+    does not; a kernel a target cannot run is one line, exit 2."""
     assert main(["pack", "--out", str(tmp_path / "auto")]) == 0
-    assert main(["pack", "--out", str(tmp_path / "direct"), "--kernel", "direct"]) == 0
+    assert main(["pack", "--out", str(tmp_path / "wino"), "--kernel", "winograd"]) == 0
 
     def winograd(folder):
         return any("vec4 v0_3_3 =" in f.read_text() for f in folder.glob("*.comp"))
-    assert winograd(tmp_path / "auto") and not winograd(tmp_path / "direct")
+    assert winograd(tmp_path / "wino") and not winograd(tmp_path / "auto")
     capsys.readouterr()
     assert main(["pack", "--out", str(tmp_path / "f"), "--target", "fragment",
                  "--kernel", "winograd"]) == 2

@@ -235,14 +235,14 @@ def test_ubo_weights_match_torch(egl_ctx, default_model, backend, size, rng):
 @pytest.mark.parametrize("size", [(1, 1), (17, 9), (40, 24)])
 def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng):
     """Storage-buffer outputs copied into the textures give the image path's bits (fp32,
-    direct kernel), in both row orders; the Winograd kernel (the default) within 1e-6 (LLVM
+    direct kernel, the default), in both row orders; the Winograd kernel within 1e-6 (LLVM
     contracts its transforms' sums into FMAs differently in the two shaders: ~1 ulp); with
     fp16 both stay within the fp16 tolerance of the reference that emulates fp16 storage.
     "auto" takes the buffer path on llvmpipe only."""
     from deepao.engine.context import info
     m, fm = default_model
     d, n = gbuffer_like(rng, *size)
-    for fp16, kernel in ((False, "direct"), (False, "auto"), (True, "auto")):
+    for fp16, kernel in ((False, "direct"), (False, "winograd"), (True, "auto")):
         a = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="image", kernel=kernel)
         b = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="buffer", kernel=kernel)
         try:
@@ -304,9 +304,12 @@ def test_literal_weights_and_blocks(default_model):
     assert all(b == 1 for b, lvl in blocks.values() if lvl == fm.graph.levels - 1), blocks
     assert all(p.weights is None for p in pk.passes) and pk.blob == b""
     assert all(p.block == 1 for p in build_pack(fm, "fragment").passes)
-    # the default kernel ("auto"): Winograd F(2×2, 3×3) for every compute 3×3 conv
+    # the default kernel ("auto") is the direct one; Winograd runs every compute 3×3 conv in
+    # 2×2 blocks
     auto = build_pack(fm, "compute")
-    conv3 = [p for p in auto.passes if "vec4 v0_3_3 =" in p.shaders["compute"]]
+    assert [p.shaders for p in auto.passes] == [p.shaders for p in pk.passes]
+    wino = build_pack(fm, "compute", kernel="winograd")
+    conv3 = [p for p in wino.passes if "vec4 v0_3_3 =" in p.shaders["compute"]]
     assert conv3 and all(p.block == 2 for p in conv3)
     with pytest.raises(ValueError, match="block"):
         codegen.generate(plan.fused_plan(fm)[0], fm, "fragment", block=2)
