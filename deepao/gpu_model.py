@@ -9,8 +9,9 @@ behaviour beyond what is stated are left out.
 
 * The network's passes are the planner's own (fused, split to default limits): FLOPs count the
   multiply-adds of every conv (and fused head) on padded channel lanes — what the generated
-  direct-kernel code executes (Winograd's 3×3 convs do 16/36 of those products); bytes count each input texel once (a conv's 3×3 neighbourhood and a pooled or
-  upsampled read come from the cache) and each output texel once, at 16 bytes a texel (8 with
+  direct-kernel code (the default) executes; Winograd's 3×3 convs do 16/36 of those products;
+  bytes count each input texel once (a conv's 3×3 neighbourhood and a pooled or upsampled read
+  come from the cache) and each output texel once, at 16 bytes a texel (8 with
   fp16 storage), 4 for the host's depth and the prior, 12 for normals.
 * The classical passes are counted from their shaders' loops (``glsl/ao_*.glsl`` with the
   preset's sizes): every tap reads a depth texel; ``bytes`` counts two bounds, every tap from
@@ -20,6 +21,7 @@ behaviour beyond what is stated are left out.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from deepao.engine.ao_settings import DENOISED, PRESETS
@@ -115,15 +117,14 @@ def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
     half-resolution prior at ⌈W/2⌉×⌈H/2⌉ between the 2×2 downsample (reads 4 depth and 1
     normal texel, writes a depth and an RGBA32F normal per half-size pixel) and the depth-aware
     upsample (reads the depth, 4 AO + 4 depth taps from the cache, writes the prior)."""
-    if spec.get("resolution", 1.0) == 1.0:
-        return classical_costs(spec["method"], spec["preset"], width, height,
-                               spec.get("denoise", True))
-    hw, hh = (width + 1) // 2, (height + 1) // 2
+    half = spec.get("resolution", 1.0) != 1.0
+    hw, hh = ((width + 1) // 2, (height + 1) // 2) if half else (width, height)
+    passes = classical_costs(spec["method"], spec["preset"], hw, hh, spec.get("denoise", True))
+    if not half:
+        return passes
     lo, n = hw * hh, width * height
     return [PassCost("prior downsample", lo * 8, lo * (4 * 4 + 12), lo * (4 + 16))] + \
-        [PassCost(f"{c.name} (half res)", c.flops, c.bytes_read, c.bytes_written, c.bytes_worst)
-         for c in classical_costs(spec["method"], spec["preset"], hw, hh,
-                                  spec.get("denoise", True))] + \
+        [dataclasses.replace(c, name=f"{c.name} (half res)") for c in passes] + \
         [PassCost("prior upsample", n * 40, n * 4 + lo * 8, n * 4)]
 
 
@@ -168,7 +169,7 @@ def format_gpu_model(frozen, width: int = 1920, height: int = 1080) -> str:
                      f"{sum(p.flops for p in passes) / 1e9:.2f} | | | | {tot} |")
     lines += ["", "Ranges: classical taps from cache (each texel once) – every tap from DRAM. "
               "Network bytes: each input and output texel once (16 B a texel, fp32). Network "
-              "FLOPs: the direct kernel's multiply-adds; Winograd F(2x2, 3x3), the compute "
-              "packs' default, does 16 of every 36 of a 3x3 conv's products (plus its "
-              "transforms), so its compute bound is lower and its bytes the same."]
+              "FLOPs: the direct kernel's multiply-adds (the default); Winograd F(2x2, 3x3), an "
+              "option, does 16 of every 36 of a 3x3 conv's products (plus its transforms), so "
+              "its compute bound is lower and its bytes the same."]
     return "\n".join(lines)

@@ -468,7 +468,7 @@ def _output_decls(p: Pass, target: str, store: str, fp16: bool) -> list:
 KERNELS = ("direct", "tile", "winograd")
 
 
-def pick_kernel(kernel: str, target: str, weights: str) -> str:
+def pick_kernel(kernel: str) -> str:
     """``"auto"`` → the default kernel: direct. (Two quiet ``deepao bench inference`` runs on
     llvmpipe disagreed: Winograd −11 % in one, +32 % at 512² and +12 % at 1080p in the next;
     so Winograd stays an option, not the default.) Any other value as given."""

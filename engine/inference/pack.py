@@ -102,7 +102,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         textures.update(prior_textures(out))
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store,
-                             kernel=codegen.pick_kernel(kernel, target, weights))
+                             kernel=codegen.pick_kernel(kernel))
         # the network reads the prior the pack's own prior passes rendered
         p.samplers = [[u, PRIOR if t == HOST_PRIOR else t] for u, t in p.samplers]
         w = _gather(model, p)

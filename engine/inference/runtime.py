@@ -31,7 +31,6 @@ from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
 from deepao.engine.prior import check_given
 
 from . import codegen, plan as planner
-from .plan import SIZE_RULES
 from .reference import padded_size
 
 
@@ -154,7 +153,7 @@ class NeuralAO:
             if kernel not in ("auto",) + codegen.KERNELS:
                 raise InputError(f"kernel={kernel!r}: expected 'auto' or one of "
                                  f"{', '.join(codegen.KERNELS)}")
-            kernel = codegen.pick_kernel(kernel, backend, weights)
+            kernel = codegen.pick_kernel(kernel)
             if kernel != "direct" and (backend != "compute" or weights != "literal"):
                 raise InputError(f"kernel={kernel!r} needs the compute backend and literal "
                                  "weights")
@@ -216,7 +215,7 @@ class NeuralAO:
     def _rule_size(self, size):
         """A size uniform's or dispatch's value: a level of the padded size, the image's
         (``"image"``) or half of it rounded up (``"half"``)."""
-        if size not in SIZE_RULES:
+        if size not in planner.SIZE_RULES:
             return self._level_size(size)
         w, h = self._size
         return (w, h) if size == "image" else ((w + 1) // 2, (h + 1) // 2)
@@ -234,7 +233,7 @@ class NeuralAO:
         for name, spec in self.pack.textures.items():
             slot = slots[name]
             if slot not in by_slot:
-                if spec.get("size") in SIZE_RULES:      # a classical pass's whole texture
+                if spec.get("size") in planner.SIZE_RULES:      # a classical pass's whole texture
                     tex = ctx.texture(self._rule_size(spec["size"]),
                                       1 if spec["format"] == "r32f" else 4, dtype="f4")
                     tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
