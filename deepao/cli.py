@@ -185,9 +185,8 @@ def _cmd_pack(args):
     if args.store == "buffer" and args.target != "compute":
         raise InputError("--store buffer needs --target compute (fragment passes write "
                          "render targets)")
-    if args.kernel not in ("auto", "direct") and (args.target != "compute"
-                                                  or args.weights != "literal"):
-        raise InputError(f"--kernel {args.kernel} needs --target compute and --weights literal")
+    from deepao.engine.inference.codegen import check_kernel
+    check_kernel(args.kernel, args.target, args.weights, arg="--kernel")
     pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
                       weights=args.weights, store=args.store, kernel=args.kernel)
     f = save_pack(pack, args.out)

@@ -145,10 +145,8 @@ class AmbientOcclusion:
                 and s.thickness > 0):
             raise InputError(f"thickness must be a finite number > 0 (a fraction of R), got "
                              f"{s.thickness!r}")
-        from .inference.codegen import KERNELS
-        if s.kernel not in ("auto",) + KERNELS:
-            raise InputError(f"kernel={s.kernel!r}: expected 'auto' or one of "
-                             f"{', '.join(KERNELS)}")
+        from .inference.codegen import check_kernel
+        check_kernel(s.kernel)
         if s.normal_space not in ("view", "world"):
             raise InputError(f"normal_space={s.normal_space!r}: expected 'view' or 'world'")
         if s.depth_mode not in ("linear", "hardware"):
@@ -274,48 +272,52 @@ class AmbientOcclusion:
         if not self._facing_checked and normal is not None:
             self._facing_checked = True
             self._warn_if_facing_away(depth, normal, camera)
-        # ---- half resolution: nearest-geometry 2×2 downsample (aspect and FOV unchanged)
-        if s.resolution != 1.0:         # (normals exist here: reconstructed above if absent)
-            full_depth = depth
-            depth, normal = self._downsample(depth, normal)
-            w, h = depth.size
-            common = dict(common, u_size=(w, h))
-            passes += 1
-        # ---- AO
-        if s.method == "deepao":
-            prior = None
-            if self._prior_settings is not None:
-                # a prior model: its classical pass first, from R as given, on the same buffers
-                prior, n = self._prior(depth, normal, camera, common)
-                passes += n
-            # the focal length of the image the network runs on (half of it at half-res); an
-            # orthographic view has none: the network gets its depth offset instead
-            focal, offset = network_view(camera, lambda: _read_floats(depth),
-                                         self._neural.pack.train_focal_px, h)
-            out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y, focal_px=focal,
-                                   footprint_exponent=s.footprint_exponent, prior_tex=prior,
-                                   depth_offset=offset)
-            passes += self._neural.n_passes
-        else:
-            out, n = self._classical(depth, normal, camera, common)
-            passes += n
+        # ---- AO, at half resolution on a nearest-geometry 2×2 downsample (aspect and FOV
+        # unchanged; normals exist here: reconstructed above if absent)
         if s.resolution != 1.0:
-            out = self._upsample(out, depth, full_depth, s.denoise_sharpness)
-            passes += 1
-        self.passes_last_frame = passes
+            out, n = self._half_res(depth, normal, common, s.denoise_sharpness, "",
+                                    lambda d, nm, c: self._ao(d, nm, camera, c))
+        else:
+            out, n = self._ao(depth, normal, camera, common)
+        self.passes_last_frame = passes + n
         return out
+
+    def _ao(self, depth, normal, camera, common):
+        """The method's passes on these buffers (a prior model's classical prior first) →
+        (texture, passes)."""
+        s = self.settings
+        if s.method != "deepao":
+            return self._classical(depth, normal, camera, common)
+        prior, passes = None, 0
+        if self._prior_settings is not None:
+            # a prior model: its classical pass first, from R as given, on the same buffers
+            prior, passes = self._prior(depth, normal, camera, common)
+        # the focal length of the image the network runs on (half of it at half-res); an
+        # orthographic view has none: the network gets its depth offset instead
+        focal, offset = network_view(camera, lambda: _read_floats(depth),
+                                     self._neural.pack.train_focal_px, depth.size[1])
+        out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y, focal_px=focal,
+                               footprint_exponent=s.footprint_exponent, prior_tex=prior,
+                               depth_offset=offset)
+        return out, passes + self._neural.n_passes
 
     def _prior(self, depth, normal, camera, common):
         """A prior model's classical prior at the network's resolution → (texture, passes):
         its passes on the network's buffers, or for a half-resolution prior (spec
-        ``resolution: 0.5``) on their 2×2 downsample, upsampled depth-aware to the network's
-        size — the chain the AO pass runs for a classical method at half resolution."""
+        ``resolution: 0.5``) through :meth:`_half_res`, as the AO pass runs a classical
+        method at half resolution."""
         ps = self._prior_settings
         if ps.resolution == 1.0:
             return self._classical(depth, normal, camera, common, ps)
-        d_lo, n_lo = self._downsample(depth, normal, "prior_half")
-        lo, n = self._classical(d_lo, n_lo, camera, dict(common, u_size=d_lo.size), ps, "prior_")
-        return self._upsample(lo, d_lo, depth, ps.denoise_sharpness, "prior_full"), n + 2
+        return self._half_res(depth, normal, common, ps.denoise_sharpness, "prior_",
+                              lambda d, nm, c: self._classical(d, nm, camera, c, ps, "prior_"))
+
+    def _half_res(self, depth, normal, common, sharpness, key, run):
+        """``run(depth, normal, common) → (texture, passes)`` on the buffers' 2×2 downsample,
+        upsampled depth-aware back to their size → (texture, passes incl. the two)."""
+        d_lo, n_lo = self._downsample(depth, normal, key + "half")
+        lo, n = run(d_lo, n_lo, dict(common, u_size=d_lo.size))
+        return self._upsample(lo, d_lo, depth, sharpness, key + "full"), n + 2
 
     def _downsample(self, depth, normal, key="half"):
         w, h = depth.size
@@ -328,7 +330,7 @@ class AmbientOcclusion:
         self._draw(vao, fbo, size)
         return dtex, ntex
 
-    def _upsample(self, ao_lo, depth_lo, depth, sharpness, key="ao_full"):
+    def _upsample(self, ao_lo, depth_lo, depth, sharpness, key="full"):
         w, h = depth.size
         prog, vao = self._program("ao_upsample.glsl", {})
         (out,), fbo = self._target(key, (w, h))

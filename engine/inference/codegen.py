@@ -20,6 +20,7 @@ import dataclasses
 import numpy as np
 
 from deepao.engine import shader_source
+from deepao.engine.errors import InputError
 from deepao.engine.format import FrozenModel
 
 from .plan import Pass, tensor_texture
@@ -475,6 +476,24 @@ def pick_kernel(kernel: str) -> str:
     return "direct" if kernel == "auto" else kernel
 
 
+def check_kernel(kernel: str, target: str | None = None, weights: str | None = None,
+                 arg: str = "kernel") -> str:
+    """The one check of a 3×3 conv kernel choice: ``kernel`` resolved (:func:`pick_kernel`),
+    or :class:`InputError` naming ``arg`` when it is not ``"auto"`` or one of :data:`KERNELS`,
+    or when ``target``/``weights`` (each checked where given) cannot run it: tile and winograd
+    need the compute target and literal weights (tile: shared memory; winograd: a 2×2 block's
+    literal products)."""
+    what = f"{arg} {kernel}" if arg.startswith("--") else f"{arg}={kernel!r}"
+    if kernel not in ("auto",) + KERNELS:
+        raise InputError(f"{what}: expected 'auto' or one of {', '.join(KERNELS)}")
+    kernel = pick_kernel(kernel)
+    if kernel != "direct" and ((target is not None and target != "compute")
+                               or (weights is not None and weights != "literal")):
+        raise InputError(f"{what} needs the compute target and literal weights "
+                         "(tile: shared memory; winograd: a 2×2 block's literal products)")
+    return kernel
+
+
 def _check(p: Pass, target: str, weights: str, block, store: str,
            kernel: str = "direct") -> int:
     if target not in ("compute", "fragment"):
@@ -486,11 +505,9 @@ def _check(p: Pass, target: str, weights: str, block, store: str,
                          "('buffer' needs the compute target)")
     if weights not in WEIGHTS:
         raise ValueError(f"weights={weights!r}: expected one of {', '.join(WEIGHTS)}")
-    if kernel not in KERNELS:
-        raise ValueError(f"kernel={kernel!r}: expected one of {', '.join(KERNELS)}")
-    if kernel != "direct" and (target != "compute" or weights != "literal"):
-        raise ValueError(f"kernel={kernel!r} needs the compute target and literal weights "
-                         "(tile: shared memory; winograd: a 2×2 block's literal products)")
+    if kernel == "auto":
+        raise ValueError("kernel='auto': resolve it first (check_kernel)")
+    check_kernel(kernel, target, weights)
     conv3 = p.conv is not None and p.conv.kind == "conv3x3"
     if kernel == "tile" and conv3 and block not in (None, 1):
         raise ValueError(f"block={block}: shared-memory tiles compute one pixel an invocation")

@@ -90,9 +90,10 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     ``"image"`` (imageStore) or ``"buffer"`` (storage buffers the host copies into the
     textures, faster on llvmpipe; see :func:`codegen.generate`); ``kernel``: the compute 3×3
     convs' kernel variant (:data:`codegen.KERNELS`: direct, tile, winograd; ``"auto"``, the
-    default: :func:`codegen.pick_kernel`, direct)."""
+    default: :func:`codegen.pick_kernel`, direct; :func:`codegen.check_kernel` checks it)."""
     if target != "compute":
         store = "image"     # fragment passes write their render targets
+    kernel = codegen.check_kernel(kernel, target, weights)
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
     passes = planner.split(passes, model.graph, limits or planner.Limits())
     fmt = "rgba16f" if fp16 else "rgba32f"
@@ -102,7 +103,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         textures.update(prior_textures(out))
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store,
-                             kernel=codegen.pick_kernel(kernel))
+                             kernel=kernel)
         # the network reads the prior the pack's own prior passes rendered
         p.samplers = [[u, PRIOR if t == HOST_PRIOR else t] for u, t in p.samplers]
         w = _gather(model, p)

@@ -150,13 +150,7 @@ class NeuralAO:
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
-            if kernel not in ("auto",) + codegen.KERNELS:
-                raise InputError(f"kernel={kernel!r}: expected 'auto' or one of "
-                                 f"{', '.join(codegen.KERNELS)}")
-            kernel = codegen.pick_kernel(kernel)
-            if kernel != "direct" and (backend != "compute" or weights != "literal"):
-                raise InputError(f"kernel={kernel!r} needs the compute backend and literal "
-                                 "weights")
+            kernel = codegen.check_kernel(kernel, backend, weights)
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
                                    kernel)
         make_current(ctx)

@@ -191,5 +191,5 @@ def test_pack_kernel_option(tmp_path, capsys):
     capsys.readouterr()
     assert main(["pack", "--out", str(tmp_path / "f"), "--target", "fragment",
                  "--kernel", "winograd"]) == 2
-    assert "--kernel winograd needs --target compute" in capsys.readouterr().err
+    assert "--kernel winograd needs the compute target" in capsys.readouterr().err
     assert not (tmp_path / "f").exists()
