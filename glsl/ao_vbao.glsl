@@ -59,6 +59,10 @@ void main() {
     float step_px, jitter, jitter2;
     march_setup(t, d, STEPS, step_px, jitter, jitter2);
     float thick = u_thickness * u_radius;
+    // per pixel, not per tap: the fade's scale, R² (taps are rejected on the squared length,
+    // and one inversesqrt gives both the length and the unit direction)
+    float inv_fall = 1.0 / max(u_falloff * u_radius, 1e-12);
+    float r2 = u_radius * u_radius;
     float vis = 0.0, weight = 0.0;
     for (int i = 0; i < SLICES; ++i) {
         float phi = (float(i) + jitter) * (PI / float(SLICES));
@@ -79,16 +83,17 @@ void main() {
                 if (ds == 0.0) continue;
                 vec3 q = view_pos(vec2(si), ds);
                 vec3 front = q - p;
+                float lf2 = dot(front, front);
+                if (lf2 < 1e-24 || lf2 > r2) continue;
+                float il = inversesqrt(lf2), lf = lf2 * il;
+                if (lf >= u_radius) continue;           // faded out entirely
+                float fade = min((u_radius - lf) * inv_fall, 1.0);
                 vec3 back = front + view_ray(q) * thick;   // the surface pushed away
-                float lf = length(front);
-                if (lf < 1e-12 || lf > u_radius) continue;
-                float fade = clamp((u_radius - lf) / max(u_falloff * u_radius, 1e-12), 0.0, 1.0);
-                if (fade <= 0.0) continue;
                 // front and back faces as angles from v on this side (no wrap-around: the
                 // back face tends towards pi, behind the surface), then from the normal, as
                 // the sines of those angles (side_sin)
-                float sf = side_sin(dot(front / lf, v), sgn, cg, sg);
-                float sb = side_sin(dot(normalize(back), v), sgn, cg, sg);
+                float sf = side_sin(dot(front, v) * il, sgn, cg, sg);
+                float sb = side_sin(dot(back, v) * inversesqrt(dot(back, back)), sgn, cg, sg);
                 // cosine-weighted sectors: uniform in sin(angle); a fading occluder covers
                 // a proportionally narrower range
                 float a = 0.5 * (min(sf, sb) + 1.0), b = 0.5 * (max(sf, sb) + 1.0);
