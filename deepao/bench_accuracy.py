@@ -94,7 +94,10 @@ def spread_over_scenes(pairs: list, n: int) -> list:
     return [p for ps in by_scene.values() for p in ps[:per]]
 
 
-def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8, 32, 128, 1024),
+RAYS = (8, 32, 128, 1024)          # the ray-traced rows' ray counts ((8, 64) with quick)
+
+
+def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=None,
                    max_pairs=None, assets=None, progress=True, variants=()) -> dict:
     from tqdm import tqdm
 
@@ -103,6 +106,10 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     from deepao.engine.groundtruth import GroundTruthRenderer
 
     data, out_dir = Path(data), Path(out_dir)
+    rays = ((8, 64) if quick else RAYS) if rays is None else tuple(rays)
+    if any(not isinstance(r, int) or r < 1 for r in rays):
+        raise InputError(f"--rays {' '.join(map(str, rays))}: expected ray counts >= 1 "
+                         "(none: no ray-traced rows)")
     manifest = load_manifest(data)
     pairs = [p for p in manifest["pairs"] if p["split"] == split and p["rotation"] == 0]
     if max_pairs or quick:
@@ -206,7 +213,7 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=(8,
     recipe = Recipe.from_dict(manifest["recipe"])
     entries = {s.name: s for s in recipe.scenes}
     tracers = {}
-    for n_rays in ((8, 64) if quick else rays):
+    for n_rays in rays:
         aos, times = [], []
         for p, d, n, gt in views:
             if p["scene"] not in tracers:

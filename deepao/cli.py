@@ -265,6 +265,9 @@ def _add_bench(sub):
                    help="at most this many views, the same number from each scene")
     a.add_argument("--variants", nargs="*", default=(),
                    help="more deepao models (other widths): each adds a compute fp32 point")
+    a.add_argument("--rays", nargs="*", type=int, default=None,
+                   help="ray counts of the ray-traced rows (default 8 32 128 1024; 8 64 with "
+                        "--quick); --rays alone: none (about half a run's time)")
     a.set_defaults(func=_cmd_bench_accuracy)
     v = bsub.add_parser("variants", help="the table of networks tried, from bench accuracy "
                         "reports",
@@ -333,7 +336,7 @@ def _cmd_bench_accuracy(args):
     from pathlib import Path
     from deepao.bench_accuracy import bench_accuracy
     bench_accuracy(args.data, args.out, args.split, args.quick, args.model,
-                   max_pairs=args.max_pairs, variants=args.variants)
+                   max_pairs=args.max_pairs, variants=args.variants, rays=args.rays)
     print((Path(args.out) / "report.md").read_text())
 
 

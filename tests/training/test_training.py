@@ -365,6 +365,13 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
     assert {"compute fp32 unfused", "compute fp32 half-res"} <= settings
     assert any("widths 2-4" in s for s in settings), settings
     assert any(s.startswith("compute fp32 [narrow: ") for s in settings), settings
+    # no ray-traced rows when asked for none (half a run's time); a bad count is refused
+    bench_accuracy(tiny_data, tmp_path / "norays", quick=True, model=str(run / "best.pt"),
+                   progress=False, rays=())
+    pts = json.loads((tmp_path / "norays" / "accuracy.json").read_text())["points"].values()
+    assert pts and not any(v["method"] == "raytrace" for v in pts)
+    with pytest.raises(InputError, match="--rays 8 0"):
+        bench_accuracy(tiny_data, tmp_path / "bad", quick=True, progress=False, rays=(8, 0))
     # two variants with one label would be one point: refused before anything runs
     with pytest.raises(InputError, match="same label"):
         bench_accuracy(tiny_data, tmp_path / "dup", quick=True, progress=False,
