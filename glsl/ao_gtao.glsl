@@ -9,6 +9,29 @@
 uniform float u_power;
 uniform float u_falloff;   // fraction of R over which occluders fade out
 out vec4 o_ao;
+
+// cos of the horizon angle from v on one side (sgn = ±1) of a slice, -1 where none. A
+// function called once per side rather than a loop over the two sides: the same AO bit for
+// bit, less time on llvmpipe (as VBAO's side_mask). fall (the fade range) is per pixel.
+float side_horizon(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, vec3 p, vec3 v,
+                   float fall) {
+    float best = -1.0;
+    for (int s = 1; s <= STEPS; ++s) {
+        ivec2 si;
+        if (!march_texel(t, dir, sgn, s, jitter2, step_px, si)) break;
+        if (si == t) continue;
+        float ds = depth_at(si);
+        if (ds == 0.0) continue;
+        vec3 hv = view_pos(vec2(si), ds) - p;
+        float l = length(hv);
+        if (l < 1e-12) continue;
+        float c = dot(hv / l, v);
+        float fade = clamp((u_radius - l) / fall, 0.0, 1.0);
+        best = max(best, mix(-1.0, c, fade));
+    }
+    return best;
+}
+
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
     float d;
@@ -17,6 +40,7 @@ void main() {
     vec3 v = -view_ray(p);
     float step_px, jitter, jitter2;
     march_setup(t, d, STEPS, step_px, jitter, jitter2);
+    float fall = max(u_falloff * u_radius, 1e-12);
     float vis = 0.0;
     for (int i = 0; i < SLICES; ++i) {
         float phi = (float(i) + jitter) * (PI / float(SLICES));
@@ -24,24 +48,10 @@ void main() {
         float np_len, gamma;
         if (!slice_frame(phi, t, d, p, n, v, dir, np_len, gamma)) continue;
         float h[2];
-        for (int side = 0; side < 2; ++side) {
-            float sgn = side == 0 ? 1.0 : -1.0;
-            float best = -1.0;   // cos of the horizon angle from v
-            for (int s = 1; s <= STEPS; ++s) {
-                ivec2 si;
-                if (!march_texel(t, dir, sgn, s, jitter2, step_px, si)) break;
-                if (si == t) continue;
-                float ds = depth_at(si);
-                if (ds == 0.0) continue;
-                vec3 hv = view_pos(vec2(si), ds) - p;
-                float l = length(hv);
-                if (l < 1e-12) continue;
-                float c = dot(hv / l, v);
-                float fade = clamp((u_radius - l) / max(u_falloff * u_radius, 1e-12), 0.0, 1.0);
-                best = max(best, mix(-1.0, c, fade));
-            }
-            h[side] = sgn * acos(clamp(best, -1.0, 1.0));
-        }
+        h[0] = acos(clamp(side_horizon(t, dir, 1.0, jitter2, step_px, p, v, fall), -1.0,
+                          1.0));
+        h[1] = -acos(clamp(side_horizon(t, dir, -1.0, jitter2, step_px, p, v, fall), -1.0,
+                           1.0));
         // clamp horizons to the hemisphere of the projected normal
         float h1 = gamma + max(h[1] - gamma, -0.5 * PI);
         float h0 = gamma + min(h[0] - gamma, 0.5 * PI);
