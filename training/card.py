@@ -14,11 +14,22 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine import exr, images
+from deepao.engine.camera import Camera
 from deepao.engine.atomic import atomic_target, atomic_write_text
 
 from .dataset import load_manifest
 
 BINS = 10
+
+
+def footprint_px(pair: dict, depth: np.ndarray) -> float:
+    """A view's AO radius R in pixels at its median geometry depth: how far, on screen, the
+    occluders that count lie (what a network's receptive field has to reach without a prior:
+    :func:`deepao.training.model.receptive_radius`)."""
+    cam = Camera.of_pair(pair)
+    if cam.orthographic:
+        return pair["radius"] / cam.pixel_size
+    return cam.focal_px * pair["radius"] / float(np.median(depth[depth > 0]))
 
 
 def _scene_rows(folder: Path, manifest: dict, per_scene: int):
@@ -30,10 +41,13 @@ def _scene_rows(folder: Path, manifest: dict, per_scene: int):
     for name, pairs in by_scene.items():
         step = max(1, len(pairs) // per_scene)
         hist = np.zeros(BINS)
+        r_px = []
         for p in pairs[::step]:
             a = exr.read_ao(folder / p["path"] / "ao.exr")
             d = exr.read_depth(folder / p["path"] / "depth.exr")
             hist += np.histogram(a[d > 0], bins=BINS, range=(0, 1))[0]
+            if (d > 0).any():
+                r_px.append(footprint_px(p, d))
         e = recipe.get(name, {})
         rows.append({"scene": name, "split": pairs[0]["split"], "kind": e.get("kind", "?"),
                      "assets": e.get("assets", []), "pairs": len(pairs),
@@ -43,7 +57,8 @@ def _scene_rows(folder: Path, manifest: dict, per_scene: int):
                              max(p["view"]["fov_y"] for p in pairs)],
                      "ao_mean": float(np.mean([p["ao_mean"] for p in pairs])),
                      "coverage": float(np.mean([p["coverage"] for p in pairs])),
-                     "hist": hist / max(hist.sum(), 1), "preview": pairs[len(pairs) // 2]})
+                     "hist": hist / max(hist.sum(), 1), "preview": pairs[len(pairs) // 2],
+                     "r_px": np.percentile(r_px, [10, 50, 90]) if r_px else None})
     order = {"train": 0, "val": 1, "test": 2}
     rows.sort(key=lambda r: (order.get(r["split"], 3), r["kind"], r["scene"]))
     return rows
@@ -131,17 +146,23 @@ def card(folder, out, per_scene: int = 24) -> Path:
                 f"({last.get('pairs_built')} pairs built in that run)" if last else ""),
              "", f"![previews: AO | normal of one view per scene]({prev.name})", "",
              f"![AO histograms per scene]({hist.name})", "",
-             "| scene | split | kind | source | pairs | cameras | R (world units) | FOV ° | "
-             "AO mean | coverage | AO histogram (10 bins, 0→1, %) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| scene | split | kind | source | pairs | cameras | R (world units) | "
+             "R in pixels (10 / 50 / 90 %) | FOV ° | AO mean | coverage | "
+             "AO histogram (10 bins, 0→1, %) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         h = " ".join(f"{100 * v:.0f}" for v in r["hist"])
         src = ", ".join(f"`{a}`" for a in r["assets"]) or "procedural"
         lines.append(f"| {r['scene']} | {r['split']} | {r['kind']} | {src} | {r['pairs']} | "
                      f"{r['cameras']} | {r['radius'][0]:.3g}–{r['radius'][1]:.3g} | "
+                     + (" / ".join(f"{v:.0f}" for v in r["r_px"]) if r["r_px"] is not None
+                        else "—") + " | "
                      f"{r['fov'][0]:.0f}–{r['fov'][1]:.0f} | {r['ao_mean']:.3f} | "
                      f"{r['coverage']:.2f} | {h} |")
-    lines += ["", "Sources and licenses of the real scenes: `../shared/assets/README.md` "
+    lines += ["", "R in pixels: per sampled view, R × the focal length in pixels / the median "
+              "geometry depth (R / the pixel size for an orthographic view); the 10th, 50th "
+              "and 90th percentile over a scene's sampled views.",
+              "", "Sources and licenses of the real scenes: `../shared/assets/README.md` "
               "(keep the credits with any published image of them)."]
     atomic_write_text(out, "\n".join(lines) + "\n")
     return out

@@ -215,6 +215,31 @@ class DeepAO(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
+def receptive_radius(cfg: UNetConfig) -> int:
+    """How far (full-resolution pixels) from an output pixel the network's inputs reach it:
+    the support of its receptive field along a row, from every conv, pool and upsample the
+    architecture has. The network cannot see an occluder further away than this, so for an
+    AO radius R whose footprint (R in pixels) is larger, a network without a classical prior
+    (which marches to R) has nothing to go on.
+
+    Measured, not derived: the gradient of one output pixel with respect to the inputs, on a
+    copy of the network whose weights are all positive (no term can cancel another) on a
+    strip wide enough for any reach."""
+    net = DeepAO(cfg).double().eval()
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, nn.Conv2d):
+                m.weight.fill_(0.5 / (m.in_channels * m.kernel_size[0] * m.kernel_size[1]))
+                m.bias.zero_()
+    c_in = net.down[0].in_channels
+    h, w = 2 * cfg.multiple, 16 * cfg.multiple
+    x = torch.full((1, c_in, h, w), 0.5, dtype=torch.float64, requires_grad=True)
+    cy, cx = h // 2, w // 2
+    net.forward_features(x)[0, 0, cy, cx].backward()
+    cols = torch.nonzero(x.grad[0].abs().sum(dim=(0, 1)) > 0).flatten()
+    return int(max(cx - cols.min().item(), cols.max().item() - cx))
+
+
 def save_model(path, model: DeepAO, extra: dict | None = None) -> None:
     """Write a checkpoint-style model file atomically (state dict + config + extra)."""
     from deepao.engine.atomic import atomic_target

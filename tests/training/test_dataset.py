@@ -201,3 +201,15 @@ def test_card(tiny_built, tmp_path):
     assert (tmp_path / "card_previews.png").is_file()
     assert (tmp_path / "card_histograms.png").is_file()
     assert "training pairs: **32**" in text and "validation pairs: **16**" in text
+    # R in pixels: the focal length (height / (2 tan(fov / 2))) × R / the median depth
+    import math
+
+    from deepao.engine import exr
+    from deepao.training.card import footprint_px
+    pair = ds.load_manifest(tiny_built)["pairs"][0]
+    d = exr.read_depth(tiny_built / pair["path"] / "depth.exr")
+    v = pair["view"]
+    want = v["height"] / (2 * math.tan(math.radians(v["fov_y"]) / 2)) * pair["radius"] \
+        / np.median(d[d > 0])
+    assert footprint_px(pair, d) == pytest.approx(want, rel=1e-9)
+    assert "R in pixels (10 / 50 / 90 %)" in text

@@ -9,7 +9,7 @@ from deepao.engine.errors import InputError
 from deepao.training import dataset as ds
 from deepao.training.data import PairSet, flip, rot90
 from deepao.training.metrics import image_metrics, ssim
-from deepao.training.model import DeepAO, UNetConfig, load_model
+from deepao.training.model import DeepAO, UNetConfig, load_model, receptive_radius
 from deepao.training.recipes import tiny
 from deepao.training.train import TrainConfig, train
 
@@ -29,6 +29,29 @@ def test_any_size(size):
     d = torch.rand(2, 1, h, w) + 0.5
     y = m(d, torch.randn(2, 3, h, w), torch.ones(2))
     assert y.shape == (2, 1, h, w) and torch.all((y >= 0) & (y <= 1))
+
+
+def test_receptive_radius_is_where_inputs_reach_an_output():
+    """The positive-weight measurement equals the reach of a randomly initialised network (its
+    gradient is non-zero exactly there: LeakyReLU and the sigmoid output never zero one; the
+    clamp output would, outside [0, 1]); each level reaches
+    further; a prior does not change it."""
+    torch.manual_seed(0)
+    for widths in ([2, 4], [4, 8, 16, 32]):
+        cfg = UNetConfig(widths=widths, output="sigmoid")
+        net = DeepAO(cfg).double().eval()
+        x = torch.randn(1, 4, 2 * cfg.multiple, 16 * cfg.multiple, dtype=torch.float64,
+                        requires_grad=True)
+        cx = x.shape[-1] // 2
+        net.forward_features(x)[0, 0, cfg.multiple, cx].backward()
+        cols = torch.nonzero(x.grad[0].abs().sum(dim=(0, 1)) > 0).flatten()
+        reach = max(cx - cols.min().item(), cols.max().item() - cx)
+        assert receptive_radius(cfg) == reach
+    radii = [receptive_radius(UNetConfig(widths=[4 * 2 ** k for k in range(n)]))
+             for n in range(2, 7)]
+    assert radii == sorted(radii) and len(set(radii)) == len(radii)
+    assert receptive_radius(UNetConfig(prior={"method": "vbao", "preset": "low"})) == \
+        receptive_radius(UNetConfig())
 
 
 def test_head_contraction_is_the_1x1_conv():
