@@ -138,3 +138,11 @@ bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_
     si = ivec2(floor(st + 0.5));
     return !(any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size)));
 }
+
+// The view-space point q of march texel si from the shading texel t: false where it gives no
+// tap (si is t itself, or there is no geometry there).
+bool march_point(ivec2 t, ivec2 si, out vec3 q) {
+    float ds = depth_at(si);
+    q = view_pos(vec2(si), ds);
+    return si != t && ds != 0.0;
+}

@@ -19,10 +19,9 @@ float side_horizon(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, v
     for (int s = 1; s <= STEPS; ++s) {
         ivec2 si;
         if (!march_texel(t, dir, sgn, s, jitter2, step_px, si)) break;
-        if (si == t) continue;
-        float ds = depth_at(si);
-        if (ds == 0.0) continue;
-        vec3 hv = view_pos(vec2(si), ds) - p;
+        vec3 q;
+        if (!march_point(t, si, q)) continue;
+        vec3 hv = q - p;
         float l = length(hv);
         if (l < 1e-12) continue;
         float c = dot(hv / l, v);

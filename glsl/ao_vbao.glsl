@@ -59,10 +59,8 @@ uint side_mask(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, vec3 
     for (int s = 1; s <= STEPS; ++s) {
         ivec2 si;
         if (!march_texel(t, dir, sgn, s, jitter2, step_px, si)) break;
-        if (si == t) continue;
-        float ds = depth_at(si);
-        if (ds == 0.0) continue;
-        vec3 q = view_pos(vec2(si), ds);
+        vec3 q;
+        if (!march_point(t, si, q)) continue;
         vec3 front = q - p;
         float lf2 = dot(front, front);
         if (lf2 < 1e-24 || lf2 > r2) continue;
