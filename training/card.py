@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from deepao.engine import exr, images
-from deepao.engine.camera import Camera
 from deepao.engine.atomic import atomic_target, atomic_write_text
+from deepao.engine.camera import Camera
 
 from .dataset import load_manifest
 

@@ -237,6 +237,8 @@ def receptive_radius(cfg: UNetConfig) -> int:
     cy, cx = h // 2, w // 2
     net.forward_features(x)[0, 0, cy, cx].backward()
     cols = torch.nonzero(x.grad[0].abs().sum(dim=(0, 1)) > 0).flatten()
+    if cols.min().item() == 0 or cols.max().item() == w - 1:
+        raise RuntimeError(f"receptive field reaches the {w}-pixel strip's edge: widen it")
     return int(max(cx - cols.min().item(), cols.max().item() - cx))
 
 
