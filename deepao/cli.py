@@ -172,7 +172,7 @@ def _add_pack(sub):
                    help="compute outputs: image (imageStore; default, for GPUs) or buffer "
                         "(storage buffers the host copies into the textures; faster on "
                         "llvmpipe)")
-    p.add_argument("--kernel", default="auto", choices=("auto", "direct", "tile", "winograd"),
+    p.add_argument("--kernel", default="auto",
                    help="compute 3x3 convs: auto (default: direct), direct, tile "
                         "(shared-memory input tiles) or winograd (Winograd F(2x2, 3x3)); tile "
                         "and winograd need compute and literal weights")

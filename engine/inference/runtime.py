@@ -150,7 +150,6 @@ class NeuralAO:
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
-            kernel = codegen.check_kernel(kernel, backend, weights)
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
                                    kernel)
         make_current(ctx)
