@@ -14,7 +14,8 @@ depth. Either may be a moderngl texture or a raw GL texture id from a PyOpenGL h
 ``flip_y=False`` (row 0 at the top, as images read from EXR files).
 
 Only the passes a configuration needs run: no pre-pass for linear depth with normals, a
-pre-pass for hardware depth or missing normals, one AO pass (+ a denoise pass for GTAO), and
+pre-pass for hardware depth or missing normals, one AO pass (+ a denoise pass for GTAO and
+VBAO; two with ``denoise_filter="separable"``: ~half its time on llvmpipe), and
 the network's own passes for deepao; ``resolution=0.5`` adds a 2×2 downsample before and a
 depth-aware upsample after the AO (which then runs on a quarter of the pixels).
 ``passes_last_frame`` counts what ran.
@@ -46,9 +47,10 @@ from . import shader_source, textures
 from .camera import Camera
 from .context import make_current, release_framebuffers
 from .errors import InputError
-from .ao_settings import (CALIBRATION_FILE, METHODS, PRESETS, AOSettings, calibration,
-                          classical_passes)
+from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
+                          calibration, classical_passes)
 from .footprint import check_exponent, network_view
+from .prior import with_defaults
 
 __all__ = ["AmbientOcclusion", "AOSettings", "CALIBRATION_FILE", "METHODS", "PRESETS",
            "calibration"]
@@ -125,9 +127,10 @@ class AmbientOcclusion:
         # a prior model's classical pass: these settings with its recorded spec (derived here,
         # not per frame)
         spec = self._neural.prior if s.method == "deepao" and self._neural is not None else None
-        # (its resolution is relative to the network's: full unless the spec says half)
+        # (its resolution is relative to the network's: full unless the spec says half; its
+        # denoise filter the spec's, not this pass's)
         self._prior_settings = None if spec is None else dataclasses.replace(
-            s, **{"resolution": 1.0, **spec})
+            s, **with_defaults(spec))
 
     @staticmethod
     def _validate(s: AOSettings) -> None:
@@ -140,6 +143,9 @@ class AmbientOcclusion:
                              f"{', '.join(PRESETS[s.method])}")
         if s.resolution not in (1.0, 0.5):
             raise InputError(f"resolution={s.resolution!r}: expected 1.0 (full) or 0.5 (half)")
+        if s.denoise_filter not in DENOISE_FILTERS:
+            raise InputError(f"denoise_filter={s.denoise_filter!r}: expected one of "
+                             f"{', '.join(DENOISE_FILTERS)}")
         check_exponent(s.footprint_exponent)
         if not (isinstance(s.thickness, (int, float)) and math.isfinite(s.thickness)
                 and s.thickness > 0):
@@ -357,7 +363,10 @@ class AmbientOcclusion:
         passes = classical_passes(s)
         for k, cp in enumerate(passes):
             prog, vao = self._program(cp.shader, cp.defines)
-            (tex,), fbo = self._target(key + ("ao_denoised" if cp.denoise else "ao_raw"), (w, h))
+            last = k == len(passes) - 1
+            # the last denoise writes "ao_denoised"; a separable denoise's x pass its own target
+            name = "ao_raw" if not cp.denoise else "ao_denoised" if last else f"ao_{cp.tag}"
+            (tex,), fbo = self._target(key + name, (w, h))
             if cp.denoise:
                 out.use(0)
                 depth.use(1)

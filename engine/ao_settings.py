@@ -25,6 +25,9 @@ PRESETS = {
              "high": {"SLICES": 6, "STEPS": 12}},
 }
 DENOISED = ("gtao", "vbao")        # methods followed by the depth-aware spatial denoise
+# the denoise's filters: "5x5" (one pass, 25 taps) or "separable" (an x pass and a y pass of
+# 5 taps each: ~half the time on llvmpipe, within ~1e-4 of the 5×5 on average)
+DENOISE_FILTERS = ("5x5", "separable")
 CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
 
 
@@ -51,6 +54,7 @@ class AOSettings:
     thickness: float = 0.5              # vbao: assumed surface thickness, fraction of R
     denoise: bool = True                # gtao/vbao spatial denoise
     denoise_sharpness: float = 0.05
+    denoise_filter: str = "5x5"         # gtao/vbao: "5x5" or "separable" (DENOISE_FILTERS)
     backend: str = "auto"               # deepao: auto | compute | fragment
     fp16: bool = False
     fused: bool = True                  # deepao: False runs the unfused reference chain
@@ -94,13 +98,25 @@ class ClassicalPass:
     def denoise(self) -> bool:
         return self.radius_scale is None
 
+    @property
+    def tag(self) -> str:
+        """What the pass is, for target and pack pass names: ``"denoise"``, ``"denoise_x"``
+        / ``"denoise_y"`` (a separable denoise's passes) or ``"ao"``."""
+        if not self.denoise:
+            return "ao"
+        axis = self.defines.get("DENOISE_AXIS")
+        return "denoise" if axis is None else f"denoise_{'xy'[axis]}"
+
 
 def classical_passes(s: AOSettings) -> list:
     """The passes of classical method ``s.method`` with settings ``s``, in order: one
-    description for the AO pass (:mod:`.ao_pass`) and the shader packs' prior passes."""
+    description for the AO pass (:mod:`.ao_pass`) and the shader packs' prior passes. Each
+    denoise pass reads the pass before it."""
     first = ClassicalPass(f"ao_{s.method}.glsl", dict(PRESETS[s.method][s.preset]),
                           classical_uniforms(s), calibrated(s, "radius_scale"))
     if s.method not in DENOISED or not s.denoise:
         return [first]
-    return [first, ClassicalPass("ao_denoise.glsl",
-                                 uniforms={"u_sharpness": float(s.denoise_sharpness)})]
+    u = {"u_sharpness": float(s.denoise_sharpness)}
+    if s.denoise_filter == "separable":
+        return [first] + [ClassicalPass("ao_denoise.glsl", {"DENOISE_AXIS": a}, u) for a in (0, 1)]
+    return [first, ClassicalPass("ao_denoise.glsl", uniforms=u)]

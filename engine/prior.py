@@ -5,7 +5,8 @@ network learns the corrections to a cheap classical estimate instead of AO from 
 A prior is described by a *spec*, a dict of the classical method's settings (the fields of
 :data:`SPEC_KEYS`; ``resolution: 0.5`` renders it at half the network's resolution on a 2×2
 downsample and upsamples it depth-aware, as the AO pass does for a classical method: a
-quarter of the prior's cost). :func:`resolve` fills in every field — the calibrated radius scale and
+quarter of the prior's cost; ``denoise_filter: "separable"`` denoises in an x and a y pass of 5
+taps instead of one of 5×5). :func:`resolve` fills in every field — the calibrated radius scale and
 power of that method and preset included — so a model records the exact prior it was trained
 with and later calibration changes cannot alter it. Every path computes the prior with the same
 GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO pass itself for
@@ -18,20 +19,27 @@ from __future__ import annotations
 
 import math
 
-from .ao_settings import PRESETS, AOSettings, calibration
+from .ao_settings import DENOISE_FILTERS, PRESETS, AOSettings, calibration
 from .errors import InputError
 
 CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
 # spec field -> type; "radius_scale"/"power" default to the calibrated values
 SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
-             "denoise_sharpness": float, "thickness": float, "resolution": float}
+             "denoise_sharpness": float, "denoise_filter": str, "thickness": float,
+             "resolution": float}
 # fields only some methods have (others' specs stay as they were before these existed)
 METHOD_KEYS = {"thickness": ("vbao",)}
 POSITIVE = ("radius_scale", "power", "thickness")
 # optional fields -> (default, allowed values): recorded only where they differ from the default,
 # so a spec written before the field existed resolves to what it was
-OPTIONAL = {"resolution": (1.0, (1.0, 0.5))}
+OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_FILTERS)}
+
+
+def with_defaults(spec: dict) -> dict:
+    """A resolved spec with its :data:`OPTIONAL` fields filled in: every setting of the prior's
+    pass, so none is taken from the settings it is applied over (the AO pass's own)."""
+    return {**{k: d for k, (d, _) in OPTIONAL.items()}, **spec}
 
 
 def resolve(spec, where: str = "prior") -> dict:
@@ -61,7 +69,8 @@ def resolve(spec, where: str = "prior") -> dict:
         if key in OPTIONAL:
             default, allowed = OPTIONAL[key]
             v = spec.get(key, default)
-            if isinstance(v, bool) or v not in allowed:
+            if isinstance(v, bool) or isinstance(v, str) != isinstance(default, str) \
+                    or v not in allowed:
                 raise InputError(f"{where}: {key} must be one of "
                                  f"{', '.join(map(str, allowed))}, got {v!r}")
             if v != default:
@@ -91,8 +100,9 @@ def resolve(spec, where: str = "prior") -> dict:
 
 def describe(spec: dict) -> str:
     half = ", at half resolution" if spec.get("resolution", 1.0) != 1.0 else ""
+    sep = ", separable denoise" if spec.get("denoise_filter", "5x5") != "5x5" else ""
     return f"{spec['method']} {spec['preset']} (radius scale {spec['radius_scale']:.3g}, " \
-           f"power {spec['power']:.3g}{half})"
+           f"power {spec['power']:.3g}{half}{sep})"
 
 
 def check_given(spec: dict | None, given: bool, hint: str = "pass prior=") -> None:

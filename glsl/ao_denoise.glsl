@@ -1,5 +1,7 @@
 #version 330
 // Depth-aware spatial denoise (5×5, Gaussian × depth similarity), as GTAO's spatial pass.
+// DENOISE_AXIS 0 or 1: one axis (x or y) of its separable approximation, 5 taps instead of 25
+// (two passes, x then y; the Gaussian is separable, the depth weight is taken per pass).
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -13,9 +15,16 @@ void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
     float d = texelFetch(u_depth, t, 0).r;
     if (!is_geometry(d)) { o_ao = vec4(1.0); return; }
+#if !defined DENOISE_AXIS
+    const int RX = 2, RY = 2;
+#elif DENOISE_AXIS == 0
+    const int RX = 2, RY = 0;
+#else
+    const int RX = 0, RY = 2;
+#endif
     float sum = 0.0, wsum = 0.0;
-    for (int y = -2; y <= 2; ++y) {
-        for (int x = -2; x <= 2; ++x) {
+    for (int y = -RY; y <= RY; ++y) {
+        for (int x = -RX; x <= RX; ++x) {
             ivec2 s = clamp(t + ivec2(x, y), ivec2(0), u_size - ivec2(1));
             float ds = texelFetch(u_depth, s, 0).r;
             if (!is_geometry(ds)) continue;

@@ -134,7 +134,9 @@ def prior_passes(spec: dict) -> list:
     """A prior model's classical prior as pack passes: the AO pass's own passes
     (:func:`~deepao.engine.ao_settings.classical_passes`: shader, defines, uniforms) as
     fragment passes — the method's pass into ``prior_raw`` and, for a denoised method, the
-    depth-aware denoise into :data:`PRIOR` (else the first pass writes it), at image size.
+    depth-aware denoise into :data:`PRIOR` (else the first pass writes it), at image size; a
+    separable denoise (spec ``denoise_filter: "separable"``) is two passes, ``prior_denoise_x``
+    into a texture of that name, then ``prior_denoise_y`` into :data:`PRIOR`.
     A half-resolution prior (spec ``resolution: 0.5``) runs them at the half size
     (``"half"``: ⌈W/2⌉×⌈H/2⌉) on the inputs' 2×2 nearest-geometry downsample and upsamples the
     result depth-aware into :data:`PRIOR`: the chain the AO pass runs for it."""
@@ -166,14 +168,18 @@ def prior_passes(spec: dict) -> list:
                              [["u_depth", depth], ["u_normal", normal]],
                              [PRIOR_HALF_DEPTH, PRIOR_HALF_NORMAL], {"u_src_size": "image"}, {}))
         depth, normal = PRIOR_HALF_DEPTH, PRIOR_HALF_NORMAL
+    prev = None
     for k, cp in enumerate(passes):
         last = k == len(passes) - 1
-        samplers = [["u_ao", "prior_raw"], ["u_depth", depth]] if cp.denoise else \
+        # a denoise reads the pass before it (a separable one's y pass reads its x pass)
+        samplers = [["u_ao", prev], ["u_depth", depth]] if cp.denoise else \
             [["u_depth", depth], ["u_normal", normal]]
-        target = (PRIOR_HALF if half else PRIOR) if last else "prior_raw"
-        out.append(classical("prior_denoise" if cp.denoise else f"prior_{s.method}", cp.shader,
-                             cp.defines, samplers, target, {"u_size": size}, cp.uniforms,
-                             None if cp.denoise else float(cp.radius_scale)))
+        name = f"prior_{cp.tag}" if cp.denoise else f"prior_{s.method}"
+        target = (PRIOR_HALF if half else PRIOR) if last else \
+            "prior_raw" if not cp.denoise else name
+        out.append(classical(name, cp.shader, cp.defines, samplers, target, {"u_size": size},
+                             cp.uniforms, None if cp.denoise else float(cp.radius_scale)))
+        prev = target
     if half:
         out.append(classical("prior_upsample", "ao_upsample.glsl", {},
                              [["u_ao", PRIOR_HALF], ["u_depth_lo", PRIOR_HALF_DEPTH],

@@ -177,6 +177,29 @@ def test_c_host_runs_a_half_resolution_prior(egl_ctx, host, tmp_path):
     assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, "compute")).max() <= 1e-5
 
 
+def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path):
+    """A separable denoise (an x and a y pass, the x pass into its own texture) runs in the
+    host as in the Python AO pass (≤ 1e-5)."""
+    import json
+    from deepao.training.model import UNetConfig
+    torch.manual_seed(8)
+    m = DeepAO(UNetConfig(prior={"method": "vbao", "preset": "low",
+                                 "denoise_filter": "separable"})).eval()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(torch.randn_like(p) * 0.1)
+    fz = freeze(m)
+    cam, gb = _room_view(egl_ctx, tmp_path, 40, 24)
+    pack = tmp_path / "sep"
+    save_pack(build_pack(fz, "compute"), pack)
+    doc = json.loads((pack / "pack.json").read_text())
+    assert [p["name"] for p in doc["passes"][:3]] == \
+        ["prior_vbao", "prior_denoise_x", "prior_denoise_y"]
+    assert doc["textures"]["prior_denoise_x"] == {"level": 0, "format": "r32f", "size": "image"}
+    c = _run_host(host, pack, tmp_path, 40, 24, "--fov-y", str(cam.fov_y))
+    assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, "compute")).max() <= 1e-5
+
+
 def test_c_host_runs_an_orthographic_frame(egl_ctx, host, tmp_path):
     """--ortho-height: the pack's prior passes reconstruct positions with parallel rays and the
     network gets pack.json's orthographic depth offset (from the frame's depth); the host's

@@ -247,11 +247,14 @@ def test_scaling_a_scene_and_its_radius_leaves_a_prior_model_unchanged(egl_ctx, 
 
 @pytest.mark.parametrize("spec,names", [
     ({"method": "vbao", "preset": "low"}, ["prior_vbao", "prior_denoise"]),
+    ({"method": "vbao", "preset": "low", "denoise_filter": "separable"},
+     ["prior_vbao", "prior_denoise_x", "prior_denoise_y"]),
     ({"method": "hbao", "preset": "low"}, ["prior_hbao"])])
 def test_packs_carry_every_horizon_prior(egl_ctx, view, spec, names):
     """A vbao- or hbao-prior model's pack carries that method's passes (the AO pass's own
-    description: shader, defines, calibrated uniforms; the denoise where the method has one),
-    and its self-rendered frame equals the AO pass's (which renders the prior itself)."""
+    description: shader, defines, calibrated uniforms; the denoise where the method has one,
+    two passes for a separable one), and its self-rendered frame equals the AO pass's (which
+    renders the prior itself)."""
     cam, gb = view
     torch.manual_seed(7)
     fz = freeze(DeepAO(UNetConfig(prior=spec)).eval())
@@ -267,6 +270,25 @@ def test_packs_carry_every_horizon_prior(egl_ctx, view, spec, names):
     finally:
         nao.release()
         ao.release()
+
+
+def test_the_prior_keeps_its_own_denoise_filter(egl_ctx, view):
+    """A prior model's classical pass takes every setting from the model's spec: the AO pass's
+    own ``denoise_filter`` does not reach it (a 5×5-denoised prior stays one denoise pass, a
+    separable one two, whatever the pass is configured with)."""
+    cam, gb = view
+    torch.manual_seed(7)
+    for filt, extra in (("5x5", 1), ("separable", 2)):
+        spec = {"method": "vbao", "preset": "low", "denoise_filter": filt}
+        fz = freeze(DeepAO(UNetConfig(prior=spec)).eval())
+        other = "separable" if filt == "5x5" else "5x5"
+        ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False,
+                              denoise_filter=other)
+        try:
+            ao.render_arrays(gb.depth, gb.normal, cam)
+            assert ao.passes_last_frame == ao._neural.n_passes + 1 + extra
+        finally:
+            ao.release()
 
 
 HALF = {"method": "vbao", "preset": "low", "resolution": 0.5}

@@ -1,0 +1,52 @@
+"""NumPy reference of the depth-aware spatial denoise (``glsl/ao_denoise.glsl``) that follows
+GTAO and VBAO: per pixel a Gaussian (σ = 1.5 px) × depth-similarity weighted mean of the AO
+over a 5×5 window, or its separable approximation (an x pass, then a y pass over the x pass's
+output, 5 taps each). Background pixels (not :func:`is_geometry`) are 1 and give no weight;
+windows clamp at the image edge. float64 here, float32 in the shader."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .ao_settings import DENOISE_FILTERS
+from .errors import InputError
+
+FLT_MIN = float(np.finfo(np.float32).tiny)
+
+
+def _geometry(d: np.ndarray) -> np.ndarray:
+    return np.isfinite(d) & (d >= FLT_MIN)
+
+
+def _filter(ao: np.ndarray, depth: np.ndarray, sharpness: float, rx: int, ry: int) -> np.ndarray:
+    h, w = depth.shape
+    geo = _geometry(depth)
+    d = np.where(geo, depth, 1.0).astype(np.float64)
+    a = ao.astype(np.float64)
+    total, wsum = np.zeros((h, w)), np.zeros((h, w))
+    rows, cols = np.arange(h), np.arange(w)
+    for y in range(-ry, ry + 1):
+        for x in range(-rx, rx + 1):
+            r = np.clip(rows + y, 0, h - 1)[:, None]
+            c = np.clip(cols + x, 0, w - 1)[None, :]
+            ds, ok = d[r, c], geo[r, c]
+            rel = np.abs(ds - d) / d / sharpness
+            wt = np.where(ok, np.exp(-0.5 * (x * x + y * y) / 2.25) / (1.0 + rel * rel), 0.0)
+            total += wt * a[r, c]
+            wsum += wt
+    return np.where(geo, total / np.maximum(wsum, 1e-12), 1.0)
+
+
+def denoise_reference(ao, depth, sharpness: float = 0.05, filter: str = "5x5") -> np.ndarray:
+    """H×W float32: the denoise of H×W ``ao`` over linear view ``depth`` (0 or non-finite =
+    background) with ``filter`` one of :data:`~.ao_settings.DENOISE_FILTERS`."""
+    if filter not in DENOISE_FILTERS:
+        raise InputError(f"filter={filter!r}: expected one of {', '.join(DENOISE_FILTERS)}")
+    ao, depth = np.asarray(ao, np.float32), np.asarray(depth, np.float32)
+    if ao.shape != depth.shape or ao.ndim != 2:
+        raise InputError(f"ao {ao.shape} and depth {depth.shape}: expected the same H×W")
+    if filter == "5x5":
+        out = _filter(ao, depth, sharpness, 2, 2)
+    else:
+        out = _filter(_filter(ao, depth, sharpness, 2, 0), depth, sharpness, 0, 2)
+    return out.astype(np.float32)

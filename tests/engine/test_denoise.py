@@ -1,0 +1,55 @@
+"""The depth-aware denoise after GTAO/VBAO (``glsl/ao_denoise.glsl``) against its NumPy
+reference (:mod:`deepao.engine.denoise`), for the 5×5 filter and its separable approximation."""
+
+import numpy as np
+import pytest
+
+from deepao.engine.ao_pass import AmbientOcclusion
+from deepao.engine.ao_settings import AOSettings, classical_passes
+from deepao.engine.denoise import denoise_reference
+from deepao.engine.errors import InputError
+
+# float32 in the shader against float64 here: weights ~1e-7 apart, means of AO in [0, 1]
+ATOL = 2e-6
+
+
+@pytest.mark.parametrize("method", ["vbao", "gtao"])
+@pytest.mark.parametrize("filt", ["5x5", "separable"])
+def test_the_denoise_pass_is_its_reference(egl_ctx, view, method, filt):
+    cam, gb = view
+    raw = AmbientOcclusion(egl_ctx, method, radius=0.5, preset="low", denoise=False,
+                           flip_y=False)
+    dn = AmbientOcclusion(egl_ctx, method, radius=0.5, preset="low", denoise_filter=filt,
+                          flip_y=False)
+    try:
+        a = raw.render_arrays(gb.depth, gb.normal, cam)
+        got = dn.render_arrays(gb.depth, gb.normal, cam)
+        assert dn.passes_last_frame == (3 if filt == "separable" else 2)
+    finally:
+        raw.release()
+        dn.release()
+    want = denoise_reference(a, gb.depth, 0.05, filt)
+    assert np.abs(got - want).max() <= ATOL
+    assert np.abs(got - a).max() > 0.05            # it filtered something
+
+
+def test_the_separable_filter_is_close_to_the_5x5_one(view):
+    """Two 5-tap passes instead of 25 taps: the same Gaussian, the depth weight taken per pass;
+    on the test view the mean difference is small, the largest at depth edges."""
+    cam, gb = view
+    rng = np.random.default_rng(0)
+    a = np.clip(0.7 + 0.2 * rng.standard_normal(gb.depth.shape), 0, 1).astype(np.float32)
+    full = denoise_reference(a, gb.depth, 0.05, "5x5")
+    sep = denoise_reference(a, gb.depth, 0.05, "separable")
+    assert np.abs(full - sep).mean() < 0.01 < np.abs(full - a).mean()
+
+
+def test_separable_is_two_passes_and_bad_filters_are_refused(egl_ctx):
+    tags = [p.tag for p in classical_passes(AOSettings(method="vbao", preset="low",
+                                                       denoise_filter="separable"))]
+    assert tags == ["ao", "denoise_x", "denoise_y"]
+    assert [p.tag for p in classical_passes(AOSettings(method="gtao"))] == ["ao", "denoise"]
+    with pytest.raises(InputError, match="denoise_filter='3x3': expected one of 5x5, separable"):
+        AmbientOcclusion(egl_ctx, "vbao", radius=1.0, denoise_filter="3x3")
+    with pytest.raises(InputError, match="filter='3x3'"):
+        denoise_reference(np.ones((4, 4)), np.ones((4, 4)), 0.05, "3x3")
