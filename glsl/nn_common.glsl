@@ -129,4 +129,25 @@ vec4 fetch_prior(ivec2 q, ivec2 size) {
     float a = texelFetch(u_prior, h, 0).r;
     return finite1(a) ? vec4(clamp(a, 0.0, 1.0), 0.0, 0.0, 0.0) : open_;
 }
+
+// fetch_input(q, size) into x and fetch_prior(q, size) into pr, the same values, with one
+// depth read (a compute block's input patch reads both at every texel)
+void fetch_input_prior(ivec2 q, ivec2 size, out vec4 x, out vec4 pr) {
+    x = vec4(0.0);
+    pr = vec4(0.0);
+    if (outside(q, size)) return;
+    x = vec4(DEPTH_CLAMP * DEPTH_SCALE, 0.0, 0.0, 0.0);
+    pr = vec4(1.0, 0.0, 0.0, 0.0);
+    if (q.x >= u_image_size.x || q.y >= u_image_size.y) return;
+    ivec2 h = host_texel(q);
+    float d = texelFetch(u_depth, h, 0).r;
+    if (!is_geometry(d)) return;
+    vec3 n = texelFetch(u_normal, h, 0).xyz;
+    if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
+    float len = sqrt(dot(n, n));
+    n = len > 1e-12 ? n / len : vec3(0.0);
+    x = vec4(clamp((d + u_depth_offset) / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
+    float a = texelFetch(u_prior, h, 0).r;
+    if (finite1(a)) pr = vec4(clamp(a, 0.0, 1.0), 0.0, 0.0, 0.0);
+}
 #endif

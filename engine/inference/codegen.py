@@ -177,10 +177,12 @@ def _literal_terms(mat) -> list:
 
 # ---------------------------------------------------------------- fetch: the pass's inputs
 def _fetchers(e: _Emitter) -> tuple:
-    """One fetch function per used input group: ``[(group, function)]``, and the groups read
-    as upsampled pooled tensors ``{group: (sampler, size uniform, pooled size uniform)}``."""
+    """One fetch function per used input group: ``[(group, function)]``; the groups read
+    as upsampled pooled tensors ``{group: (sampler, size uniform, pooled size uniform)}``; and
+    where the pass reads both the network input and the prior, ``(input group, prior group,
+    function)`` of one function that fetches both with one depth read (else None)."""
     p = e.p
-    fetchers, up_pool = [], {}
+    fetchers, up_pool, host = [], {}, {}
     gi = 0
     for s in p.sources:
         for k in range(s.groups):
@@ -188,8 +190,10 @@ def _fetchers(e: _Emitter) -> tuple:
                 size_u = e.size(s.level)
                 if s.kind == "input":
                     body_f = f"return fetch_input(q, {size_u});"
+                    host["input"] = (gi, size_u)
                 elif s.kind == "prior":
                     body_f = f"return fetch_prior(q, {size_u});"
+                    host["prior"] = (gi, size_u)
                 else:
                     tex = e.tensor_sampler(s.tensor, k)
                     if s.kind == "up_pool":
@@ -202,7 +206,13 @@ def _fetchers(e: _Emitter) -> tuple:
                 e.decl.append(f"vec4 f{gi}(ivec2 q) {{ {body_f} }}")
                 fetchers.append((gi, f"f{gi}"))
             gi += 1
-    return fetchers, up_pool
+    both = None
+    if len(host) == 2 and host["input"][1] == host["prior"][1]:
+        (a, size_u), (b, _) = host["input"], host["prior"]
+        both = (a, b, f"f{a}_{b}")
+        e.decl.append(f"void f{a}_{b}(ivec2 q, out vec4 x, out vec4 pr) "
+                      f"{{ fetch_input_prior(q, {size_u}, x, pr); }}")
+    return fetchers, up_pool, both
 
 
 def _head_fetches(e: _Emitter) -> list:
@@ -216,11 +226,20 @@ def _head_fetches(e: _Emitter) -> list:
     return exprs
 
 
-def _block_patch(fetchers: list, block: int, halo: int) -> list:
-    """Compute, block > 1: the block's input patch, read once for all its pixels."""
+def _block_patch(fetchers: list, block: int, halo: int, both=None) -> list:
+    """Compute, block > 1: the block's input patch, read once for all its pixels (``both``,
+    from :func:`_fetchers`: the input and prior groups' texels by one call each)."""
     lines = [f"    ivec2 p0 = p * {block};", "    if (outside(p0, u_out_size)) return;"]
     side = block + 2 * halo
+    if both is not None:
+        a, b, fname = both
+        for r in range(side):
+            for c in range(side):
+                lines.append(f"    vec4 x{a}_{r}_{c}, x{b}_{r}_{c}; {fname}(p0 + "
+                             f"ivec2({c - halo}, {r - halo}), x{a}_{r}_{c}, x{b}_{r}_{c});")
     for gi, fname in fetchers:
+        if both is not None and gi in both[:2]:
+            continue
         for r in range(side):
             for c in range(side):
                 lines.append(f"    vec4 x{gi}_{r}_{c} = {fname}(p0 + ivec2({c - halo}, "
@@ -556,7 +575,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     extra = list(p.head_extra or [])
     has_prior = any(s.kind == "prior" for s in p.used_sources() + extra)
     has_input = any(s.kind == "input" for s in p.sources) or p.mask or has_prior
-    fetchers, up_pool = _fetchers(e)
+    fetchers, up_pool, both = _fetchers(e)
     head_fetch = _head_fetches(e)
     if has_input:
         e.samplers = [["u_depth", "input:depth"], ["u_normal", "input:normal"]] + e.samplers
@@ -585,7 +604,7 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     elif target == "compute" and block == 1:
         body.append("    if (outside(p, u_out_size)) return;")
     elif target == "compute":
-        body.extend(_block_patch(fetchers, block, halo))
+        body.extend(_block_patch(fetchers, block, halo, both))
         if wino:
             body.extend(_winograd_transforms(e, fetchers))
     if block == 1:
