@@ -70,7 +70,11 @@ def _network(path):
     if cfg.up_widths:
         name += " up " + "-".join(str(w) for w in cfg.up_widths)
     if cfg.prior:
-        name += f" + {cfg.prior['method']} {cfg.prior['preset']} prior"
+        # the spec's optional fields where set: two priors of one preset are two inputs
+        extra = [w for k, w in (("resolution", "half-res"), ("denoise_filter", "separable "
+                                                               "denoise")) if k in cfg.prior]
+        name += f" + {cfg.prior['method']} {cfg.prior['preset']} prior" + \
+            (f" ({', '.join(extra)})" if extra else "")
     else:
         name += ", no prior"
     params = DeepAO(cfg).n_parameters()

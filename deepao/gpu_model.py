@@ -94,7 +94,7 @@ def network_costs(frozen, width: int, height: int, fp16: bool = False) -> list[P
 
 
 def classical_costs(method: str, preset: str, width: int, height: int,
-                    denoise: bool = True) -> list[PassCost]:
+                    denoise: bool = True, denoise_filter: str = "5x5") -> list[PassCost]:
     n = width * height
     sizes = PRESETS[method][preset]
     taps = {"gtao": lambda s: s["SLICES"] * 2 * s["STEPS"],
@@ -105,7 +105,11 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     best = n * (4 + 12)                       # each depth and normal texel once
     worst = n * (taps * 4 + 4 + 12)           # every tap a DRAM read
     out = [PassCost(f"{method} {preset}", flops, best, n * 4, worst)]
-    if method in DENOISED and denoise:
+    if method in DENOISED and denoise and denoise_filter == "separable":
+        # two passes of 5 taps (x, then y over the x pass's output), from the cache
+        out += [PassCost(f"{method} denoise {axis}", n * (PIXEL_FLOPS["denoise"] + 5 * TAP_FLOPS[
+            "denoise"]), n * 8, n * 4) for axis in "xy"]
+    elif method in DENOISED and denoise:
         # a 5×5 neighbourhood: its taps come from the cache (no worst-case bound)
         out.append(PassCost(f"{method} denoise", n * (PIXEL_FLOPS["denoise"] + 25 * TAP_FLOPS[
             "denoise"]), n * 8, n * 4))
@@ -119,7 +123,8 @@ def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
     upsample (reads the depth, 4 AO + 4 depth taps from the cache, writes the prior)."""
     half = spec.get("resolution", 1.0) != 1.0
     hw, hh = ((width + 1) // 2, (height + 1) // 2) if half else (width, height)
-    passes = classical_costs(spec["method"], spec["preset"], hw, hh, spec.get("denoise", True))
+    passes = classical_costs(spec["method"], spec["preset"], hw, hh, spec.get("denoise", True),
+                             spec.get("denoise_filter", "5x5"))
     if not half:
         return passes
     lo, n = hw * hh, width * height
