@@ -1,7 +1,7 @@
 """NumPy reference of the depth-aware spatial denoise (``glsl/ao_denoise.glsl``) that follows
 GTAO and VBAO: per pixel a Gaussian (σ = 1.5 px) × depth-similarity weighted mean of the AO
 over a 5×5 window, or its separable approximation (an x pass, then a y pass over the x pass's
-output, 5 taps each). Background pixels (not :func:`is_geometry`) are 1 and give no weight;
+output, 5 taps each). Background pixels (depth not finite and ≥ FLT_MIN, glsl/geometry.glsl's rule) are 1 and give no weight;
 windows clamp at the image edge. float64 here, float32 in the shader."""
 
 from __future__ import annotations
@@ -10,8 +10,7 @@ import numpy as np
 
 from .ao_settings import DENOISE_FILTERS
 from .errors import InputError
-
-FLT_MIN = float(np.finfo(np.float32).tiny)
+from .inference.reference import FLT_MIN    # the one background rule of every reference
 
 
 def _geometry(d: np.ndarray) -> np.ndarray:
