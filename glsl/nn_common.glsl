@@ -99,35 +99,49 @@ bool valid_depth(ivec2 q) {
     return is_geometry(d);
 }
 
-// Network input features at level-0 position q (padded coordinates).
-vec4 fetch_input(ivec2 q, ivec2 size) {
-    if (outside(q, size)) return vec4(0.0);
-    vec4 background = vec4(DEPTH_CLAMP * DEPTH_SCALE, 0.0, 0.0, 0.0);
-    if (q.x >= u_image_size.x || q.y >= u_image_size.y) return background;
-    ivec2 h = host_texel(q);
-    float d = texelFetch(u_depth, h, 0).r;
-    if (!is_geometry(d)) return background;
+const vec4 INPUT_BACKGROUND = vec4(DEPTH_CLAMP * DEPTH_SCALE, 0.0, 0.0, 0.0);
+
+// The input features of host texel h whose depth d is geometry: normalised depth, unit normal
+// (0 where the normal is not finite or has no length).
+vec4 input_features(ivec2 h, float d) {
     vec3 n = texelFetch(u_normal, h, 0).xyz;
     if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
     float len = sqrt(dot(n, n));
     n = len > 1e-12 ? n / len : vec3(0.0);
     return vec4(clamp((d + u_depth_offset) / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
 }
+
+// Network input features at level-0 position q (padded coordinates).
+vec4 fetch_input(ivec2 q, ivec2 size) {
+    if (outside(q, size)) return vec4(0.0);
+    if (q.x >= u_image_size.x || q.y >= u_image_size.y) return INPUT_BACKGROUND;
+    ivec2 h = host_texel(q);
+    float d = texelFetch(u_depth, h, 0).r;
+    if (!is_geometry(d)) return INPUT_BACKGROUND;
+    return input_features(h, d);
+}
 #endif
 
 #ifdef HAS_PRIOR
 uniform sampler2D u_prior;      // the host's classical AO of the model's prior spec (depth's layout)
 
-// The prior channel at level-0 position q: the classical AO clamped to [0, 1]; 1 on
-// background, where it is not finite and in the padding (as the PyTorch model).
+const vec4 PRIOR_OPEN = vec4(1.0, 0.0, 0.0, 0.0);
+
+// The prior channel of host texel h over geometry: the classical AO clamped to [0, 1], open
+// (1) where it is not finite.
+vec4 prior_texel(ivec2 h) {
+    float a = texelFetch(u_prior, h, 0).r;
+    return finite1(a) ? vec4(clamp(a, 0.0, 1.0), 0.0, 0.0, 0.0) : PRIOR_OPEN;
+}
+
+// The prior channel at level-0 position q: prior_texel; 1 on background and in the padding
+// beyond the image, 0 outside the consumer's input (as the PyTorch model).
 vec4 fetch_prior(ivec2 q, ivec2 size) {
     if (outside(q, size)) return vec4(0.0);
-    vec4 open_ = vec4(1.0, 0.0, 0.0, 0.0);
-    if (q.x >= u_image_size.x || q.y >= u_image_size.y) return open_;
+    if (q.x >= u_image_size.x || q.y >= u_image_size.y) return PRIOR_OPEN;
     ivec2 h = host_texel(q);
-    if (!is_geometry(texelFetch(u_depth, h, 0).r)) return open_;
-    float a = texelFetch(u_prior, h, 0).r;
-    return finite1(a) ? vec4(clamp(a, 0.0, 1.0), 0.0, 0.0, 0.0) : open_;
+    if (!is_geometry(texelFetch(u_depth, h, 0).r)) return PRIOR_OPEN;
+    return prior_texel(h);
 }
 
 // fetch_input(q, size) into x and fetch_prior(q, size) into pr, the same values, with one
@@ -136,18 +150,13 @@ void fetch_input_prior(ivec2 q, ivec2 size, out vec4 x, out vec4 pr) {
     x = vec4(0.0);
     pr = vec4(0.0);
     if (outside(q, size)) return;
-    x = vec4(DEPTH_CLAMP * DEPTH_SCALE, 0.0, 0.0, 0.0);
-    pr = vec4(1.0, 0.0, 0.0, 0.0);
+    x = INPUT_BACKGROUND;
+    pr = PRIOR_OPEN;
     if (q.x >= u_image_size.x || q.y >= u_image_size.y) return;
     ivec2 h = host_texel(q);
     float d = texelFetch(u_depth, h, 0).r;
     if (!is_geometry(d)) return;
-    vec3 n = texelFetch(u_normal, h, 0).xyz;
-    if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
-    float len = sqrt(dot(n, n));
-    n = len > 1e-12 ? n / len : vec3(0.0);
-    x = vec4(clamp((d + u_depth_offset) / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
-    float a = texelFetch(u_prior, h, 0).r;
-    if (finite1(a)) pr = vec4(clamp(a, 0.0, 1.0), 0.0, 0.0, 0.0);
+    x = input_features(h, d);
+    pr = prior_texel(h);
 }
 #endif
