@@ -272,16 +272,20 @@ def test_perspective_results_unchanged_bit_for_bit(egl_ctx):
     cb5322f, fixed settings); the new code gives the same bits. VBAO's three were recorded
     again when its taps lost their acos and sin (a deliberate change: the same angles within
     rounding; deepao keeps the direct conv kernel it was recorded with). Bit-exact output
-    holds for one renderer and CPU, so another machine skips."""
-    golden = json.loads(GOLDEN.read_text())
-    if golden["machine"] != machine(egl_ctx):
-        pytest.skip(f"golden hashes are for {golden['machine']!r}; this is {machine(egl_ctx)}")
-    assert perspective_hashes(egl_ctx) == golden["hashes"]
+    is only known to hold per renderer and CPU, so the file keeps one set per machine and
+    another machine skips. (The AMD Zen 4 set, recorded later, equals the Intel Xeon one: the
+    same llvmpipe gave the same bits on both CPUs.)"""
+    golden = json.loads(GOLDEN.read_text())["machines"]
+    here = machine(egl_ctx)
+    if here not in golden:
+        pytest.skip(f"golden hashes are for {sorted(golden)}; this is {here!r}")
+    assert perspective_hashes(egl_ctx) == golden[here]
 
 
-if __name__ == "__main__":      # regenerate the golden file (only for a deliberate change)
+if __name__ == "__main__":      # record this machine's set (only for a deliberate change)
     from deepao.engine.context import create_context
     c = create_context("egl")
-    GOLDEN.write_text(json.dumps({"machine": machine(c), "hashes": perspective_hashes(c)},
-                                 indent=1) + "\n")
-    print(f"wrote {GOLDEN}")
+    sets = json.loads(GOLDEN.read_text())["machines"] if GOLDEN.is_file() else {}
+    sets[machine(c)] = perspective_hashes(c)
+    GOLDEN.write_text(json.dumps({"machines": sets}, indent=1) + "\n")
+    print(f"wrote {GOLDEN} ({machine(c)})")
