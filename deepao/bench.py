@@ -342,7 +342,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
             fr.release()
         dt.release()
         nt.release()
-    result = {"renderer": str(info(ctx)), "prior": spec, "cpu_peak_gflops": peak,
+    result = {"renderer": str(info(ctx)), "rasteriser_threads": info(ctx).rasteriser_threads,
+              "prior": spec, "cpu_peak_gflops": peak,
               "cpu_peak_estimate": peak_how,
               "warmup": warmup, "repeats": repeats, "rows": rows}
     for (w, h) in resolutions:
@@ -357,12 +358,15 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
 
 
 def format_inference(result: dict) -> str:
-    lines = [f"renderer: {result['renderer']}",
-             f"CPU fp32 peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
-             f"({result['cpu_peak_estimate']})", "",
-             "| backend | fused | fp16 | store | kernel | size | GL ms | wall ms (median) | "
-             "wall ms (min) | passes | intermediates MiB | GFLOP/s | max err vs torch |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    threads = result.get("rasteriser_threads")
+    lines = [f"renderer: {result['renderer']}"]
+    if threads:
+        lines.append(f"llvmpipe threads: {threads}")
+    lines += [f"CPU fp32 peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
+              f"({result['cpu_peak_estimate']})", "",
+              "| backend | fused | fp16 | store | kernel | size | GL ms | wall ms (median) | "
+              "wall ms (min) | passes | intermediates MiB | GFLOP/s | max err vs torch |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in [r for r in result["rows"] if not r.get("frame")]:
         def f(v, fmt):
             return "" if v is None else format(v, fmt)

@@ -231,7 +231,7 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=Non
     for t in tracers.values():
         t.release()
     gt_temporal = _temporal(views, [v[3] for v in views])
-    report = {"renderer": str(info(ctx)), "data": data.name, "split": split,
+    report = {"renderer": str(info(ctx)), "rasteriser_threads": info(ctx).rasteriser_threads, "data": data.name, "split": split,
               "pairs": len(views),
               "resolution": list(views[0][1].shape[::-1]), "gt_temporal": gt_temporal,
               "points": results, "ratios": _ratios(results)}
@@ -300,7 +300,9 @@ def _write(out_dir, report, views, preds):
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     lines = [f"Renderer: {report['renderer']} (llvmpipe is a CPU rasteriser: times are not GPU "
-             "times)", f"{report['pairs']} {report['split']} views at "
+             "times)" + (f"; llvmpipe threads: {report['rasteriser_threads']}"
+                         if report.get("rasteriser_threads") else ""),
+             f"{report['pairs']} {report['split']} views at "
              f"{report['resolution'][0]}x{report['resolution'][1]}; GT temporal change "
              f"{report['gt_temporal']}", "",
              "| method | setting | SSIM | RMSE | MAE | PSNR | halo RMSE | crease RMSE | temporal Δ "

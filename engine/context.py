@@ -44,6 +44,19 @@ class ContextInfo:
         r = self.renderer.lower()
         return "llvmpipe" in r or "softpipe" in r
 
+    @property
+    def rasteriser_threads(self) -> str | None:
+        """llvmpipe's rasteriser threads, as a benchmark should print them beside its times
+        (they set what a CPU frame costs), or None on another renderer: ``LP_NUM_THREADS``
+        where set, else llvmpipe's default of one per CPU. Not part of ``str()``, which names
+        the renderer (bit-exact results are recorded per renderer)."""
+        if "llvmpipe" not in self.renderer.lower():
+            return None
+        env = os.environ.get("LP_NUM_THREADS")
+        if env is not None:
+            return f"{env} (LP_NUM_THREADS)"
+        return f"{os.cpu_count() or 1} (llvmpipe's default: one per CPU; LP_NUM_THREADS unset)"
+
 
 def info(ctx: moderngl.Context) -> ContextInfo:
     """GL_RENDERER / GL_VERSION / GL_VENDOR of ``ctx`` and the backend that made it."""

@@ -1,5 +1,7 @@
 """The CPU peak the inference benchmark compares against: FMA width by microarchitecture."""
 
+import os
+
 import numpy as np
 
 from deepao.bench import cpu_peak_gflops, fp32_flop_per_cycle
@@ -19,6 +21,21 @@ def test_fma_width_by_microarchitecture():
 def test_peak_prints_its_formula():
     peak, how = cpu_peak_gflops()
     assert peak > 0 and "cores ×" in how and "GHz ×" in how and "FLOP/cycle" in how
+
+
+def test_llvmpipe_threads_are_named_beside_the_renderer(monkeypatch):
+    """Benchmarks print llvmpipe's rasteriser threads (they set a CPU frame's cost): the
+    environment's LP_NUM_THREADS where set, else one per CPU; nothing on another renderer."""
+    from deepao.engine.context import ContextInfo
+    lp = ContextInfo("egl", "llvmpipe (LLVM 15.0.6, 256 bits)", "4.5 (Core Profile)", "Mesa",
+                     450)
+    monkeypatch.setenv("LP_NUM_THREADS", "1")
+    assert lp.rasteriser_threads == "1 (LP_NUM_THREADS)"
+    monkeypatch.delenv("LP_NUM_THREADS")
+    assert lp.rasteriser_threads.startswith(f"{os.cpu_count()} (")
+    assert "LP_NUM_THREADS" not in str(lp)          # str() names the renderer only
+    gpu = ContextInfo("egl", "NVIDIA H100 PCIe/PCIe/SSE2", "4.6.0", "NVIDIA Corporation", 460)
+    assert gpu.rasteriser_threads is None
 
 
 def test_gpu_cost_model(capsys):

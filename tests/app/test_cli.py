@@ -90,6 +90,8 @@ def test_bench_inference_small(tmp_path, capsys):
     text = capsys.readouterr().out
     r = json.loads(out.read_text())
     assert r["renderer"] in text and "| store |" in text
+    if "llvmpipe" in r["renderer"]:
+        assert f"llvmpipe threads: {r['rasteriser_threads']}" in text
     rows = [x for x in r["rows"] if x["width"] == 40]
     assert rows[0]["default"] and rows[0]["backend"] == "compute" and rows[0]["fused"]
     assert {x["store"] for x in rows if x["backend"] == "compute"} >= {"image", rows[0]["store"]}

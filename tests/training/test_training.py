@@ -382,6 +382,9 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
               "figure.png"):
         assert (out / f).is_file(), f
     rep = json.loads((out / "accuracy.json").read_text())
+    if "llvmpipe" in rep["renderer"]:      # the times' threads, beside the renderer
+        assert f"llvmpipe threads: {rep['rasteriser_threads']}" in \
+            (out / "report.md").read_text()
     methods = {v["method"] for v in rep["points"].values()}
     assert {"deepao", "gtao", "hbao", "ssao", "crytek", "raytrace"} <= methods
     settings = {v["setting"] for v in rep["points"].values() if v["method"] == "deepao"}
