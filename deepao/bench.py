@@ -342,7 +342,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
             fr.release()
         dt.release()
         nt.release()
-    result = {"renderer": str(info(ctx)), "rasteriser_threads": info(ctx).rasteriser_threads,
+    gl = info(ctx)
+    result = {"renderer": str(gl), "rasteriser_threads": gl.rasteriser_threads,
               "prior": spec, "cpu_peak_gflops": peak,
               "cpu_peak_estimate": peak_how,
               "warmup": warmup, "repeats": repeats, "rows": rows}

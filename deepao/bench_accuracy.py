@@ -231,7 +231,9 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=Non
     for t in tracers.values():
         t.release()
     gt_temporal = _temporal(views, [v[3] for v in views])
-    report = {"renderer": str(info(ctx)), "rasteriser_threads": info(ctx).rasteriser_threads, "data": data.name, "split": split,
+    gl = info(ctx)
+    report = {"renderer": str(gl), "rasteriser_threads": gl.rasteriser_threads,
+              "data": data.name, "split": split,
               "pairs": len(views),
               "resolution": list(views[0][1].shape[::-1]), "gt_temporal": gt_temporal,
               "points": results, "ratios": _ratios(results)}
