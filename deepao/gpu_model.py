@@ -94,9 +94,12 @@ def network_costs(frozen, width: int, height: int, fp16: bool = False) -> list[P
 
 
 def classical_costs(method: str, preset: str, width: int, height: int,
-                    denoise: bool = True, denoise_filter: str = "5x5") -> list[PassCost]:
+                    denoise: bool = True, denoise_filter: str = "5x5",
+                    steps: int | None = None) -> list[PassCost]:
     n = width * height
-    sizes = PRESETS[method][preset]
+    sizes = dict(PRESETS[method][preset])
+    if steps is not None:           # a prior's own step count (prior spec "steps")
+        sizes["STEPS"] = steps
     taps = {"gtao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "vbao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "hbao": lambda s: s["DIRECTIONS"] * s["STEPS"],
@@ -104,7 +107,8 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     flops = n * (PIXEL_FLOPS[method] + taps * TAP_FLOPS[method])
     best = n * (4 + 12)                       # each depth and normal texel once
     worst = n * (taps * 4 + 4 + 12)           # every tap a DRAM read
-    out = [PassCost(f"{method} {preset}", flops, best, n * 4, worst)]
+    label = f"{method} {preset}" + ("" if steps is None else f", {steps} steps")
+    out = [PassCost(label, flops, best, n * 4, worst)]
     if method in DENOISED and denoise and denoise_filter == "separable":
         # two passes of 5 taps (x, then y over the x pass's output), from the cache
         out += [PassCost(f"{method} denoise {axis}", n * (PIXEL_FLOPS["denoise"] + 5 * TAP_FLOPS[
@@ -124,7 +128,7 @@ def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
     half = spec.get("resolution", 1.0) != 1.0
     hw, hh = ((width + 1) // 2, (height + 1) // 2) if half else (width, height)
     passes = classical_costs(spec["method"], spec["preset"], hw, hh, spec.get("denoise", True),
-                             spec.get("denoise_filter", "5x5"))
+                             spec.get("denoise_filter", "5x5"), spec.get("steps"))
     if not half:
         return passes
     lo, n = hw * hh, width * height

@@ -48,7 +48,7 @@ from .camera import Camera
 from .context import make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
-                          calibration, classical_passes)
+                          calibration, check_steps, classical_passes)
 from .footprint import check_exponent, network_view
 from .prior import with_defaults
 
@@ -141,6 +141,7 @@ class AmbientOcclusion:
         if s.method != "deepao" and s.preset not in PRESETS[s.method]:
             raise InputError(f"preset={s.preset!r}: expected one of "
                              f"{', '.join(PRESETS[s.method])}")
+        check_steps(s.method, s.steps)
         if s.resolution not in (1.0, 0.5):
             raise InputError(f"resolution={s.resolution!r}: expected 1.0 (full) or 0.5 (half)")
         if s.denoise_filter not in DENOISE_FILTERS:

@@ -10,6 +10,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .errors import InputError
 from .footprint import FOOTPRINT_EXPONENT
 
 METHODS = ("deepao", "gtao", "hbao", "ssao", "crytek", "vbao")
@@ -25,6 +26,9 @@ PRESETS = {
              "high": {"SLICES": 6, "STEPS": 12}},
 }
 DENOISED = ("gtao", "vbao")        # methods followed by the depth-aware spatial denoise
+# methods that march STEPS taps per direction: ``AOSettings.steps`` can set another count
+STEPPED = tuple(m for m, p in PRESETS.items() if all("STEPS" in v for v in p.values()))
+MAX_STEPS = 64
 # the denoise's filters: "5x5" (one pass, 25 taps) or "separable" (an x pass and a y pass of
 # 5 taps each: ~half the time on llvmpipe, within ~1e-4 of the 5×5 on average)
 DENOISE_FILTERS = ("5x5", "separable")
@@ -46,6 +50,7 @@ class AOSettings:
     method: str = "deepao"
     radius: float = 1.0
     preset: str = "medium"
+    steps: int | None = None            # gtao/vbao/hbao: march steps per direction (None: preset's)
     radius_scale: float | None = None   # None: calibrated default
     power: float | None = None          # None: calibrated default
     bias: float = 0.02                  # ssao depth bias, fraction of R
@@ -108,12 +113,28 @@ class ClassicalPass:
         return "denoise" if axis is None else f"denoise_{'xy'[axis]}"
 
 
+def check_steps(method: str, steps, where: str = "steps") -> None:
+    """InputError unless ``steps`` is None or a march step count for ``method`` (one of
+    :data:`STEPPED`), an int in 1 … :data:`MAX_STEPS`."""
+    if steps is None:
+        return
+    if method not in STEPPED:
+        raise InputError(f"{where}={steps!r}: applies to {', '.join(STEPPED)} only, not "
+                         f"{method} (leave it None)")
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
+        raise InputError(f"{where} must be an integer in 1..{MAX_STEPS} (None: the preset's), "
+                         f"got {steps!r}")
+
+
 def classical_passes(s: AOSettings) -> list:
     """The passes of classical method ``s.method`` with settings ``s``, in order: one
     description for the AO pass (:mod:`.ao_pass`) and the shader packs' prior passes. Each
     denoise pass reads the pass before it."""
-    first = ClassicalPass(f"ao_{s.method}.glsl", dict(PRESETS[s.method][s.preset]),
-                          classical_uniforms(s), calibrated(s, "radius_scale"))
+    defines = dict(PRESETS[s.method][s.preset])
+    if s.steps is not None:
+        defines["STEPS"] = int(s.steps)
+    first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),
+                          calibrated(s, "radius_scale"))
     if s.method not in DENOISED or not s.denoise:
         return [first]
     u = {"u_sharpness": float(s.denoise_sharpness)}

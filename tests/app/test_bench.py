@@ -66,9 +66,32 @@ def test_gpu_cost_model(capsys):
                                       "vbao denoise (half res)", "prior upsample"]
     ratio = sum(p.flops for p in half) / sum(p.flops for p in full)
     assert 0.25 < ratio < 0.3
+    # a prior with fewer march steps than its preset's: fewer taps, named by its steps
+    four = prior_costs({"method": "vbao", "preset": "low", "steps": 4}, 1920, 1080)
+    assert four[0].name == "vbao low, 4 steps" and four[1:] == full[1:]
+    assert four[0].flops < full[0].flops
     assert main(["bench", "inference", "--gpu-model", "--res", "640x360"]) == 0
     out = capsys.readouterr().out
     assert "t = Σ_passes max(FLOPs / peak, bytes / bandwidth)" in out and "640x360" in out
+
+
+def test_a_variant_label_names_its_prior_settings(tmp_path):
+    """bench accuracy's network label names a prior's optional settings (two priors of one
+    preset are two different inputs): steps, half resolution, a separable denoise."""
+    import torch
+
+    from deepao.bench_accuracy import _network
+    from deepao.engine import format as fmt
+    from deepao.model_export.freeze import freeze
+    from deepao.training.model import DeepAO, UNetConfig
+    torch.manual_seed(0)
+    spec = {"method": "vbao", "preset": "low", "steps": 4, "denoise_filter": "separable"}
+    path = tmp_path / "s4" / "model.deepao"
+    path.parent.mkdir()
+    fmt.save(path, freeze(DeepAO(UNetConfig(prior=spec)).eval()))
+    net = _network(path)
+    assert net["architecture"] == "widths 4-8-16-32 + vbao low prior (4 steps, separable denoise)"
+    assert net["label"].startswith("[s4: ")
 
 
 def test_accuracy_figure_spreads_views_over_scenes_and_labels_tiles():

@@ -356,3 +356,59 @@ def test_a_pack_carries_a_half_resolution_prior(egl_ctx, view, tmp_path):
         finally:
             nao.release()
             ao.release()
+
+
+STEPS4 = {"method": "vbao", "preset": "low", "denoise_filter": "separable", "steps": 4}
+
+
+def test_a_prior_with_fewer_steps_is_that_classical_pass(egl_ctx, view, tmp_path):
+    """A spec with ``steps`` (a cheaper prior: fewer march steps per direction than its
+    preset's): the prior is the classical pass with ``steps`` set, bit for bit, in the trainer's
+    renderer, under the AO pass (which takes the spec's steps, not its own setting) and in a
+    pack; the spec records the field only where it differs from the preset's."""
+    cam, gb = view
+    assert "steps" not in resolve(dict(STEPS4, steps=6))      # vbao low's own step count
+    assert resolve(STEPS4)["steps"] == 4 and resolve(resolve(STEPS4)) == resolve(STEPS4)
+    for bad, msg in ((dict(STEPS4, steps=0), "integer in 1..64"),
+                     (dict(STEPS4, steps=4.0), "integer in 1..64"),
+                     ({"method": "ssao", "preset": "low", "steps": 4}, "not ssao")):
+        with pytest.raises(InputError, match=msg):
+            resolve(bad, "here")
+    pr = PriorRenderer(STEPS4, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", steps=4,
+                                 denoise_filter="separable", flip_y=False)
+    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+    classical.configure(steps=None)                           # the preset's 6
+    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    classical.configure(steps=6)
+    six = classical.render_arrays(gb.depth, gb.normal, cam)
+    classical.configure(steps=None)
+    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), six)
+    for bad, msg in (({"steps": 0}, "integer in 1..64"), ({"steps": 4, "method": "ssao"},
+                                                          "not ssao")):
+        with pytest.raises(InputError, match=msg):
+            classical.configure(**bad)
+    assert classical.settings.steps is None and classical.settings.method == "vbao"
+    classical.release()
+    torch.manual_seed(10)
+    m = DeepAO(UNetConfig(prior=STEPS4)).eval()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(torch.randn_like(p) * 0.1)
+    want = run_torch(m, gb.depth, gb.normal, 0.5, prior=prior)
+    fz = freeze(m)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False, steps=None)
+    pack = build_pack(fz, "compute")
+    assert "#define STEPS 4\n" in next(p for p in pack.passes if p.classical).shaders["fragment"]
+    save_pack(pack, tmp_path / "p")
+    nao = NeuralAO(egl_ctx, load_pack(tmp_path / "p"))
+    try:
+        got = ao.render_arrays(gb.depth, gb.normal, cam)
+        assert np.abs(got - want).max() <= ATOL
+        own = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, fov_y=cam.fov_y)
+        assert np.abs(own - got).max() <= 1e-5
+    finally:
+        nao.release()
+        ao.release()
