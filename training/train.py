@@ -47,6 +47,9 @@ class TrainConfig:
     crop_candidates: int = 1           # > 1: per-pair crops, the most occluded of this many
     l1_weight: float = 0.0
     l2_weight: float = 0.0             # × mean squared error (lowers RMSE; SSIM alone does not)
+    # the training GT's per-pixel noise variance as gt_noise × AO(1 − AO): the SSIM loss takes
+    # it out of the target's local variance (metrics.ssim_loss); 0: the target taken as exact
+    gt_noise: float = 0.0
     init: str | None = None            # start from this model file's weights (a fine-tune)
     # for mixed-FOV data: scale each pair's R by (f / this)^FOOTPRINT_EXPONENT in training and
     # validation, and record this as the model's training focal length (engine.footprint)
@@ -81,6 +84,10 @@ class TrainConfig:
         if self.l1_weight < 0 or self.l2_weight < 0:
             raise InputError(f"{where}: l1_weight and l2_weight must be >= 0 "
                              f"(got {self.l1_weight}, {self.l2_weight})")
+        if isinstance(self.gt_noise, bool) or not (isinstance(self.gt_noise, (int, float)) and math.isfinite(self.gt_noise)
+                and self.gt_noise >= 0):
+            raise InputError(f"{where}: gt_noise must be a finite number >= 0, got "
+                             f"{self.gt_noise!r}")
         try:
             # every field explicit, a prior's calibrated settings included: the run's
             # config.json records what it trains (a later calibration cannot change a resume)
@@ -288,7 +295,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             cl = torch.channels_last
             pred = model(d.contiguous(memory_format=cl), n.contiguous(memory_format=cl), r,
                          None if pr is None else pr.contiguous(memory_format=cl))
-            loss = ssim_loss(pred, a, config.l1_weight, config.l2_weight)
+            loss = ssim_loss(pred, a, config.l1_weight, config.l2_weight, config.gt_noise)
             opt.zero_grad()
             loss.backward()
             if world.size > 1:

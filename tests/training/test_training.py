@@ -154,6 +154,33 @@ def test_ssim_matches_definition():
     assert abs(m["rmse"] - np.sqrt(0.5)) < 1e-9 and abs(m["mae"] - 0.5) < 1e-9  # RMSE ≠ MAE
 
 
+def test_noise_aware_ssim_estimates_the_clean_score():
+    """A target with known per-pixel noise: SSIM to it is far below SSIM to the clean target,
+    and taking the noise's variance out of the target's (``y_noise``) brings it back close;
+    no noise (a zero map) changes nothing, and the loss uses the AO(1 − AO) model."""
+    from deepao.training.metrics import gt_noise_variance, ssim_loss
+    g = torch.Generator().manual_seed(0)
+    yy, xx = torch.meshgrid(torch.linspace(0, 1, 96), torch.linspace(0, 1, 96), indexing="ij")
+    clean = (0.55 + 0.3 * torch.sin(6 * xx) * torch.cos(4 * yy))[None, None].repeat(4, 1, 1, 1)
+    pred = clean + 0.01 * torch.randn(clean.shape, generator=g)
+    k = 5.6e-3
+    var = gt_noise_variance(clean, k)
+    noisy = clean + var.sqrt() * torch.randn(clean.shape, generator=g)
+    truth = float(ssim(pred, clean).mean())
+    raw = float(ssim(pred, noisy).mean())
+    fixed = float(ssim(pred, noisy, gt_noise_variance(noisy, k)).mean())
+    assert truth - raw > 0.3              # the noise costs a lot of SSIM ...
+    assert abs(fixed - truth) < 0.015     # ... and the correction wins most of it back
+    assert torch.equal(ssim(pred, noisy, torch.zeros_like(noisy)), ssim(pred, noisy))
+    assert float(gt_noise_variance(torch.tensor([0.0, 0.5, 1.0]), 0.1).max()) == \
+        pytest.approx(0.025)
+    assert float(ssim_loss(pred, noisy, gt_noise=k)) == pytest.approx(1 - fixed, rel=1e-5)
+    assert float(ssim_loss(pred, noisy)) == pytest.approx(1 - raw, rel=1e-5)
+    for bad in (-1e-3, float("nan"), True):
+        with pytest.raises(InputError, match="gt_noise"):
+            TrainConfig(gt_noise=bad).checked()
+
+
 def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
     run = tmp_path / "run"
     cfg = TrainConfig(epochs=2, batch=4, crop=None, seed=3)
