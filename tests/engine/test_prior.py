@@ -47,13 +47,14 @@ def test_spec_is_resolved_with_the_calibrated_values():
             resolve(bad, "here")
 
 
-def _random_model(seed=0):
+def _random_model(seed=0, spec=SPEC, up_widths=(8, 8, 4, 2), batchnorm_stats=True):
+    """A prior model of ``spec`` with perturbed weights (and BatchNorm statistics)."""
     torch.manual_seed(seed)
-    m = DeepAO(UNetConfig(prior=SPEC, up_widths=(8, 8, 4, 2))).eval()
+    m = DeepAO(UNetConfig(prior=spec, up_widths=up_widths)).eval()
     with torch.no_grad():
         for p in m.parameters():
             p.add_(torch.randn_like(p) * 0.1)
-        for bn in m.bn:
+        for bn in m.bn if batchnorm_stats else ():
             bn.running_mean.normal_(0, 0.1)
             bn.running_var.uniform_(0.5, 2.0)
     return m
@@ -314,11 +315,7 @@ def test_a_half_resolution_prior_is_the_half_resolution_classical_pass(egl_ctx, 
     classical.configure(resolution=1.0)
     assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - half).max() > 0.01
     classical.release()
-    torch.manual_seed(8)
-    m = DeepAO(UNetConfig(prior=HALF)).eval()
-    with torch.no_grad():
-        for p in m.parameters():
-            p.add_(torch.randn_like(p) * 0.1)
+    m = _random_model(8, HALF, None, batchnorm_stats=False)
     want = run_torch(m, gb.depth, gb.normal, 0.5, prior=half)
     ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=freeze(m), flip_y=False)
     try:
@@ -392,11 +389,7 @@ def test_a_prior_with_fewer_steps_is_that_classical_pass(egl_ctx, view, tmp_path
             classical.configure(**bad)
     assert classical.settings.steps is None and classical.settings.method == "vbao"
     classical.release()
-    torch.manual_seed(10)
-    m = DeepAO(UNetConfig(prior=STEPS4)).eval()
-    with torch.no_grad():
-        for p in m.parameters():
-            p.add_(torch.randn_like(p) * 0.1)
+    m = _random_model(10, STEPS4, None, batchnorm_stats=False)
     want = run_torch(m, gb.depth, gb.normal, 0.5, prior=prior)
     fz = freeze(m)
     ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False, steps=None)
