@@ -13,8 +13,10 @@ A recipe is plain data (JSON-able). Built-in recipes:
   training, and a **real validation split** of 5 real scenes of different kinds (an interior, an
   exterior, a vehicle, a statue, a CAD part), never trained on; 256², one distinct traced view
   per pair (no stored rotations: training rotates and flips itself), field of view drawn per
-  camera in 30–90°, R drawn per camera around the scene's base radius; training GT at 64
-  rays (RMSE ≈ 0.011 to converged GT on a kitchen view), validation GT at 4096 rays.
+  camera in 30–90°, R drawn per camera around the scene's base radius; training GT at 32
+  stratified rays (per-pixel noise RMSE ≈ 0.018 to the converged GT, measured on 15 validation
+  views), validation GT at 1024 stratified rays (GT-vs-GT SSIM 0.9987, the ceiling
+  ``deepao eval`` reports).
 * ``paper`` — the paper's scale: 42,000 pairs at 512² from 15 + 2 scenes.
 * ``sponza`` — the generalisation test: Crytek Sponza (McGuire's cleaned version, metres) as a
   ``test`` split only, 256², 3 cameras × 4 frames, GT at 4096 rays. ``test`` scenes are never
