@@ -155,7 +155,11 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=Non
     points = _points(quick, model, variants)
     frozen_model = points[0][3]["frozen"]   # a .pt is frozen here: the GL runtime reads .deepao
     query = ctx.query(time=True)
-    for name, kw, setting, network in tqdm(points, desc="methods", disable=not progress):
+    # every method's pass first, then the views one by one with every method timed in turn on
+    # each (interleaved: a drift of the machine's speed reaches all methods alike, where
+    # timing one method over all views, then the next, put up to 20 % between equal costs)
+    passes = []
+    for name, kw, setting, network in points:
         kw = dict(kw)
         try:
             extra = {"model": kw.pop("model", frozen_model)} if name == "deepao" else {}
@@ -163,10 +167,13 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=Non
         except InputError as exc:
             print(f"skipping {name} {setting}: {exc}")
             continue
-        aos, times, gl_times = [], [], []
-        for (p, d, n, gt), (dt, nt) in zip(views, textures):
+        passes.append((name, setting, network, ao, [], [], []))
+    for (p, d, n, gt), (dt, nt) in tqdm(list(zip(views, textures)), unit="view",
+                                          desc=f"{len(passes)} methods per view",
+                                          disable=not progress):
+        cam = Camera.of_pair(p)
+        for _, _, _, ao, aos, times, gl_times in passes:
             ao.configure(radius=p["radius"])
-            cam = Camera.of_pair(p)
             ao.render(dt, nt, cam)          # warm-up (compiles, allocates)
             ctx.finish()
             t0 = time.perf_counter()
@@ -177,6 +184,7 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=Non
             if query.elapsed:
                 gl_times.append(query.elapsed / 1e6)
             aos.append(np.frombuffer(tex.read(), np.float32).reshape(d.shape).copy())
+    for name, setting, network, ao, aos, times, gl_times in passes:
         ao.release()
         record(name, setting, aos, float(np.median(times)),
                float(np.median(gl_times)) if gl_times else None, network)
@@ -321,7 +329,8 @@ def _write(out_dir, report, views, preds):
                      f"{v['crease_rmse']:.4f} | {t} | {v['ms']:.1f} | {g} | "
                      f"{report['ratios'].get(k, float('nan')):.2f} | "
                      f"{'★' if k in front else ''} | {v.get('calibrated_on') or ''} |")
-    lines += ["", "ms (wall): median over the views of one warm frame with `finish()`; "
+    lines += ["", "ms (wall): median over the views of one warm frame with `finish()`, the GL "
+              "methods timed in turn on each view (interleaved); "
               "ms (GL timer): GL_TIME_ELAPSED around the same frame (empty for CPU methods); "
               "calibrated on: the dataset a classical preset's radius scale and power were "
               "fitted on (`deepao calibrate`, engine/calibration.json).",

@@ -409,6 +409,7 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
               "figure.png"):
         assert (out / f).is_file(), f
     rep = json.loads((out / "accuracy.json").read_text())
+    assert "timed in turn on each view (interleaved)" in (out / "report.md").read_text()
     if "llvmpipe" in rep["renderer"]:      # the times' threads, beside the renderer
         assert f"llvmpipe threads: {rep['rasteriser_threads']}" in \
             (out / "report.md").read_text()
