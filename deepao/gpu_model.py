@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from deepao.engine.ao_settings import DENOISED, PRESETS
+from deepao.engine.ao_settings import DENOISED, PRESETS, AOSettings, classical_passes
 from deepao.engine.inference import plan as planner
 from deepao.engine.inference.reference import padded_size
 
@@ -97,9 +97,8 @@ def classical_costs(method: str, preset: str, width: int, height: int,
                     denoise: bool = True, denoise_filter: str = "5x5",
                     steps: int | None = None) -> list[PassCost]:
     n = width * height
-    sizes = dict(PRESETS[method][preset])
-    if steps is not None:           # a prior's own step count (prior spec "steps")
-        sizes["STEPS"] = steps
+    # the AO pass's own defines: the preset's sizes, with a prior's own step count (spec "steps")
+    sizes = classical_passes(AOSettings(method=method, preset=preset, steps=steps))[0].defines
     taps = {"gtao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "vbao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "hbao": lambda s: s["DIRECTIONS"] * s["STEPS"],
