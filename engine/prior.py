@@ -7,11 +7,12 @@ A prior is described by a *spec*, a dict of the classical method's settings (the
 downsample and upsamples it depth-aware, as the AO pass does for a classical method: a
 quarter of the prior's cost; ``denoise_filter: "separable"`` denoises in an x and a y pass of 5
 taps instead of one of 5×5; ``steps: 4`` marches that many steps per direction instead of the
-preset's, for GTAO, VBAO and HBAO). :func:`resolve` fills in every field — the calibrated radius scale and
-power of that method and preset included — so a model records the exact prior it was trained
-with and later calibration changes cannot alter it. Every path computes the prior with the same
-GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO pass itself for
-textures), from the world radius R as given (the footprint rule scales only the network's own
+preset's, for GTAO, VBAO and HBAO). :func:`resolve` fills in every field — the calibrated
+radius scale and power of that method and preset included — so a model records the exact prior
+it was trained with and later calibration changes cannot alter it. Every path computes the
+prior with the same GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO
+pass itself for textures), from the world radius R as given (the footprint rule scales only the
+network's own
 radius input). This module is the spec only (plain data, no GL), so the runtime, the model
 graph and the trainer can read it without importing the AO pass.
 """

@@ -84,8 +84,9 @@ class TrainConfig:
         if self.l1_weight < 0 or self.l2_weight < 0:
             raise InputError(f"{where}: l1_weight and l2_weight must be >= 0 "
                              f"(got {self.l1_weight}, {self.l2_weight})")
-        if isinstance(self.gt_noise, bool) or not (isinstance(self.gt_noise, (int, float)) and math.isfinite(self.gt_noise)
-                and self.gt_noise >= 0):
+        g = self.gt_noise
+        if isinstance(g, bool) or not (isinstance(g, (int, float)) and math.isfinite(g)
+                                       and g >= 0):
             raise InputError(f"{where}: gt_noise must be a finite number >= 0, got "
                              f"{self.gt_noise!r}")
         try:
