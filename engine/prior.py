@@ -12,9 +12,8 @@ radius scale and power of that method and preset included — so a model records
 it was trained with and later calibration changes cannot alter it. Every path computes the
 prior with the same GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO
 pass itself for textures), from the world radius R as given (the footprint rule scales only the
-network's own
-radius input). This module is the spec only (plain data, no GL), so the runtime, the model
-graph and the trainer can read it without importing the AO pass.
+network's own radius input). This module is the spec only (plain data, no GL), so the runtime,
+the model graph and the trainer can read it without importing the AO pass.
 """
 
 from __future__ import annotations
