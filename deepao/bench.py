@@ -211,16 +211,18 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     make_current(ctx)
     rows = []
     # (backend, fused, fp16, store, kernel): the first is the default path (store "auto":
-    # storage buffers on llvmpipe; kernel "direct": one invocation per pixel or pixel block),
-    # the second the same with imageStore, side by side; "winograd": Winograd F(2×2, 3×3) on
-    # 2×2 blocks, "tile": 3×3 convs through a shared-memory tile per work group
+    # storage buffers on llvmpipe; kernel "lerp": one invocation per pixel or pixel block,
+    # upsampled inputs interpolated in the shader), the second the same with imageStore, side
+    # by side; "direct": upsampled inputs through the texture filter; "winograd": Winograd
+    # F(2×2, 3×3) on 2×2 blocks, "tile": 3×3 convs through a shared-memory tile per work group
     # (codegen.KERNELS)
-    variants = variants or [("compute", True, False, "auto", "direct"),
-                            ("compute", True, False, "image", "direct"),
+    variants = variants or [("compute", True, False, "auto", "lerp"),
+                            ("compute", True, False, "image", "lerp"),
+                            ("compute", True, False, "auto", "direct"),
                             ("compute", True, False, "auto", "winograd"),
                             ("compute", True, False, "auto", "tile"),
-                            ("compute", False, False, "auto", "direct"),
-                            ("compute", True, True, "auto", "direct"),
+                            ("compute", False, False, "auto", "lerp"),
+                            ("compute", True, True, "auto", "lerp"),
                             ("fragment", True, False, "auto", "direct"),
                             ("fragment", False, False, "auto", "direct")]
     peak, peak_how = cpu_peak_gflops()
@@ -384,8 +386,9 @@ def format_inference(result: dict) -> str:
                  "interleaved in each repeat; GFLOP/s from the median; store: how compute "
                  "passes write (image = imageStore, buffer = storage buffer copied into the "
                  "texture; intermediates include those buffers); kernel: direct (one "
-                 "invocation per pixel or pixel block, registers), tile (3×3 convs read a "
-                 "shared-memory input tile per 8×8 work group) or winograd (3×3 convs as "
+                 "invocation per pixel or pixel block, registers), lerp (direct, upsampled "
+                 "inputs interpolated in the shader from unfiltered texels), tile (3×3 convs "
+                 "read a shared-memory input tile per 8×8 work group) or winograd (3×3 convs as "
                  "Winograd F(2×2, 3×3) on 2×2 blocks); max err vs torch: max |AO − "
                  "torch's AO| on this input; the first row per size is the default path.")
     if result.get("prior"):

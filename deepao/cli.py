@@ -173,9 +173,11 @@ def _add_pack(sub):
                         "(storage buffers the host copies into the textures; faster on "
                         "llvmpipe)")
     p.add_argument("--kernel", default="auto",
-                   help="compute 3x3 convs: auto (default: direct), direct, tile "
-                        "(shared-memory input tiles) or winograd (Winograd F(2x2, 3x3)); tile "
-                        "and winograd need compute and literal weights")
+                   help="compute 3x3 convs: auto (default: lerp for compute and literal "
+                        "weights, else direct), direct, lerp (direct, upsampled inputs "
+                        "interpolated in the shader from unfiltered texels), tile "
+                        "(shared-memory input tiles) or winograd (Winograd F(2x2, 3x3)); "
+                        "all but direct need compute and literal weights")
     p.set_defaults(func=_cmd_pack)
 
 

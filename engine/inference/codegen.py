@@ -176,13 +176,15 @@ def _literal_terms(mat) -> list:
 
 
 # ---------------------------------------------------------------- fetch: the pass's inputs
-def _fetchers(e: _Emitter) -> tuple:
+def _fetchers(e: _Emitter, lerp: bool = False) -> tuple:
     """One fetch function per used input group: ``[(group, function)]``; the groups read
-    as upsampled pooled tensors ``{group: (sampler, size uniform, pooled size uniform)}``; and
+    as upsampled pooled tensors ``{group: (sampler, size uniform, pooled size uniform)}``;
     where the pass reads both the network input and the prior, ``(input group, prior group,
-    function)`` of one function that fetches both with one depth read (else None)."""
+    function)`` of one function that fetches both with one depth read (else None); and, with
+    ``lerp``, the groups read bilinearly upsampled ``{group: (sampler, size uniform, coarse
+    size uniform)}`` (else empty)."""
     p = e.p
-    fetchers, up_pool, host = [], {}, {}
+    fetchers, up_pool, host, up = [], {}, {}, {}
     gi = 0
     for s in p.sources:
         for k in range(s.groups):
@@ -203,6 +205,8 @@ def _fetchers(e: _Emitter) -> tuple:
                     else:
                         fn = "fetch_direct" if s.kind == "direct" else "fetch_filtered"
                         body_f = f"return {fn}({tex}, q, {size_u});"
+                        if s.kind == "upsample" and lerp:
+                            up[gi] = (tex, size_u, e.size(s.level + 1))
                 e.decl.append(f"vec4 f{gi}(ivec2 q) {{ {body_f} }}")
                 fetchers.append((gi, f"f{gi}"))
             gi += 1
@@ -212,7 +216,7 @@ def _fetchers(e: _Emitter) -> tuple:
         both = (a, b, f"f{a}_{b}")
         e.decl.append(f"void f{a}_{b}(ivec2 q, out vec4 x, out vec4 pr) "
                       f"{{ fetch_input_prior(q, {size_u}, x, pr); }}")
-    return fetchers, up_pool, both
+    return fetchers, up_pool, both, up
 
 
 def _head_fetches(e: _Emitter) -> list:
@@ -226,9 +230,10 @@ def _head_fetches(e: _Emitter) -> list:
     return exprs
 
 
-def _block_patch(fetchers: list, block: int, halo: int, both=None) -> list:
+def _block_patch(fetchers: list, block: int, halo: int, both=None, skip=()) -> list:
     """Compute, block > 1: the block's input patch, read once for all its pixels (``both``,
-    from :func:`_fetchers`: the input and prior groups' texels by one call each)."""
+    from :func:`_fetchers`: the input and prior groups' texels by one call each; the groups in
+    ``skip`` are read otherwise: the lerp kernel's coarse cells)."""
     lines = [f"    ivec2 p0 = p * {block};", "    if (outside(p0, u_out_size)) return;"]
     side = block + 2 * halo
     if both is not None:
@@ -238,7 +243,7 @@ def _block_patch(fetchers: list, block: int, halo: int, both=None) -> list:
                 lines.append(f"    vec4 x{a}_{r}_{c}, x{b}_{r}_{c}; {fname}(p0 + "
                              f"ivec2({c - halo}, {r - halo}), x{a}_{r}_{c}, x{b}_{r}_{c});")
     for gi, fname in fetchers:
-        if both is not None and gi in both[:2]:
+        if (both is not None and gi in both[:2]) or gi in skip:
             continue
         for r in range(side):
             for c in range(side):
@@ -265,20 +270,25 @@ def _tile_prologue(e: _Emitter, fetchers: list) -> list:
     return lines
 
 
-def _shared_up_pool_cells(up_pool: dict) -> tuple:
+def _shared_up_pool_cells(up_pool: dict, upsampled: dict | None = None) -> tuple:
     """Upsampled pooled groups in unblocked literal passes: the 3×3 taps of pixel p read only
     the 3×3 pooled cells (p >> 1) − 1 … + 1, so those are sampled once (9 filtered reads
     instead of 36) and each tap picks its 2×2 of them by p's parity; the interpolation is
-    fetch_up_pool's, so the result has the same bits. Returns the prologue lines and
-    ``{group: tap (dx, dy) -> expression}``."""
+    fetch_up_pool's, so the result has the same bits. The ``upsampled`` groups (the lerp
+    kernel's bilinearly upsampled tensors) are read the same way from their own coarse texels
+    (unfiltered fetches). Returns the prologue lines and ``{group: tap (dx, dy) ->
+    expression}``."""
     prologue = ["    ivec2 pm = p >> 1;", "    bvec2 podd = equal(p & ivec2(1), ivec2(1));"]
     taps = {}
-    for gi, (tex, size_u, src_u) in up_pool.items():
+    cells = [(g, v, True) for g, v in up_pool.items()] + \
+        [(g, v, False) for g, v in (upsampled or {}).items()]
+    for gi, (tex, size_u, src_u), pooled in cells:
         for j in range(3):
             for i in range(3):
-                prologue.append(f"    vec4 c{gi}_{j}_{i} = sample_at({tex}, clamp(pm + "
-                                f"ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1)), "
-                                f"{src_u});")
+                q = f"clamp(pm + ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1))"
+                read = f"sample_at({tex}, {q}, {src_u})" if pooled else \
+                    f"texelFetch({tex}, {q}, 0)"
+                prologue.append(f"    vec4 c{gi}_{j}_{i} = {read};")
 
         def tap_expr(dx, dy, gi=gi, size_u=size_u, src_u=src_u):
             corners = ", ".join(_up_pool_corner(gi, dx, dy, ox, oy)
@@ -357,6 +367,46 @@ def _winograd_pixel(e: _Emitter, partial_tex, bx: int, by: int, ind: str) -> lis
         if p.partial_in:
             b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
     return b
+
+
+# kernel="lerp": a conv over a bilinearly ×2 upsampled tensor reads that tensor's coarse cells
+# unfiltered (texelFetch at edge-clamped coordinates: PyTorch's border rule) and interpolates
+# them in the shader with the constant weights of align_corners=False: fine position q = 2i
+# is 0.25·c[i − 1] + 0.75·c[i], q = 2i + 1 is 0.75·c[i] + 0.25·c[i + 1]. In a block (even side
+# b, first pixel p0 even) each patch position's parity, so its weights, is known here:
+# patch column k (q = p0 − 1 + k) blends cells (k >> 1, (k >> 1) + 1) of the cells
+# m0 − 1 … m0 + b/2 (m0 = p0 / 2) with (0.75, 0.25) for even k, ((k − 1) / 2, (k + 1) / 2)
+# with (0.25, 0.75) for odd k.
+def _lerp_axis(k: int) -> tuple:
+    """(lower cell, upper cell, their weights) of patch column / row ``k``."""
+    return (k >> 1, (k >> 1) + 1, 0.75, 0.25) if k % 2 == 0 else \
+        ((k - 1) >> 1, (k + 1) >> 1, 0.25, 0.75)
+
+
+def _lerp_patch(up: dict, block: int, halo: int) -> list:
+    """Compute, ``kernel="lerp"``, block > 1: every upsampled group's block patch
+    ``x{gi}_{row}_{col}`` (as :func:`_block_patch` names it) from its coarse cells: the cells
+    read once, each row of them interpolated along x, then along y; 0 outside the consumer's
+    input (the conv's zero padding)."""
+    lines = ["    ivec2 m0 = p0 >> 1;"]
+    side, cside = block + 2 * halo, block // 2 + 2
+    for gi, (tex, size_u, src_u) in up.items():
+        for j in range(cside):
+            for i in range(cside):
+                lines.append(f"    vec4 c{gi}_{j}_{i} = texelFetch({tex}, clamp(m0 + "
+                             f"ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1)), 0);")
+        for j in range(cside):
+            for k in range(side):
+                a, b, wa, wb = _lerp_axis(k)
+                lines.append(f"    vec4 h{gi}_{j}_{k} = {wa} * c{gi}_{j}_{a} + {wb} * "
+                             f"c{gi}_{j}_{b};")
+        for r in range(side):
+            a, b, wa, wb = _lerp_axis(r)
+            for k in range(side):
+                lines.append(f"    vec4 x{gi}_{r}_{k} = outside(p0 + ivec2({k - halo}, "
+                             f"{r - halo}), {size_u}) ? vec4(0.0) : {wa} * h{gi}_{a}_{k} + "
+                             f"{wb} * h{gi}_{b}_{k};")
+    return lines
 
 
 # ------------------------------------------------------------------ conv: one output pixel
@@ -485,31 +535,38 @@ def _output_decls(p: Pass, target: str, store: str, fp16: bool) -> list:
     return [out_decl(k, fmt, "uvec2" if fp16 else "vec4") for k in range(len(p.out_groups))]
 
 
-KERNELS = ("direct", "tile", "winograd")
+KERNELS = ("direct", "tile", "winograd", "lerp")
 
 
-def pick_kernel(kernel: str) -> str:
-    """``"auto"`` → the default kernel: direct. (Two quiet ``deepao bench inference`` runs on
-    llvmpipe disagreed: Winograd −11 % in one, +32 % at 512² and +12 % at 1080p in the next;
-    so Winograd stays an option, not the default.) Any other value as given."""
-    return "direct" if kernel == "auto" else kernel
+def pick_kernel(kernel: str, target: str | None = None, weights: str | None = None) -> str:
+    """``"auto"`` → the default kernel: lerp where it runs (compute target, literal weights;
+    ``None``: not known yet), else direct. Lerp is the direct kernel with its upsampled inputs
+    interpolated in the shader from unfiltered coarse texels: the network 7 % faster than
+    direct in interleaved runs on llvmpipe at 512² and 1080p (one thread; the up passes that
+    read an upsampled tensor 4–30 % each). (Two quiet ``deepao bench inference`` runs
+    disagreed on Winograd: −11 % in one, +32 % at 512² and +12 % at 1080p in the next; so
+    Winograd stays an option, not the default.) Any other value as given."""
+    if kernel != "auto":
+        return kernel
+    return "lerp" if target in (None, "compute") and weights in (None, "literal") else "direct"
 
 
 def check_kernel(kernel: str, target: str | None = None, weights: str | None = None,
                  arg: str = "kernel") -> str:
     """The one check of a 3×3 conv kernel choice: ``kernel`` resolved (:func:`pick_kernel`),
     or :class:`InputError` naming ``arg`` when it is not ``"auto"`` or one of :data:`KERNELS`,
-    or when ``target``/``weights`` (each checked where given) cannot run it: tile and winograd
-    need the compute target and literal weights (tile: shared memory; winograd: a 2×2 block's
-    literal products)."""
+    or when ``target``/``weights`` (each checked where given) cannot run it: tile, winograd and
+    lerp need the compute target and literal weights (tile: shared memory; winograd: a 2×2
+    block's literal products; lerp: the direct kernel's literal taps)."""
     what = f"{arg} {kernel}" if arg.startswith("--") else f"{arg}={kernel!r}"
     if kernel not in ("auto",) + KERNELS:
         raise InputError(f"{what}: expected 'auto' or one of {', '.join(KERNELS)}")
-    kernel = pick_kernel(kernel)
+    kernel = pick_kernel(kernel, target, weights)
     if kernel != "direct" and ((target is not None and target != "compute")
                                or (weights is not None and weights != "literal")):
         raise InputError(f"{what} needs the compute target and literal weights "
-                         "(tile: shared memory; winograd: a 2×2 block's literal products)")
+                         "(tile: shared memory; winograd: a 2×2 block's literal products; "
+                         "lerp: the direct kernel's literal weights)")
     return kernel
 
 
@@ -563,7 +620,9 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     ``"tile"``: each 8×8 work group reads its input tile with a one-pixel halo into shared
     memory once, and the taps read it from there; ``"winograd"``: Winograd F(2×2, 3×3) on
     2×2 blocks (16 mat4 products per group pair instead of 36; the same AO within float
-    rounding).
+    rounding); ``"lerp"``: the direct kernel, but a bilinearly upsampled input is read as its
+    coarse cells (unfiltered texel fetches, each once per pixel block) and interpolated in the
+    shader (:func:`_lerp_patch`; one pixel an invocation: :func:`_shared_up_pool_cells`).
 
     The parts: :func:`_fetchers` (the inputs), :func:`_accumulate` (the conv of one pixel),
     :func:`_finish` (activation, head, mask), :func:`_store`, around one :class:`_Emitter`.
@@ -571,11 +630,12 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     block = _check(p, target, weights, block, store, kernel)
     conv3 = target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
     tile, wino = conv3 and kernel == "tile", conv3 and kernel == "winograd"
+    lerp_k = conv3 and kernel == "lerp"
     e = _Emitter(p, model, weights)
     extra = list(p.head_extra or [])
     has_prior = any(s.kind == "prior" for s in p.used_sources() + extra)
     has_input = any(s.kind == "input" for s in p.sources) or p.mask or has_prior
-    fetchers, up_pool, both = _fetchers(e)
+    fetchers, up_pool, both, lerp = _fetchers(e, lerp_k)
     head_fetch = _head_fetches(e)
     if has_input:
         e.samplers = [["u_depth", "input:depth"], ["u_normal", "input:normal"]] + e.samplers
@@ -589,8 +649,10 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     partial_tex = {o: e.tensor_sampler(p.partial_in, o) for o in p.out_groups} \
         if p.partial_in else {}
     shared_prologue, shared = [], {}
-    if block == 1 and weights == "literal" and len(taps) == 9 and up_pool and not tile:
-        shared_prologue, shared = _shared_up_pool_cells(up_pool)
+    if block == 1 and weights == "literal" and len(taps) == 9 and (up_pool or lerp) \
+            and not tile:
+        shared_prologue, shared = _shared_up_pool_cells(up_pool, lerp)
+        lerp = {}
 
     def pixel(bx, by, ind):
         b = _winograd_pixel(e, partial_tex, bx, by, ind) if wino else \
@@ -604,7 +666,9 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     elif target == "compute" and block == 1:
         body.append("    if (outside(p, u_out_size)) return;")
     elif target == "compute":
-        body.extend(_block_patch(fetchers, block, halo, both))
+        body.extend(_block_patch(fetchers, block, halo, both, skip=lerp))
+        if lerp:
+            body.extend(_lerp_patch(lerp, block, halo))
         if wino:
             body.extend(_winograd_transforms(e, fetchers))
     if block == 1:

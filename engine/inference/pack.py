@@ -89,8 +89,9 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     the fast default) or ``"ubo"`` (uniform blocks from ``weights.bin``); ``store`` (compute):
     ``"image"`` (imageStore) or ``"buffer"`` (storage buffers the host copies into the
     textures, faster on llvmpipe; see :func:`codegen.generate`); ``kernel``: the compute 3×3
-    convs' kernel variant (:data:`codegen.KERNELS`: direct, tile, winograd; ``"auto"``, the
-    default: :func:`codegen.pick_kernel`, direct; :func:`codegen.check_kernel` checks it)."""
+    convs' kernel variant (:data:`codegen.KERNELS`: direct, tile, winograd, lerp; ``"auto"``,
+    the default: :func:`codegen.pick_kernel`, lerp with literal weights, else direct;
+    :func:`codegen.check_kernel` checks it)."""
     if target != "compute":
         store = "image"     # fragment passes write their render targets
     kernel = codegen.check_kernel(kernel, target, weights)

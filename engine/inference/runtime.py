@@ -110,9 +110,11 @@ class NeuralAO:
             (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
         kernel: the compute 3×3 convs' kernel variant (``deepao bench inference`` compares
-            them): ``"direct"``, ``"tile"`` (a shared-memory input tile per work group),
-            ``"winograd"`` (Winograd F(2×2, 3×3) on 2×2 blocks; :data:`codegen.KERNELS`) or
-            ``"auto"`` (default: direct; :func:`codegen.pick_kernel` says why).
+            them): ``"direct"``, ``"lerp"`` (direct, with upsampled inputs interpolated in the
+            shader from unfiltered coarse texels), ``"tile"`` (a shared-memory input tile per
+            work group), ``"winograd"`` (Winograd F(2×2, 3×3) on 2×2 blocks;
+            :data:`codegen.KERNELS`) or ``"auto"`` (default: lerp with literal weights, else
+            direct; :func:`codegen.pick_kernel` says why).
         keep_intermediates: give every intermediate tensor a texture of its own, so that
             :meth:`read_tensor` can read any of them after a run (debugging, parity tests);
             by default tensors share textures by lifetime (:func:`texture_slots`).

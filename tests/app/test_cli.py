@@ -101,7 +101,8 @@ def test_bench_inference_small(tmp_path, capsys):
     assert all(x["wall_ms"] > 0 and x["passes"] for x in rows if x["backend"] != "torch-cpu")
     # kernel variants with their parity beside their speed (fp32 within the model tolerance)
     gl = [x for x in rows if x["backend"] in ("compute", "fragment")]
-    assert {x["kernel"] for x in gl} == {"direct", "tile", "winograd"}
+    assert rows[0]["kernel"] == "lerp"
+    assert {x["kernel"] for x in gl} == {"direct", "lerp", "tile", "winograd"}
     assert all(x["max_err_vs_torch"] <= (2e-2 if x["fp16"] else 1e-4) for x in gl), gl
     # what a frame costs: every method's whole frame, the shipped one with its prior's passes
     frames = {x["backend"][7:]: x for x in rows if x.get("frame")}

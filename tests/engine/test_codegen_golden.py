@@ -44,10 +44,11 @@ def hashes() -> dict:
     model = fixed_model()
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        # the direct conv kernel (the default) under the configuration's own key, as recorded
-        # before the kernel variants, and Winograd where it runs (compute, literal weights)
+        # the direct conv kernel under the configuration's own key, as recorded before the
+        # kernel variants, and Winograd and lerp (the default there) where they run (compute,
+        # literal weights)
         runs = [(c, "direct", "") for c in CONFIGS] + \
-            [(c, "winograd", " winograd") for c in CONFIGS
+            [(c, k, f" {k}") for k in ("winograd", "lerp") for c in CONFIGS
              if c[0] == "compute" and c[3] == "literal"]
         for (target, fused, fp16, weights, store), kernel, suffix in runs:
             pack = build_pack(model, target, fused, fp16, weights=weights, store=store,

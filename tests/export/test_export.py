@@ -177,33 +177,78 @@ def test_whole_model_matches_torch(egl_ctx, default_model, backend, fused, size,
         nao.release()
 
 
-@pytest.mark.parametrize("kernel", ["tile", "winograd"])
+@pytest.mark.parametrize("kernel", ["tile", "winograd", "lerp"])
 @pytest.mark.parametrize("fused", [True, False])
 def test_kernel_variants_match_torch(egl_ctx, default_model, fused, kernel, rng):
-    """The 3×3 conv kernel variants — shared-memory tiles (one (8 + 2)² tile per work group)
-    and Winograd F(2×2, 3×3) on 2×2 blocks — give torch's AO at odd sizes (partial work groups
-    and blocks, padding), fused and unfused; other targets, weights and blocks refuse them."""
+    """The 3×3 conv kernel variants — shared-memory tiles (one (8 + 2)² tile per work group),
+    Winograd F(2×2, 3×3) on 2×2 blocks, and lerp (upsampled inputs interpolated in the shader
+    from unfiltered coarse texels, in pixel blocks and one pixel an invocation) — give torch's
+    AO at odd sizes (partial work groups and blocks, padding, edge clamping), fused and
+    unfused; other targets, weights and blocks refuse them."""
     from deepao.engine.inference import codegen
     m, fm = default_model
-    marker = {"tile": "barrier();", "winograd": "vec4 v0_3_3 ="}[kernel]
+    marker = {"tile": "barrier();", "winograd": "vec4 v0_3_3 =",
+              "lerp": "ivec2 m0 = p0 >> 1;"}[kernel]
     for size in ((1, 1), (17, 9), (131, 77)):
         d, n = gbuffer_like(rng, *size)
         nao = NeuralAO(egl_ctx, fm, "compute", fused, kernel=kernel)
         try:
             srcs = "".join(p.shaders["compute"] for p in nao.pack.passes)
-            assert marker in srcs
+            # unfused, an upsample is a pass of its own: the lerp kernel's convs are direct
+            assert (marker in srcs) == (fused or kernel != "lerp")
             assert_close(nao.run_arrays(d, n, 0.7), torch_ao(m, d, n, 0.7), ATOL_MODEL,
                          what=f"{kernel} {size}")
         finally:
             nao.release()
     p = plan.fused_plan(fm)[0]
-    wrong_block = 2 if kernel == "tile" else 4
+    wrong_block = {"tile": 2, "winograd": 4, "lerp": 3}[kernel]
     for kw in ({"target": "fragment"}, {"target": "compute", "weights": "ubo"},
                {"target": "compute", "block": wrong_block}):
         with pytest.raises(ValueError, match="kernel|block"):
             codegen.generate(p, fm, kernel=kernel, **kw)
     with pytest.raises(ValueError, match="kernel="):
         codegen.generate(p, fm, "compute", kernel="fft")
+
+
+def test_lerp_in_an_unblocked_wide_pass_matches_torch(egl_ctx, rng):
+    """Lerp where a wide pass runs one pixel an invocation (the shipped up widths' up1: 9 coarse
+    texels shared by the 9 taps, each blended by the pixel's parity): torch's AO at odd sizes."""
+    from deepao.engine.inference.pack import build_pack
+    m = random_model(UNetConfig(up_widths=(32, 16, 4, 2)), seed=3)
+    fm = freeze(m)
+    wide = [p for p in build_pack(fm, "compute").passes if p.name == "conv_up1_conv"]
+    assert wide and wide[0].block == 1
+    assert "texelFetch(t_up0_0, clamp(pm + ivec2(-1, -1)" in wide[0].shaders["compute"]
+    for size in ((1, 1), (19, 11), (70, 45)):
+        d, n = gbuffer_like(rng, *size)
+        nao = NeuralAO(egl_ctx, fm, "compute", kernel="lerp")
+        try:
+            assert_close(nao.run_arrays(d, n, 0.7), torch_ao(m, d, n, 0.7), ATOL_MODEL,
+                         what=f"lerp wide {size}")
+        finally:
+            nao.release()
+
+
+def test_lerp_weights_are_torch_bilinear_upsampling():
+    """The lerp kernel's per-column cells and weights (patch column k at fine position
+    p0 − 1 + k, cells from m0 − 1 = p0 / 2 − 1) are PyTorch's bilinear ×2 upsampling
+    (align_corners=False) of a row with edge-clamped cells, at every block position."""
+    import torch
+    from deepao.engine.inference.codegen import _lerp_axis
+    r = np.random.default_rng(5)
+    c = r.normal(size=8)
+    want = torch.nn.functional.interpolate(torch.tensor(c)[None, None, None], scale_factor=(1, 2),
+                                           mode="bilinear", align_corners=False)[0, 0, 0].numpy()
+    for block in (2, 4):
+        for p0 in range(0, 16, block):
+            cells = c[np.clip(np.arange(p0 // 2 - 1, p0 // 2 + block // 2 + 1), 0, 7)]
+            for k in range(block + 2):
+                q = p0 - 1 + k
+                if 0 <= q < 16:
+                    a, b, wa, wb = _lerp_axis(k)
+                    assert wa + wb == 1.0
+                    np.testing.assert_allclose(wa * cells[a] + wb * cells[b], want[q],
+                                               atol=1e-12, err_msg=f"{block} {p0} {k}")
 
 
 def test_winograd_transform_is_the_direct_conv():
@@ -242,7 +287,8 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
     from deepao.engine.context import info
     m, fm = default_model
     d, n = gbuffer_like(rng, *size)
-    for fp16, kernel in ((False, "direct"), (False, "winograd"), (True, "auto")):
+    for fp16, kernel in ((False, "direct"), (False, "lerp"), (False, "winograd"),
+                         (True, "auto")):
         a = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="image", kernel=kernel)
         b = NeuralAO(egl_ctx, fm, "compute", fused, fp16, store="buffer", kernel=kernel)
         try:
@@ -262,8 +308,8 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
                     want = (want[::-1] if flip else want).ravel()
                     assert_close(ra, want, 5e-3, what=f"image fp16 flip={flip}")
                     assert_close(rb, want, 5e-3, what=f"buffer fp16 flip={flip}")
-                elif kernel == "direct":
-                    assert np.array_equal(ra, rb), f"fused={fused} {size} flip={flip}"
+                elif kernel in ("direct", "lerp"):
+                    assert np.array_equal(ra, rb), f"{kernel} fused={fused} {size} flip={flip}"
                 else:
                     assert_close(rb, ra, 1e-6, what=f"winograd fused={fused} flip={flip}")
             # staging is counted, each shared texture once
@@ -304,10 +350,16 @@ def test_literal_weights_and_blocks(default_model):
     assert all(b == 1 for b, lvl in blocks.values() if lvl == fm.graph.levels - 1), blocks
     assert all(p.weights is None for p in pk.passes) and pk.blob == b""
     assert all(p.block == 1 for p in build_pack(fm, "fragment").passes)
-    # the default kernel ("auto") is the direct one; Winograd runs every compute 3×3 conv in
-    # 2×2 blocks
+    # the default kernel ("auto") is lerp with literal weights, direct otherwise; Winograd runs
+    # every compute 3×3 conv in 2×2 blocks
     auto = build_pack(fm, "compute")
-    assert [p.shaders for p in auto.passes] == [p.shaders for p in pk.passes]
+    lerp = build_pack(fm, "compute", kernel="lerp")
+    assert [p.shaders for p in auto.passes] == [p.shaders for p in lerp.passes]
+    assert [p.shaders for p in auto.passes] != [p.shaders for p in pk.passes]
+    assert [p.block for p in lerp.passes] == [p.block for p in pk.passes]
+    ubo = build_pack(fm, "compute", weights="ubo")
+    assert [p.shaders for p in ubo.passes] == \
+        [p.shaders for p in build_pack(fm, "compute", weights="ubo", kernel="direct").passes]
     wino = build_pack(fm, "compute", kernel="winograd")
     conv3 = [p for p in wino.passes if "vec4 v0_3_3 =" in p.shaders["compute"]]
     assert conv3 and all(p.block == 2 for p in conv3)
