@@ -541,11 +541,12 @@ KERNELS = ("direct", "tile", "winograd", "lerp")
 def pick_kernel(kernel: str, target: str | None = None, weights: str | None = None) -> str:
     """``"auto"`` → the default kernel: lerp where it runs (compute target, literal weights;
     ``None``: not known yet), else direct. Lerp is the direct kernel with its upsampled inputs
-    interpolated in the shader from unfiltered coarse texels: the network 7 % faster than
-    direct in interleaved runs on llvmpipe at 512² and 1080p (one thread; the up passes that
-    read an upsampled tensor 4–30 % each). (Two quiet ``deepao bench inference`` runs
-    disagreed on Winograd: −11 % in one, +32 % at 512² and +12 % at 1080p in the next; so
-    Winograd stays an option, not the default.) Any other value as given."""
+    interpolated in the shader from unfiltered coarse texels: on llvmpipe (one thread,
+    interleaved) its half-resolution up pass was 23–35 % faster in every run and the other
+    passes level, the whole network between 11 % faster and 13 % slower over five runs (the
+    README's speed section). (Two quiet ``deepao bench inference`` runs disagreed on
+    Winograd: −11 % in one, +32 % at 512² and +12 % at 1080p in the next; so Winograd stays an
+    option, not the default.) Any other value as given."""
     if kernel != "auto":
         return kernel
     return "lerp" if target in (None, "compute") and weights in (None, "literal") else "direct"
