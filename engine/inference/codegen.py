@@ -542,7 +542,7 @@ def pick_kernel(kernel: str, target: str | None = None, weights: str | None = No
     """``"auto"`` → the default kernel: lerp where it runs (compute target, literal weights;
     ``None``: not known yet), else direct. Lerp is the direct kernel with its upsampled inputs
     interpolated in the shader from unfiltered coarse texels: on llvmpipe (one thread,
-    interleaved) its half-resolution up pass was 23–35 % faster in every run and the other
+    interleaved) its half-resolution up pass was 24–29 % faster in every run and the other
     passes level, the whole network between 11 % faster and 13 % slower over the runs in the
     README's speed section. (Two quiet ``deepao bench inference`` runs disagreed on
     Winograd: −11 % in one, +32 % at 512² and +12 % at 1080p in the next; so Winograd stays an
