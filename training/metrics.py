@@ -64,7 +64,7 @@ def ssim_map(x: torch.Tensor, y: torch.Tensor, y_noise: torch.Tensor | None = No
     sxx = _filter(x * x, g) - mx * mx
     syy = _filter(y * y, g) - my * my
     if y_noise is not None:
-        w2 = float((g * g).sum()) ** 2      # Σw² of the separable 2-D window
+        w2 = (g * g).sum() ** 2             # Σw² of the separable 2-D window (no host sync)
         syy = torch.clamp(syy - (1.0 - w2) * _filter(y_noise, g), min=0.0)
     sxy = _filter(x * y, g) - mx * my
     cs = (2 * sxy + C2) / (sxx + syy + C2)

@@ -270,6 +270,15 @@ def _tile_prologue(e: _Emitter, fetchers: list) -> list:
     return lines
 
 
+def _coarse_cell(gi: int, tex: str, base: str, i: int, j: int, src_u: str, pooled: bool) -> str:
+    """The line reading cell ``c{gi}_{j}_{i}``: coarse texel ``base`` + (i − 1, j − 1),
+    edge-clamped to the coarse size ``src_u`` (PyTorch's border rule) — a filtered pooling
+    sample of the finer tensor where ``pooled``, else the texel itself."""
+    q = f"clamp({base} + ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1))"
+    read = f"sample_at({tex}, {q}, {src_u})" if pooled else f"texelFetch({tex}, {q}, 0)"
+    return f"    vec4 c{gi}_{j}_{i} = {read};"
+
+
 def _shared_up_pool_cells(up_pool: dict, upsampled: dict | None = None) -> tuple:
     """Upsampled pooled groups in unblocked literal passes: the 3×3 taps of pixel p read only
     the 3×3 pooled cells (p >> 1) − 1 … + 1, so those are sampled once (9 filtered reads
@@ -283,12 +292,8 @@ def _shared_up_pool_cells(up_pool: dict, upsampled: dict | None = None) -> tuple
     cells = [(g, v, True) for g, v in up_pool.items()] + \
         [(g, v, False) for g, v in (upsampled or {}).items()]
     for gi, (tex, size_u, src_u), pooled in cells:
-        for j in range(3):
-            for i in range(3):
-                q = f"clamp(pm + ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1))"
-                read = f"sample_at({tex}, {q}, {src_u})" if pooled else \
-                    f"texelFetch({tex}, {q}, 0)"
-                prologue.append(f"    vec4 c{gi}_{j}_{i} = {read};")
+        prologue += [_coarse_cell(gi, tex, "pm", i, j, src_u, pooled)
+                     for j in range(3) for i in range(3)]
 
         def tap_expr(dx, dy, gi=gi, size_u=size_u, src_u=src_u):
             corners = ", ".join(_up_pool_corner(gi, dx, dy, ox, oy)
@@ -391,10 +396,8 @@ def _lerp_patch(up: dict, block: int, halo: int) -> list:
     lines = ["    ivec2 m0 = p0 >> 1;"]
     side, cside = block + 2 * halo, block // 2 + 2
     for gi, (tex, size_u, src_u) in up.items():
-        for j in range(cside):
-            for i in range(cside):
-                lines.append(f"    vec4 c{gi}_{j}_{i} = texelFetch({tex}, clamp(m0 + "
-                             f"ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1)), 0);")
+        lines += [_coarse_cell(gi, tex, "m0", i, j, src_u, False)
+                  for j in range(cside) for i in range(cside)]
         for j in range(cside):
             for k in range(side):
                 a, b, wa, wb = _lerp_axis(k)
@@ -653,7 +656,6 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     if block == 1 and weights == "literal" and len(taps) == 9 and (up_pool or lerp) \
             and not tile:
         shared_prologue, shared = _shared_up_pool_cells(up_pool, lerp)
-        lerp = {}
 
     def pixel(bx, by, ind):
         b = _winograd_pixel(e, partial_tex, bx, by, ind) if wino else \
