@@ -210,21 +210,22 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     ctx = create_context(require=430)
     make_current(ctx)
     rows = []
-    # (backend, fused, fp16, store, kernel): the first is the default path (store "auto":
-    # storage buffers on llvmpipe; kernel "lerp": one invocation per pixel or pixel block,
-    # upsampled inputs interpolated in the shader), the second the same with imageStore, side
-    # by side; "direct": upsampled inputs through the texture filter; "winograd": Winograd
-    # F(2×2, 3×3) on 2×2 blocks, "tile": 3×3 convs through a shared-memory tile per work group
-    # (codegen.KERNELS)
-    variants = variants or [("compute", True, False, "auto", "lerp"),
-                            ("compute", True, False, "image", "lerp"),
-                            ("compute", True, False, "auto", "direct"),
-                            ("compute", True, False, "auto", "winograd"),
-                            ("compute", True, False, "auto", "tile"),
-                            ("compute", False, False, "auto", "lerp"),
-                            ("compute", True, True, "auto", "lerp"),
-                            ("fragment", True, False, "auto", "direct"),
-                            ("fragment", False, False, "auto", "direct")]
+    # (backend, fused, fp16, store, kernel, reads): the first is the default path (store
+    # "auto": storage buffers on llvmpipe; kernel "lerp": one invocation per pixel or pixel
+    # block, upsampled inputs interpolated in the shader; texture reads), the next two the same
+    # with imageLoad reads and with imageStore, side by side; "direct": upsampled inputs
+    # through the texture filter; "winograd": Winograd F(2×2, 3×3) on 2×2 blocks, "tile": 3×3
+    # convs through a shared-memory tile per work group (codegen.KERNELS)
+    variants = variants or [("compute", True, False, "auto", "lerp", "texture"),
+                            ("compute", True, False, "auto", "lerp", "image"),
+                            ("compute", True, False, "image", "lerp", "texture"),
+                            ("compute", True, False, "auto", "direct", "texture"),
+                            ("compute", True, False, "auto", "winograd", "texture"),
+                            ("compute", True, False, "auto", "tile", "texture"),
+                            ("compute", False, False, "auto", "lerp", "texture"),
+                            ("compute", True, True, "auto", "lerp", "texture"),
+                            ("fragment", True, False, "auto", "direct", "texture"),
+                            ("fragment", False, False, "auto", "direct", "texture")]
     peak, peak_how = cpu_peak_gflops()
     rng = np.random.default_rng(0)
     for (w, h) in resolutions:
@@ -234,8 +235,9 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
         flops = network_flops(frozen, w, h)
-        naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store, kernel=kernel)
-                for backend, fused, fp16, store, kernel in variants]
+        naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store, kernel=kernel,
+                         reads=reads)
+                for backend, fused, fp16, store, kernel, reads in variants]
         # a prior model's network rows read a fixed prior texture; its classical pass is
         # timed on its own row ("prior …") on the same input
         prior, pt, prior_pass = None, None, None
@@ -304,10 +306,11 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 fr.run()
                 ctx.finish()
                 frame_ms[k].append((time.perf_counter() - t0) * 1e3)
-        for k, ((backend, fused, fp16, _, kernel), nao) in enumerate(zip(variants, naos)):
+        for k, ((backend, fused, fp16, _, kernel, _), nao) in enumerate(zip(variants, naos)):
             wall = float(np.median(wall_ms[k]))
             rows.append({"backend": backend, "fused": fused, "fp16": fp16, "width": w,
                          "store": nao.pack.store, "default": k == 0, "kernel": kernel,
+                         "reads": "image" if any(p.images for p in nao.passes) else "texture",
                          "max_err_vs_torch": errors[k],
                          "height": h, "gl_ms": gl_timer_ms(float(np.median(gl_ms[k])), wall),
                          "wall_ms": wall, "wall_ms_min": float(np.min(wall_ms[k])),
@@ -367,14 +370,16 @@ def format_inference(result: dict) -> str:
         lines.append(f"llvmpipe threads: {threads}")
     lines += [f"CPU fp32 peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
               f"({result['cpu_peak_estimate']})", "",
-              "| backend | fused | fp16 | store | kernel | size | GL ms | wall ms (median) | "
-              "wall ms (min) | passes | intermediates MiB | GFLOP/s | max err vs torch |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| backend | fused | fp16 | store | reads | kernel | size | GL ms | "
+              "wall ms (median) | wall ms (min) | passes | intermediates MiB | GFLOP/s | "
+              "max err vs torch |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in [r for r in result["rows"] if not r.get("frame")]:
         def f(v, fmt):
             return "" if v is None else format(v, fmt)
         lines.append(f"| {r['backend']} | {'' if r['fused'] is None else r['fused']} | "
-                     f"{r['fp16']} | {r.get('store') or ''} | {r.get('kernel') or ''} | "
+                     f"{r['fp16']} | {r.get('store') or ''} | {r.get('reads') or ''} | "
+                     f"{r.get('kernel') or ''} | "
                      f"{r['width']}x{r['height']} | {f(r['gl_ms'], '.1f')} | "
                      f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} | {f(r['passes'], 'd')} | "
                      f"{f(r['intermediate_mib'], '.1f')} | {r['gflops']:.1f} | "
@@ -385,7 +390,10 @@ def format_inference(result: dict) -> str:
                  "finish(), median and minimum over the repeats, torch and the GL variants "
                  "interleaved in each repeat; GFLOP/s from the median; store: how compute "
                  "passes write (image = imageStore, buffer = storage buffer copied into the "
-                 "texture; intermediates include those buffers); kernel: direct (one "
+                 "texture; intermediates include those buffers); reads: how compute passes "
+                 "read tensors (texture = texelFetch and the bilinear filter, image = the "
+                 "unfiltered reads as imageLoad from read-only image units); kernel: "
+                 "direct (one "
                  "invocation per pixel or pixel block, registers), lerp (direct, upsampled "
                  "inputs interpolated in the shader from unfiltered texels), tile (3×3 convs "
                  "read a shared-memory input tile per 8×8 work group) or winograd (3×3 convs as "

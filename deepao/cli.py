@@ -178,6 +178,10 @@ def _add_pack(sub):
                         "interpolated in the shader from unfiltered texels), tile "
                         "(shared-memory input tiles) or winograd (Winograd F(2x2, 3x3)); "
                         "all but direct need compute and literal weights")
+    p.add_argument("--reads", default="texture", choices=("texture", "image"),
+                   help="compute passes read tensors as texture (texelFetch and the "
+                        "bilinear filter; default, for GPUs) or image (the unfiltered reads as "
+                        "imageLoad from read-only image units 8 and up; faster on llvmpipe)")
     p.set_defaults(func=_cmd_pack)
 
 
@@ -189,8 +193,11 @@ def _cmd_pack(args):
                          "render targets)")
     from deepao.engine.inference.codegen import check_kernel
     check_kernel(args.kernel, args.target, args.weights, arg="--kernel")
+    if args.reads == "image" and args.target != "compute":
+        raise InputError("--reads image needs --target compute (fragment passes sample)")
     pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
-                      weights=args.weights, store=args.store, kernel=args.kernel)
+                      weights=args.weights, store=args.store, kernel=args.kernel,
+                      reads=args.reads)
     f = save_pack(pack, args.out)
     n_classical = sum(p.classical for p in pack.passes)
     extra = f" (+ {n_classical} classical prior passes)" if n_classical else ""

@@ -121,7 +121,7 @@ static void link(GLuint prog, const char *name) {
 
 /* ------------------------------------------------------------------------ textures */
 typedef struct { char name[128]; GLuint tex; int level; GLenum fmt; int w, h; } texture;
-#define PACK_VERSION 4
+#define PACK_VERSION 5
 static texture textures[MAX_TEX];
 static int n_textures = 0;
 
@@ -377,6 +377,16 @@ int main(int argc, char **argv) {
             GL(glActiveTexture(GL_TEXTURE0 + unit));
             GL(glBindTexture(GL_TEXTURE_2D, t->tex));
             if (loc >= 0) GL(glUniform1i(loc, unit));
+        }
+        /* images read with imageLoad (pack version 5): [uniform, texture, binding], bound
+         * read-only in the texture's own format */
+        jval *im = json_get(p, "images");
+        for (jval *s = im ? im->child : NULL; s; s = s->next) {
+            jval *tx = json_at(s, 1), *b = json_at(s, 2);
+            if (!tx || tx->type != J_STR || !b || b->type != J_NUM || b->num < 0)
+                die("pass %s: an 'images' entry must be [uniform, texture, binding]", name);
+            texture *t = find_tex(tx->str);
+            GL(glBindImageTexture((GLuint)b->num, t->tex, 0, GL_FALSE, 0, GL_READ_ONLY, t->fmt));
         }
         /* size uniforms */
         jval *sizes = json_get(p, "sizes");

@@ -51,6 +51,12 @@ WEIGHTS = ("literal", "ubo")
 BLOCK_RULES = ((36, 4), (144, 2))
 BLOCKS = (1, 2, 4)
 STORES = ("image", "buffer")
+# How compute passes read tensors: "texture" (texelFetch and the bilinear filter) or "image"
+# (the unfiltered reads as imageLoad from read-only image units, glsl/nn_images.glsl: llvmpipe's
+# costs about half a texelFetch; the filter's reads stay samples; the same bits). Image units
+# 0–7 are the outputs (store="image"), the read-only ones from IMAGE_BINDING_TENSORS.
+READS = ("texture", "image")
+IMAGE_BINDING_TENSORS = 8
 
 
 def choose_block(p: Pass, target: str, weights: str) -> int:
@@ -110,10 +116,12 @@ class _Emitter:
     ``weights="ubo"`` — the mat4s and bias vec4s of its uniform block. :meth:`mac` is the one
     place a weight becomes code."""
 
-    def __init__(self, p: Pass, model: FrozenModel, weights: str):
+    def __init__(self, p: Pass, model: FrozenModel, weights: str, image_format: str = ""):
         self.p, self.model, self.weights = p, model, weights
+        self.image_format = image_format  # the tensors' image format with reads="image"
         self.decl: list = []
         self.samplers: list = []          # [[uniform, texture]]
+        self.images: list = []            # [[uniform, texture, binding]]
         self.sizes = {"u_out_size": p.level if not p.crop else "image"}
         self.mat4s: list = []
         self.biases: list = []
@@ -133,6 +141,17 @@ class _Emitter:
             self.samplers.append(entry)
             self.decl.append(f"uniform sampler2D {tex};")
         return tex
+
+    def tensor_image(self, tensor: str, group: int) -> str:
+        """The read-only image uniform of a tensor group (``reads="image"``), declared once at
+        the next binding from :data:`IMAGE_BINDING_TENSORS`."""
+        img = f"i_{tensor}_{group}"
+        if all(u != img for u, _, _ in self.images):
+            binding = IMAGE_BINDING_TENSORS + len(self.images)
+            self.images.append([img, tensor_texture(tensor, group), binding])
+            self.decl.append(f"layout({self.image_format}, binding = {binding}) readonly "
+                             f"uniform image2D {img};")
+        return img
 
     def mac(self, acc: str, x: str, key: tuple, indent: str) -> list:
         """``acc += W · x`` for the mat4 ``key`` = (op output, tap, out group, in group)."""
@@ -185,17 +204,38 @@ def _fetchers(e: _Emitter, lerp: bool = False) -> tuple:
     size uniform)}`` (else empty)."""
     p = e.p
     fetchers, up_pool, host, up = [], {}, {}, {}
+    # reads="image" loads the unfiltered reads; the texture filter's reads (pooling, pooled
+    # cells, upsampling but by lerp) stay samples — four loads were ~2× slower than one
+    # filtered sample in a wide pass — and so does every read of a tensor group the pass
+    # also filters: llvmpipe ran a pass that both sampled a texture and loaded it as an
+    # image ~2× slower
+    filtered = {(s.tensor, k) for s in p.sources for k in range(s.groups)
+                if s.kind in ("pool", "up_pool") or (s.kind == "upsample" and not lerp)}
     gi = 0
     for s in p.sources:
         for k in range(s.groups):
             if p.in_groups is None or gi in p.in_groups:
                 size_u = e.size(s.level)
+                as_image = e.image_format and s.kind in ("direct", "upsample") \
+                    and (s.tensor, k) not in filtered
                 if s.kind == "input":
                     body_f = f"return fetch_input(q, {size_u});"
                     host["input"] = (gi, size_u)
                 elif s.kind == "prior":
                     body_f = f"return fetch_prior(q, {size_u});"
                     host["prior"] = (gi, size_u)
+                elif as_image:
+                    img = e.tensor_image(s.tensor, k)
+                    if s.kind == "direct":
+                        body_f = f"return LOAD_DIRECT({img}, q, {size_u});"
+                    else:   # the lerp kernel reads its coarse cells (_coarse_cell) instead
+                        src_u = e.size(s.level + 1)
+                        body_f = (f"if (outside(q, {size_u})) return vec4(0.0); ivec2 i0, i1; "
+                                  f"vec2 l0, l1; up_taps(q, {src_u}, i0, i1, l0, l1); "
+                                  f"return up_blend(l0, l1, imageLoad({img}, i0), "
+                                  f"imageLoad({img}, ivec2(i1.x, i0.y)), "
+                                  f"imageLoad({img}, ivec2(i0.x, i1.y)), imageLoad({img}, i1));")
+                        up[gi] = (img, size_u, src_u)
                 else:
                     tex = e.tensor_sampler(s.tensor, k)
                     if s.kind == "up_pool":
@@ -275,8 +315,18 @@ def _coarse_cell(gi: int, tex: str, base: str, i: int, j: int, src_u: str, poole
     edge-clamped to the coarse size ``src_u`` (PyTorch's border rule) — a filtered pooling
     sample of the finer tensor where ``pooled``, else the texel itself."""
     q = f"clamp({base} + ivec2({i - 1}, {j - 1}), ivec2(0), {src_u} - ivec2(1))"
-    read = f"sample_at({tex}, {q}, {src_u})" if pooled else f"texelFetch({tex}, {q}, 0)"
+    read = f"sample_at({tex}, {q}, {src_u})" if pooled else _texel(tex, q)
     return f"    vec4 c{gi}_{j}_{i} = {read};"
+
+
+def _is_image(uniform: str) -> bool:
+    """A tensor group's uniform is an image (:meth:`_Emitter.tensor_image`), not a sampler."""
+    return uniform.startswith("i_")
+
+
+def _texel(uniform: str, q: str) -> str:
+    """The unfiltered read of texel ``q`` of a tensor group's sampler or image."""
+    return f"imageLoad({uniform}, {q})" if _is_image(uniform) else f"texelFetch({uniform}, {q}, 0)"
 
 
 def _shared_up_pool_cells(up_pool: dict, upsampled: dict | None = None) -> tuple:
@@ -370,7 +420,7 @@ def _winograd_pixel(e: _Emitter, partial_tex, bx: int, by: int, ind: str) -> lis
                         for i in range(4) for j in range(4))
         b.append(f"{ind}vec4 acc{o} = {init} + ({y});")
         if p.partial_in:
-            b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
+            b.append(f"{ind}acc{o} += {_texel(partial_tex[o], 'p')};")
     return b
 
 
@@ -427,7 +477,7 @@ def _accumulate(e: _Emitter, fetchers, taps, partial_tex, shared, block, halo, b
         init = e.bias((p.conv.output, o)) if p.bias else "vec4(0.0)"
         b.append(f"{ind}vec4 acc{o} = {init};")
         if p.partial_in:
-            b.append(f"{ind}acc{o} += texelFetch({partial_tex[o]}, p, 0);")
+            b.append(f"{ind}acc{o} += {_texel(partial_tex[o], 'p')};")
     if e.weights == "ubo" and len(taps) == 9:
         # a loop over the 9 taps keeps the shader small; weights are indexed as
         # t * stride + constant
@@ -575,9 +625,12 @@ def check_kernel(kernel: str, target: str | None = None, weights: str | None = N
 
 
 def _check(p: Pass, target: str, weights: str, block, store: str,
-           kernel: str = "direct") -> int:
+           kernel: str = "direct", reads: str = "texture") -> int:
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
+    if reads not in READS or (reads == "image" and target != "compute"):
+        raise ValueError(f"reads={reads!r}: expected one of {', '.join(READS)} "
+                         "('image' needs the compute target)")
     if p.output == "ao" and not p.crop:
         raise ValueError(f"pass {p.name}: the AO output is written by a pass over the image size")
     if store not in STORES or (store == "buffer" and target != "compute"):
@@ -605,7 +658,7 @@ def _check(p: Pass, target: str, weights: str, block, store: str,
 
 def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
              weights: str = "literal", block: int | None = None,
-             store: str = "image", kernel: str = "direct") -> Pass:
+             store: str = "image", kernel: str = "direct", reads: str = "texture") -> Pass:
     """GLSL for pass ``p``: a copy of ``p`` with the program's fields filled (``shaders``,
     ``samplers``, ``sizes``, ``has_input``, ``block``, and ``mat4s``/``biases`` with
     ``weights="ubo"``).
@@ -627,15 +680,21 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     rounding); ``"lerp"``: the direct kernel, but a bilinearly upsampled input is read as its
     coarse cells (unfiltered texel fetches, each once per pixel block) and interpolated in the
     shader (:func:`_lerp_patch`; one pixel an invocation: :func:`_shared_up_pool_cells`).
+    ``reads`` (:data:`READS`): ``"texture"`` samples every input; ``"image"`` (compute) loads
+    the unfiltered reads of tensors — read directly, the lerp kernel's coarse cells, partial
+    sums — from read-only image units (``images``: [uniform, texture, binding]); the filter's
+    reads (pooling, pooled cells, upsampling but by lerp) stay samples, and so does every read
+    of a tensor group the pass also filters; the host depth, normals and prior are sampled.
 
     The parts: :func:`_fetchers` (the inputs), :func:`_accumulate` (the conv of one pixel),
     :func:`_finish` (activation, head, mask), :func:`_store`, around one :class:`_Emitter`.
     """
-    block = _check(p, target, weights, block, store, kernel)
+    block = _check(p, target, weights, block, store, kernel, reads)
     conv3 = target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
     tile, wino = conv3 and kernel == "tile", conv3 and kernel == "winograd"
     lerp_k = conv3 and kernel == "lerp"
-    e = _Emitter(p, model, weights)
+    e = _Emitter(p, model, weights,
+                 ("rgba16f" if fp16 else "rgba32f") if reads == "image" else "")
     extra = list(p.head_extra or [])
     has_prior = any(s.kind == "prior" for s in p.used_sources() + extra)
     has_input = any(s.kind == "input" for s in p.sources) or p.mask or has_prior
@@ -650,7 +709,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     taps = [(0, 0)] if p.conv is None or p.conv.kind == "conv1x1" else \
         [(t % 3 - 1, t // 3 - 1) for t in range(9)]
     halo = -min(dy for _, dy in taps)     # patch cells left of / above a block's first pixel
-    partial_tex = {o: e.tensor_sampler(p.partial_in, o) for o in p.out_groups} \
+    partial_read = e.tensor_image if reads == "image" else e.tensor_sampler
+    partial_tex = {o: partial_read(p.partial_in, o) for o in p.out_groups} \
         if p.partial_in else {}
     shared_prologue, shared = [], {}
     if block == 1 and weights == "literal" and len(taps) == 9 and (up_pool or lerp) \
@@ -696,6 +756,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
             e.decl.append(f"    vec4 B[{len(e.biases)}];")
         e.decl.append("};")
     e.decl.extend(_output_decls(p, target, store, fp16))
+    if e.images:
+        e.decl.insert(0, '#include "nn_images.glsl"')
     defines = {}
     if has_input:
         norm = model.graph.norm
@@ -711,7 +773,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         {"vertex": "VERTEX_SHADER", "fragment": "FRAGMENT_SHADER"}
     shaders = {stage: shader_source.load_source(template, kind, defines, text=text).text
                for stage, kind in stages.items()}
-    return dataclasses.replace(p, shaders=shaders, samplers=e.samplers, sizes=dict(e.sizes),
+    return dataclasses.replace(p, shaders=shaders, samplers=e.samplers, images=e.images,
+                               sizes=dict(e.sizes),
                                has_input=has_input, block=block,
                                mat4s=e.mat4s if weights == "ubo" else [],
                                biases=e.biases if weights == "ubo" else [])

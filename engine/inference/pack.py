@@ -11,7 +11,10 @@ checksum. The Python runtime (:class:`~deepao.engine.inference.runtime.NeuralAO`
 exactly this description, in memory or loaded from a folder.
 
 pack.json fields per pass: ``name``, ``shaders`` ({"compute": file} or {"vertex", "fragment"}),
-``samplers`` ([uniform, texture] in unit order), ``outputs`` (textures in image-binding /
+``samplers`` ([uniform, texture] in unit order), ``images`` ([uniform, texture, binding]:
+intermediate textures a compute pass reads with imageLoad, bound read-only with
+``glBindImageTexture`` at that binding in their own format; empty unless the pack was built
+with ``reads="image"``), ``outputs`` (textures in image-binding /
 draw-buffer order), ``sizes`` ({uniform: level, "image" or "half"}), ``weights`` ([offset,
 bytes] or null: the weights are literals in the code; else bind at uniform block binding 0),
 ``dispatch`` (level, "image" or "half": the size W×H to cover; "half" is ⌈W/2⌉×⌈H/2⌉ of the
@@ -30,7 +33,7 @@ pooling and upsampling read through the bilinear filter. Inputs also need ``u_im
 is the AO radius R scaled for the image's focal length as ``footprint`` says
 (:mod:`deepao.engine.footprint`).
 
-Self-contained (version 4): a model with a classical prior carries it as ordinary passes at
+Self-contained (since version 4): a model with a classical prior carries it as ordinary passes at
 the head of the list (:func:`prior_passes`): fragment passes (whatever the pack's target) that
 add ``uniforms`` (their constant uniforms) and ``radius_scale`` (``u_radius`` = R as given ×
 it), read ``u_tan_half_fov``, ``u_ortho_half_height`` and ``u_aspect`` from the host's camera
@@ -57,7 +60,7 @@ from deepao.engine.format import FrozenModel
 
 from . import codegen, plan as planner
 
-PACK_VERSION = 4
+PACK_VERSION = 5
 ALIGN = 256
 
 
@@ -84,16 +87,21 @@ def _gather(model: FrozenModel, p: planner.Pass) -> np.ndarray | None:
 
 def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool = False,
                limits: planner.Limits | None = None, weights: str = "literal",
-               store: str = "image", kernel: str = "auto") -> Pack:
+               store: str = "image", kernel: str = "auto", reads: str = "texture") -> Pack:
     """Plan, split and generate every pass; ``weights``: ``"literal"`` (in the shader code,
     the fast default) or ``"ubo"`` (uniform blocks from ``weights.bin``); ``store`` (compute):
     ``"image"`` (imageStore) or ``"buffer"`` (storage buffers the host copies into the
     textures, faster on llvmpipe; see :func:`codegen.generate`); ``kernel``: the compute 3×3
     convs' kernel variant (:data:`codegen.KERNELS`: direct, tile, winograd, lerp; ``"auto"``,
     the default: :func:`codegen.pick_kernel`, lerp with literal weights, else direct;
-    :func:`codegen.check_kernel` checks it)."""
+    :func:`codegen.check_kernel` checks it); ``reads`` (compute): ``"texture"`` (the
+    default: GPUs read textures through their texture caches) or ``"image"`` (the unfiltered
+    reads as imageLoad, faster on llvmpipe; :data:`codegen.READS`)."""
     if target != "compute":
         store = "image"     # fragment passes write their render targets
+    if reads not in codegen.READS or (reads == "image" and target != "compute"):
+        raise InputError(f"reads={reads!r}: expected one of {', '.join(codegen.READS)} "
+                         "('image' needs the compute target)")
     kernel = codegen.check_kernel(kernel, target, weights)
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
     passes = planner.split(passes, model.graph, limits or planner.Limits())
@@ -104,9 +112,10 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         textures.update(prior_textures(out))
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store,
-                             kernel=kernel)
+                             kernel=kernel, reads=reads)
         # the network reads the prior the pack's own prior passes rendered
         p.samplers = [[u, PRIOR if t == HOST_PRIOR else t] for u, t in p.samplers]
+        p.images = [[u, PRIOR if t == HOST_PRIOR else t, b] for u, t, b in p.images]
         w = _gather(model, p)
         if w is not None:
             blob += b"\0" * ((-len(blob)) % ALIGN)
@@ -122,8 +131,8 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
 
 # a pass as pack.json lists it (the C host reads these fields); classical passes add
 # CLASSICAL_FIELDS
-PASS_FIELDS = ("name", "shaders", "samplers", "outputs", "sizes", "weights", "dispatch",
-               "has_input", "block")
+PASS_FIELDS = ("name", "shaders", "samplers", "images", "outputs", "sizes", "weights",
+               "dispatch", "has_input", "block")
 CLASSICAL_FIELDS = ("uniforms", "radius_scale")
 HOST_PRIOR = "input:prior"      # what a network pass samples for the prior (codegen)
 PRIOR = "prior"                 # the texture the pack's prior passes write
@@ -229,6 +238,7 @@ PROJECTION_DOC = {
 
 def _pass_entry(p: planner.Pass, files: dict) -> dict:
     d = {k: files if k == "shaders" else getattr(p, k) for k in PASS_FIELDS}
+    d["images"] = d["images"] or []
     if p.classical:
         d.update({k: getattr(p, k) for k in CLASSICAL_FIELDS})
     return d
@@ -261,9 +271,22 @@ def _pass_from_entry(d: dict, shaders: dict) -> planner.Pass:
         raise InputError(f"pass {d['name']}: 'uniforms' must map names to numbers")
     return planner.Pass(d["name"], 0 if image else d["dispatch"], [], output, groups,
                         crop=image, shaders=shaders, samplers=[list(s) for s in d["samplers"]],
+                        images=_images(d),
                         sizes=d["sizes"], weights=d["weights"], has_input=d["has_input"],
                         block=d["block"], uniforms=uniforms, radius_scale=d.get("radius_scale"),
                         half=d["dispatch"] == "half")
+
+
+def _images(d: dict) -> list:
+    """A pack.json pass's ``images``, checked: [[uniform, texture, binding]]."""
+    images = d.get("images")
+    if not isinstance(images, list) or not all(
+            isinstance(i, list) and len(i) == 3 and isinstance(i[0], str)
+            and isinstance(i[1], str) and isinstance(i[2], int) and not isinstance(i[2], bool)
+            and i[2] >= 0 for i in images):
+        raise InputError(f"pass {d['name']}: 'images' must be a list of [uniform, texture, "
+                         f"binding], got {images!r}")
+    return [list(i) for i in images]
 
 
 def _checksum(pack: Pack) -> str:

@@ -76,6 +76,8 @@ class Pass:
     weights: list | None = None       # [offset, nbytes] in the pack's blob; None = literals
     has_input: bool = False           # reads the host inputs (u_image_size, u_radius, …)
     block: int = 1                    # compute: output pixels per invocation side
+    images: list | None = None        # compute: [[uniform, texture, binding]] read-only image
+    #                                   units read with imageLoad (``reads="image"``)
     mat4s: list | None = None         # ubo weights: [(op output, tap, out group, in group)]
     biases: list | None = None        # ubo weights: [(op output, out group)]
     # ---- classical passes (a prior model's prior, :func:`pack.prior_passes`) only

@@ -2,8 +2,10 @@
 
 Backends: ``compute`` (GL ≥ 4.3 compute shaders, one ``glMemoryBarrier`` between dependent
 dispatches; outputs written with imageStore, or — ``store="buffer"``, the default on llvmpipe —
-to storage buffers copied into the textures after each dispatch) and ``fragment`` (GL 3.1 feature set:
-render-to-texture passes with MRT). ``fused=False`` runs the unfused one-pass-per-op chain.
+to storage buffers copied into the textures after each dispatch; unfiltered reads as
+texelFetch, or — ``reads="image"``, faster on llvmpipe — imageLoad from read-only image
+units) and ``fragment`` (GL 3.1 feature set: render-to-texture passes with MRT).
+``fused=False`` runs the unfused one-pass-per-op chain.
 
 Weights: by default literals in the generated code (nothing to bind); with ``weights="ubo"``
 each pass gets its own uniform buffer holding exactly the ``mat4``s and bias ``vec4``s its code
@@ -49,7 +51,7 @@ def _limits(ctx, target) -> planner.Limits:
 
 def texture_slots(passes, textures: dict, staged: bool) -> dict:
     """Texture sharing by lifetime: ``{tensor: slot}``, tensors with the same slot share one
-    texture. ``passes``: the pack's passes in run order (``samplers``, ``outputs``);
+    texture. ``passes``: the pack's passes in run order (``samplers``, ``images``, ``outputs``);
     ``textures``: ``{tensor: {"level", "format"}}``. A texture is free for a pass's outputs once
     every reader of its tensor has run before that pass — or, when ``staged`` (compute passes
     storing into storage buffers copied into the textures after the dispatch), in that same
@@ -57,7 +59,7 @@ def texture_slots(passes, textures: dict, staged: bool) -> dict:
     """
     last = {}
     for k, p in enumerate(passes):
-        for _, t in p.samplers:
+        for t in [t for _, t in p.samplers] + [t for _, t, _ in p.images or []]:
             if t in textures:
                 last[t] = k
     slots, owner, free = {}, {}, {}       # tensor -> slot, slot -> tensor, key -> [slot]
@@ -109,6 +111,10 @@ class NeuralAO:
             the same bits, ~25% faster on llvmpipe, whose imageStore is slow) or ``"auto"``
             (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
+        reads: how compute passes read tensors: ``"texture"`` (default: texelFetch and the
+            bilinear filter) or ``"image"`` (the unfiltered reads as imageLoad from read-only
+            image units: about half a texelFetch's cost on llvmpipe, the network ~10 % faster
+            there; the same bits). Ignored for a pack (its passes say).
         kernel: the compute 3×3 convs' kernel variant (``deepao bench inference`` compares
             them): ``"direct"``, ``"lerp"`` (direct, with upsampled inputs interpolated in the
             shader from unfiltered coarse texels), ``"tile"`` (a shared-memory input tile per
@@ -123,7 +129,8 @@ class NeuralAO:
     def __init__(self, ctx, model, backend: str = "compute", fused: bool = True,
                  fp16: bool = False, limits: planner.Limits | None = None,
                  weights: str = "literal", store: str = "auto",
-                 keep_intermediates: bool = False, kernel: str = "auto"):
+                 keep_intermediates: bool = False, kernel: str = "auto",
+                 reads: str = "texture"):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
@@ -141,6 +148,10 @@ class NeuralAO:
                              "backend='fragment' (or 'auto')")
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
+        if reads not in codegen.READS:
+            raise InputError(f"reads={reads!r}: expected one of {', '.join(codegen.READS)}")
+        if reads == "image" and backend != "compute" and not isinstance(model, Pack):
+            raise InputError("reads='image' needs the compute backend")
         if store == "auto":
             store = "buffer" if backend == "compute" and info(ctx).cpu_rasteriser else "image"
         self.ctx, self.backend, self.fused, self.fp16 = ctx, backend, fused, fp16
@@ -153,7 +164,7 @@ class NeuralAO:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
-                                   kernel)
+                                   kernel, reads)
         make_current(ctx)
         # GL objects per pass, in pass order; a prior model's classical prior passes compile
         # on their first run (under AmbientOcclusion, which renders the prior, they never run)
@@ -184,6 +195,7 @@ class NeuralAO:
         if "compute" in p.shaders:
             src = Source(p.shaders["compute"], (p.name,))
             shader = _compile(ctx, p.name, lambda: ctx.compute_shader(src.text), (src,))
+            self._set_units(p, shader)
             vao = None
         else:
             vs, fs = Source(p.shaders["vertex"], (p.name,)), Source(p.shaders["fragment"],
@@ -198,10 +210,15 @@ class NeuralAO:
             off, n = p.weights
             ubo = ctx.buffer(self.pack.blob[off:off + n])
             shader["Weights"].binding = 0
+        if vao is not None:
+            self._set_units(p, shader)
+        self._programs[k], self._vaos[k], self._ubos[k] = shader, vao, ubo
+
+    @staticmethod
+    def _set_units(p, shader):
         for unit, (uname, _) in enumerate(p.samplers):
             if uname in shader:
                 shader[uname].value = unit
-        self._programs[k], self._vaos[k], self._ubos[k] = shader, vao, ubo
 
     def _level_size(self, level):
         h, w = self._padded
@@ -350,6 +367,8 @@ class NeuralAO:
             shader, vao, ubo = self._programs[k], self._vaos[k], self._ubos[k]
             for unit, (uname, tex) in enumerate(p.samplers):
                 (inputs[tex] if tex in inputs else self._tensors[tex]).use(unit)
+            for uname, tex, binding in p.images or []:
+                self._tensors[tex].bind_to_image(binding, read=True, write=False)
             for uname, level in p.sizes.items():
                 if uname in shader:
                     shader[uname].value = self._rule_size(level)

@@ -82,7 +82,8 @@ def test_label_writes_text_on_a_copy():
 
 def test_bench_inference_small(tmp_path, capsys):
     """The inference benchmark runs end to end on a tiny image: every variant and torch,
-    the default path first (storage-buffer outputs on llvmpipe) with imageStore beside it."""
+    the default path first (storage-buffer outputs on llvmpipe) with imageStore and imageLoad
+    reads beside it."""
     import json
     out = tmp_path / "bench.json"
     assert main(["bench", "inference", "--res", "40x24", "--repeats", "1", "--out",
@@ -95,6 +96,9 @@ def test_bench_inference_small(tmp_path, capsys):
     rows = [x for x in r["rows"] if x["width"] == 40]
     assert rows[0]["default"] and rows[0]["backend"] == "compute" and rows[0]["fused"]
     assert {x["store"] for x in rows if x["backend"] == "compute"} >= {"image", rows[0]["store"]}
+    # texture reads by default, imageLoad reads beside them
+    assert "| reads |" in text and rows[0]["reads"] == "texture"
+    assert {x["reads"] for x in rows if x["backend"] == "compute"} == {"texture", "image"}
     torch_row = next(x for x in rows if x["backend"] == "torch-cpu")
     assert r["ratios_fused_compute_over_torch"]["40x24"] == \
         pytest.approx(rows[0]["wall_ms"] / torch_row["wall_ms"])
@@ -180,6 +184,25 @@ def test_render_runs_only_the_effects_a_scene_file_names(tmp_path, capsys, name,
     if "ao gtao" not in ran and "ao deepao" not in ran:
         assert not (tmp_path / "o" / "ao.exr").exists()
     assert main(["render", str(scene_file), "--out", str(tmp_path / "cli"), "--size", "16"]) == 0
+
+
+def test_pack_reads_option(tmp_path, capsys):
+    """``deepao pack --reads image`` lists each compute pass's read-only images in pack.json
+    and loads them in its shaders; the default (texture) lists none; fragment refuses it in
+    one line, exit 2, writing nothing."""
+    import json
+    assert main(["pack", "--out", str(tmp_path / "t")]) == 0
+    assert main(["pack", "--out", str(tmp_path / "i"), "--reads", "image"]) == 0
+    for name, want in (("t", False), ("i", True)):
+        doc = json.loads((tmp_path / name / "pack.json").read_text())
+        assert any(p["images"] for p in doc["passes"]) == want
+        srcs = [f.read_text() for f in (tmp_path / name).glob("*.comp")]
+        assert any("readonly uniform image2D i_" in t for t in srcs) == want
+    capsys.readouterr()
+    assert main(["pack", "--out", str(tmp_path / "f"), "--target", "fragment",
+                 "--reads", "image"]) == 2
+    assert "--reads image needs --target compute" in capsys.readouterr().err
+    assert not (tmp_path / "f").exists()
 
 
 def test_pack_kernel_option(tmp_path, capsys):

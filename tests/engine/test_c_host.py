@@ -10,7 +10,7 @@ import torch
 
 from deepao.engine.camera import Camera
 from deepao.engine.gbuffer import render_gbuffer
-from deepao.engine.inference.pack import build_pack, save_pack
+from deepao.engine.inference.pack import PACK_VERSION, build_pack, save_pack
 from deepao.engine.inference.runtime import NeuralAO
 from deepao.engine.procedural import SceneSpec, generate
 from deepao.model_export.freeze import freeze
@@ -70,19 +70,27 @@ def _python_frame(ctx, frozen, gb, cam, radius, target, **settings):
     return out
 
 
-@pytest.mark.parametrize("target,weights,store,fp16", [
-    ("compute", "literal", "image", False), ("fragment", "literal", "image", False),
-    ("compute", "ubo", "image", False), ("compute", "literal", "buffer", False),
-    ("compute", "literal", "buffer", True)])
-def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights, store, fp16):
+@pytest.mark.parametrize("target,weights,store,fp16,reads", [
+    ("compute", "literal", "image", False, "texture"),
+    ("fragment", "literal", "image", False, "texture"),
+    ("compute", "ubo", "image", False, "texture"),
+    ("compute", "literal", "buffer", False, "texture"),
+    ("compute", "literal", "buffer", True, "texture"),
+    ("compute", "literal", "buffer", False, "image"),
+    ("compute", "literal", "image", True, "image")])
+def test_c_host_matches_python(egl_ctx, host, frozen, tmp_path, target, weights, store, fp16,
+                               reads):
     """The host runs the whole frame — the shipped model's own prior passes included — from
-    depth and normals alone, and matches the pack in Python and the Python AO pass."""
+    depth and normals alone, and matches the pack in Python and the Python AO pass (a pack
+    with imageLoad reads binds its images)."""
     cam, gb = _room_view(egl_ctx, tmp_path, 131, 77)
     pack = tmp_path / "pack"
-    save_pack(build_pack(frozen, target, fp16=fp16, weights=weights, store=store), pack)
+    save_pack(build_pack(frozen, target, fp16=fp16, weights=weights, store=store, reads=reads),
+              pack)
     c = _run_host(host, pack, tmp_path, 131, 77, "--fov-y", str(cam.fov_y))
     nao = NeuralAO(egl_ctx, pack)
     assert nao.pack.store == store
+    assert any(p.images for p in nao.pack.passes) == (reads == "image")
     py = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, fov_y=cam.fov_y)
     nao.release()
     assert np.abs(c - py).max() <= 1e-5
@@ -128,9 +136,9 @@ def test_c_host_rejects_bad_input(host, frozen, tmp_path):
     (pack / "pack.json").write_text(good.replace('"store": "image"', '"store": "texture"'))
     r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
     assert r.returncode != 0 and "unknown store 'texture'" in r.stderr
-    (pack / "pack.json").write_text(good.replace('"version": 4', '"version": 7'))
+    (pack / "pack.json").write_text(good.replace(f'"version": {PACK_VERSION}', '"version": 99'))
     r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
-    assert r.returncode != 0 and "version 4" in r.stderr
+    assert r.returncode != 0 and f"version {PACK_VERSION}" in r.stderr
     r = subprocess.run(base[:1] + [str(tmp_path / "nowhere")] + base[2:] + ["--size", "5", "2"],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "cannot read" in r.stderr

@@ -44,15 +44,17 @@ def hashes() -> dict:
     model = fixed_model()
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        # the direct conv kernel under the configuration's own key, as recorded before the
-        # kernel variants, and Winograd and lerp (the default there) where they run (compute,
-        # literal weights)
-        runs = [(c, "direct", "") for c in CONFIGS] + \
-            [(c, k, f" {k}") for k in ("winograd", "lerp") for c in CONFIGS
-             if c[0] == "compute" and c[3] == "literal"]
-        for (target, fused, fp16, weights, store), kernel, suffix in runs:
+        # the direct conv kernel with texture reads under the configuration's own key (as
+        # recorded before the variants), the kernel variants where they run (compute, literal
+        # weights), and imageLoad reads (compute) with the direct and the lerp kernel
+        runs = [(c, "direct", "texture", "") for c in CONFIGS] + \
+            [(c, k, "texture", f" {k}") for k in ("winograd", "lerp") for c in CONFIGS
+             if c[0] == "compute" and c[3] == "literal"] + \
+            [(c, k, "image", f" {k} reads=image") for k in ("direct", "lerp") for c in CONFIGS
+             if c[0] == "compute" and (c[3] == "literal" or k == "direct")]
+        for (target, fused, fp16, weights, store), kernel, reads, suffix in runs:
             pack = build_pack(model, target, fused, fp16, weights=weights, store=store,
-                              kernel=kernel)
+                              kernel=kernel, reads=reads)
             key = f"{target} fused={fused} fp16={fp16} {weights} {store}{suffix}"
             out[key] = [hashlib.sha256(json.dumps(p.shaders, sort_keys=True).encode()).hexdigest()
                         for p in pack.passes]

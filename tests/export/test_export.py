@@ -329,6 +329,51 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
         NeuralAO(egl_ctx, fm, "compute", store="ssbo")
 
 
+@pytest.mark.parametrize("kernel", ["direct", "lerp", "tile", "winograd"])
+def test_image_reads_match_torch_and_texture_reads(egl_ctx, kernel, rng):
+    """reads="image" (the unfiltered reads as imageLoad from read-only image units) gives
+    torch's AO at odd sizes with every kernel, fused and unfused, fp32 and fp16 storage, and
+    the texture reads' bits; texture reads are the default."""
+    m = random_model(UNetConfig(prior={"method": "gtao", "preset": "low"}), seed=5)
+    fm = freeze(m)
+    # (llvmpipe compiles each shader again per size class: so few sizes, and unfused and
+    # fp16 with the two kernels that differ in how they read)
+    configs = [(True, False, ((1, 1), (61, 38)))]
+    if kernel in ("direct", "lerp"):
+        configs += [(False, False, ((17, 9),)), (True, True, ((17, 9),))]
+    for fused, fp16, sizes in configs:
+        a = NeuralAO(egl_ctx, fm, "compute", fused, fp16, kernel=kernel, reads="texture")
+        b = NeuralAO(egl_ctx, fm, "compute", fused, fp16, kernel=kernel, reads="image")
+        try:
+            assert not any(p.images for p in a.passes)
+            net = [p for p in b.passes if not p.classical]
+            assert any(p.images for p in net)
+            for p in net:       # one binding each, clear of the 8 output units
+                bindings = [x[2] for x in p.images]
+                assert len(set(bindings)) == len(bindings) and min(bindings, default=8) >= 8
+                # no tensor group is both sampled and loaded in one pass
+                assert not {t for _, t in p.samplers} & {t for _, t, _ in p.images}
+            for size in sizes:
+                d, n = gbuffer_like(rng, *size)
+                prior = rng.uniform(0.2, 1.0, d.shape).astype(np.float32)
+                ra = a.run_arrays(d, n, 0.7, prior=prior)
+                rb = b.run_arrays(d, n, 0.7, prior=prior)
+                what = f"{kernel} fused={fused} fp16={fp16} {size}"
+                if not fp16:
+                    assert_close(rb, torch_ao(m, d, n, 0.7, prior=prior), ATOL_MODEL, what=what)
+                assert np.array_equal(rb, ra), what
+        finally:
+            a.release()
+            b.release()
+    default = NeuralAO(egl_ctx, fm, "compute")
+    assert not any(p.images for p in default.passes)
+    default.release()
+    with pytest.raises(InputError, match="reads='image' needs the compute backend"):
+        NeuralAO(egl_ctx, fm, "fragment", reads="image")
+    with pytest.raises(InputError, match="reads='sampler'"):
+        NeuralAO(egl_ctx, fm, "compute", reads="sampler")
+
+
 def test_literal_weights_and_blocks(default_model):
     """Literal weights parse back to the same float32; the thin full/half-resolution convs run
     in 4×4 blocks, level 2 in 2×2 ones (so the parity tests above exercise blocks at odd
