@@ -113,8 +113,8 @@ class NeuralAO:
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
         reads: how compute passes read tensors: ``"texture"`` (default: texelFetch and the
             bilinear filter) or ``"image"`` (the unfiltered reads as imageLoad from read-only
-            image units: about half a texelFetch's cost on llvmpipe, the network ~10 % faster
-            there; the same bits). Ignored for a pack (its passes say).
+            image units: about half a texelFetch's cost on llvmpipe, the network 2–7 % faster
+            there in the README's runs; the same bits). Ignored for a pack (its passes say).
         kernel: the compute 3×3 convs' kernel variant (``deepao bench inference`` compares
             them): ``"direct"``, ``"lerp"`` (direct, with upsampled inputs interpolated in the
             shader from unfiltered coarse texels), ``"tile"`` (a shared-memory input tile per
