@@ -59,7 +59,7 @@ def texture_slots(passes, textures: dict, staged: bool) -> dict:
     """
     last = {}
     for k, p in enumerate(passes):
-        for t in [t for _, t in p.samplers] + [t for _, t, _ in p.images or []]:
+        for t in [t for _, t in p.samplers] + [t for _, t, _ in getattr(p, "images", None) or []]:
             if t in textures:
                 last[t] = k
     slots, owner, free = {}, {}, {}       # tensor -> slot, slot -> tensor, key -> [slot]
