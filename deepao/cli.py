@@ -191,10 +191,10 @@ def _cmd_pack(args):
     if args.store == "buffer" and args.target != "compute":
         raise InputError("--store buffer needs --target compute (fragment passes write "
                          "render targets)")
-    from deepao.engine.inference.codegen import check_kernel
+    from deepao.engine.inference.codegen import check_kernel, check_reads
     check_kernel(args.kernel, args.target, args.weights, arg="--kernel")
-    if args.reads == "image" and args.target != "compute":
-        raise InputError("--reads image needs --target compute (fragment passes sample)")
+    check_reads(args.reads, args.target, arg="--reads",
+                needs="--target compute (fragment passes sample)")
     pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
                       weights=args.weights, store=args.store, kernel=args.kernel,
                       reads=args.reads)

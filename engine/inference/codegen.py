@@ -624,13 +624,24 @@ def check_kernel(kernel: str, target: str | None = None, weights: str | None = N
     return kernel
 
 
+def check_reads(reads: str, target: str | None = None, arg: str = "reads",
+                needs: str = "the compute target") -> str:
+    """The one check of a ``reads`` choice (:data:`READS`): ``reads``, or
+    :class:`InputError` naming ``arg`` when it is not one of them, or when it is ``"image"``
+    and ``target`` (checked where given) is not compute (``needs`` says what it needs)."""
+    what = f"{arg} {reads}" if arg.startswith("--") else f"{arg}={reads!r}"
+    if reads not in READS:
+        raise InputError(f"{what}: expected one of {', '.join(READS)}")
+    if reads == "image" and target is not None and target != "compute":
+        raise InputError(f"{what} needs {needs}")
+    return reads
+
+
 def _check(p: Pass, target: str, weights: str, block, store: str,
            kernel: str = "direct", reads: str = "texture") -> int:
     if target not in ("compute", "fragment"):
         raise ValueError(f"unknown target {target!r}")
-    if reads not in READS or (reads == "image" and target != "compute"):
-        raise ValueError(f"reads={reads!r}: expected one of {', '.join(READS)} "
-                         "('image' needs the compute target)")
+    check_reads(reads, target)
     if p.output == "ao" and not p.crop:
         raise ValueError(f"pass {p.name}: the AO output is written by a pass over the image size")
     if store not in STORES or (store == "buffer" and target != "compute"):

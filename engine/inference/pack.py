@@ -99,9 +99,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     reads as imageLoad, faster on llvmpipe; :data:`codegen.READS`)."""
     if target != "compute":
         store = "image"     # fragment passes write their render targets
-    if reads not in codegen.READS or (reads == "image" and target != "compute"):
-        raise InputError(f"reads={reads!r}: expected one of {', '.join(codegen.READS)} "
-                         "('image' needs the compute target)")
+    codegen.check_reads(reads, target)
     kernel = codegen.check_kernel(kernel, target, weights)
     passes = planner.fused_plan(model) if fused else planner.unfused_plan(model)
     passes = planner.split(passes, model.graph, limits or planner.Limits())

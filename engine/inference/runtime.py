@@ -148,10 +148,8 @@ class NeuralAO:
                              "backend='fragment' (or 'auto')")
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
-        if reads not in codegen.READS:
-            raise InputError(f"reads={reads!r}: expected one of {', '.join(codegen.READS)}")
-        if reads == "image" and backend != "compute" and not isinstance(model, Pack):
-            raise InputError("reads='image' needs the compute backend")
+        codegen.check_reads(reads, None if isinstance(model, Pack) else backend,
+                            needs="the compute backend")
         if store == "auto":
             store = "buffer" if backend == "compute" and info(ctx).cpu_rasteriser else "image"
         self.ctx, self.backend, self.fused, self.fp16 = ctx, backend, fused, fp16
