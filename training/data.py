@@ -216,11 +216,13 @@ def _cached_arrays(folder: Path, split: str, pairs: list, progress: bool):
 
 
 def _prior_cache_stem(split: str, pairs: list, spec: dict) -> str:
-    """The prior's cache name: the pairs, the resolved spec and every shader source (a changed
-    GLSL file renders anew)."""
+    """The prior's cache name: the pairs, the resolved spec and the classical passes' shader
+    sources (a changed GLSL file renders anew; the network's ``nn_*.glsl``, which no classical
+    pass includes, do not count)."""
     import hashlib
     from deepao.engine.shader_source import glsl_dir
-    glsl = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(glsl_dir().glob("*.glsl"))))
+    files = [p for p in sorted(glsl_dir().glob("*.glsl")) if not p.name.startswith("nn_")]
+    glsl = hashlib.sha256(b"".join(p.read_bytes() for p in files))
     return f"{split}-prior-{_cache_key(pairs, spec, glsl.hexdigest())[:16]}"
 
 

@@ -213,3 +213,22 @@ def test_card(tiny_built, tmp_path):
         / np.median(d[d > 0])
     assert footprint_px(pair, d) == pytest.approx(want, rel=1e-9)
     assert "R in pixels (10 / 50 / 90 %)" in text
+
+
+def test_prior_cache_key_follows_the_classical_shaders_only(tmp_path, monkeypatch):
+    """The prior cache renders anew when a classical pass's GLSL changes, not when a network
+    shader (nn_*.glsl, which no classical pass includes) does."""
+    import shutil
+    from deepao.engine import shader_source
+    from deepao.training.data import _prior_cache_stem
+    glsl = tmp_path / "glsl"
+    shutil.copytree(shader_source.glsl_dir(), glsl)
+    assert not any('include "nn_' in p.read_text() for p in glsl.glob("*.glsl")
+                   if not p.name.startswith("nn_"))
+    monkeypatch.setattr(shader_source, "glsl_dir", lambda: glsl)
+    pairs, spec = [{"path": "a", "sha256": "0"}], {"method": "vbao", "preset": "low"}
+    stem = _prior_cache_stem("train", pairs, spec)
+    (glsl / "nn_common.glsl").write_text((glsl / "nn_common.glsl").read_text() + "\n// x\n")
+    assert _prior_cache_stem("train", pairs, spec) == stem
+    (glsl / "ao_common.glsl").write_text((glsl / "ao_common.glsl").read_text() + "\n// x\n")
+    assert _prior_cache_stem("train", pairs, spec) != stem
