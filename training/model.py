@@ -215,6 +215,59 @@ class DeepAO(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
+def widened_state(src: "DeepAO", cfg: UNetConfig) -> dict:
+    """The state dict of a network of ``cfg`` that computes what ``src`` computes, when ``cfg``
+    differs from ``src``'s config only by wider levels (``widths`` / ``up_widths`` each at
+    least ``src``'s, the same number of levels): ``src``'s weights in place, every new
+    channel with ``DeepAO(cfg)``'s fresh incoming weights and zero weight wherever it is read,
+    so it changes no output until training moves those weights (a function-preserving
+    widening, as Net2Net's). ValueError where the configs differ otherwise."""
+    have, want = src.cfg.to_dict(), cfg.to_dict()
+    old_up = src.cfg.up_widths or tuple(m.out_channels for m in src.up)
+    rest = ("widths", "up_widths", "prior")
+    if {k: v for k, v in have.items() if k not in rest} != \
+            {k: v for k, v in want.items() if k not in rest} or \
+            have.get("prior") != want.get("prior") or len(cfg.widths) != len(src.cfg.widths):
+        raise ValueError("only the widths of the same levels may differ")
+    dst = DeepAO(cfg)
+    new_up = tuple(m.out_channels for m in dst.up)
+    if any(a < b for a, b in zip(cfg.widths, src.cfg.widths)) or \
+            any(a < b for a, b in zip(new_up, old_up)):
+        raise ValueError(f"widths {cfg.widths} / up {new_up} are narrower than the init's "
+                         f"{src.cfg.widths} / {old_up}")
+    sd = {k: v.clone() for k, v in dst.state_dict().items()}
+    old = src.state_dict()
+
+    def place(name, in_map):
+        """Copy conv ``name``'s old weights; zero every new input of the old outputs and
+        every new input column that the old inputs do not map to for new outputs."""
+        w_old, w = old[name + ".weight"], sd[name + ".weight"]
+        o_old = w_old.shape[0]
+        cols = torch.tensor(in_map)
+        new_cols = torch.ones(w.shape[1], dtype=torch.bool)
+        new_cols[cols] = False
+        w[:o_old] = 0.0
+        w[:o_old, cols] = w_old
+        w[:, new_cols] = 0.0                    # a new channel is read with zero weight
+        sd[name + ".bias"][:o_old] = old[name + ".bias"]
+
+    n_prior = 1 if cfg.prior is not None else 0
+    place("down.0", list(range(4 + n_prior)))
+    for k in range(1, len(cfg.widths)):
+        place(f"down.{k}", list(range(src.cfg.widths[k - 1])))
+    x_old, x_new = src.cfg.widths[-1], cfg.widths[-1]
+    for i, k in enumerate(reversed(range(len(cfg.widths)))):
+        place(f"up.{i}", list(range(x_old)) + [x_new + j for j in range(src.cfg.widths[k])])
+        for key in (k for k in old if k.startswith(f"bn.{i}.")):   # running stats, affine
+            if old[key].dim():
+                sd[key][:old[key].shape[0]] = old[key]
+            else:
+                sd[key] = old[key].clone()
+        x_old, x_new = old_up[i], new_up[i]
+    place("head", list(range(x_old)) + [x_new + j for j in range(n_prior)])
+    return sd
+
+
 def receptive_radius(cfg: UNetConfig) -> int:
     """How far (full-resolution pixels) from an output pixel the network's inputs reach it:
     the support of its receptive field along a row, from every conv, pool and upsample the

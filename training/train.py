@@ -32,7 +32,7 @@ from . import distributed
 from .data import PairSet
 from .dataset import load_manifest
 from .metrics import image_metrics, ssim_loss
-from .model import DeepAO, UNetConfig, load_model, save_model
+from .model import DeepAO, UNetConfig, load_model, save_model, widened_state
 
 
 @dataclass
@@ -189,16 +189,25 @@ def _init_weights(config: TrainConfig) -> dict:
     """The state dict of ``config.init`` (a model file of the run's architecture), which the
     run starts from: a fine-tune. Its optimiser state starts fresh. A prior model may start
     from one with another prior spec (a prior swap: the same weights, another classical
-    input); every other field of the model config must match."""
+    input), and any model from a narrower one of the same levels (``widths`` / ``up_widths``
+    at least the init's: :func:`~.model.widened_state`, the same function at the start);
+    every other field of the model config must match."""
     src = load_model(config.init)
-    want = UNetConfig.from_dict(config.model).to_dict()
-    have = src.cfg.to_dict()
-    if ("prior" in have) != ("prior" in want) or \
-            {k: v for k, v in have.items() if k != "prior"} != \
-            {k: v for k, v in want.items() if k != "prior"}:
+    cfg = UNetConfig.from_dict(config.model)
+    want, have = cfg.to_dict(), src.cfg.to_dict()
+    if ("prior" in have) != ("prior" in want):
         raise InputError(f"init {config.init}: its model config {have} differs from the run's "
                          f"{want}")
-    return src.state_dict()
+    if {k: v for k, v in have.items() if k != "prior"} == \
+            {k: v for k, v in want.items() if k != "prior"}:
+        return src.state_dict()
+    if "prior" in have:     # a prior swap may come with the widening
+        src.cfg.prior = cfg.prior
+    try:
+        return widened_state(src, cfg)
+    except ValueError as exc:
+        raise InputError(f"init {config.init}: its model config {have} differs from the run's "
+                         f"{want} ({exc})") from None
 
 
 def train(data, run, config: TrainConfig | None = None, resume: bool = False,

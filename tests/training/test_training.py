@@ -252,9 +252,44 @@ def test_init_may_swap_the_prior_spec_only(tmp_path):
     sd = _init_weights(TrainConfig(init=str(tmp_path / "g.pt"), model=vbao))
     DeepAO(UNetConfig.from_dict(vbao)).load_state_dict(sd)        # loads as is
     for model, msg in ((UNetConfig().to_dict(), "differs"),
-                       (dict(vbao, widths=[4, 8, 16, 64]), "differs")):
+                       (dict(vbao, widths=[4, 8, 16, 16]), "narrower"),
+                       (dict(vbao, widths=[4, 8, 16, 32, 64]), "same levels"),
+                       (dict(vbao, slope=0.2), "differs")):
         with pytest.raises(InputError, match=msg):
             _init_weights(TrainConfig(init=str(tmp_path / "g.pt"), model=model))
+
+
+@pytest.mark.parametrize("prior", [None, {"method": "gtao", "preset": "low"}])
+def test_init_from_a_narrower_model_computes_the_same(tmp_path, prior):
+    """A wider model (wider levels, the same number) starts from a narrower one's weights
+    with the same output, and its new channels do learn: a function-preserving widening."""
+    from deepao.training.model import save_model
+    from deepao.training.train import _init_weights
+    torch.manual_seed(3)
+    narrow = DeepAO(UNetConfig(widths=(4, 8, 16), up_widths=(16, 4, 2), prior=prior))
+    with torch.no_grad():           # BatchNorm statistics and affine terms away from 0 / 1
+        for bn in narrow.bn:
+            bn.running_mean.uniform_(-0.5, 0.5), bn.running_var.uniform_(0.5, 2.0)
+            bn.weight.uniform_(0.5, 1.5), bn.bias.uniform_(-0.3, 0.3)
+    save_model(tmp_path / "n.pt", narrow)
+    wide_cfg = UNetConfig(widths=(8, 8, 32), up_widths=(32, 8, 4), prior=prior)
+    wide = DeepAO(wide_cfg)
+    wide.load_state_dict(_init_weights(TrainConfig(init=str(tmp_path / "n.pt"),
+                                                   model=wide_cfg.to_dict())))
+    narrow.eval(), wide.eval()
+    d = torch.rand(2, 1, 24, 40) * 4 + 0.5
+    n = torch.nn.functional.normalize(torch.randn(2, 3, 24, 40), dim=1)
+    r = torch.tensor([1.0, 0.6])
+    p = None if prior is None else torch.rand(2, 1, 24, 40)
+    with torch.no_grad():
+        a, b = narrow(d, n, r, p), wide(d, n, r, p)
+    assert (a - b).abs().max() < 1e-6 and a.std() > 1e-3
+    # the new channels are read with zero weight but get gradients there, so they learn
+    wide.train()
+    wide(d, n, r, p).mean().backward()
+    assert wide.up[0].weight.grad[:16].abs().sum() > 0      # the old outputs' weights
+    assert wide.down[2].weight[16:].abs().sum() > 0          # new channels' fresh inputs
+    assert wide.up[0].weight.grad[:, 32 + 16:].abs().sum() > 0   # reading the new skip lanes
 
 
 def test_footprint_ref_scales_radii_and_is_recorded(tiny_data, tmp_path):
