@@ -212,20 +212,21 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
     rows = []
     # (backend, fused, fp16, store, kernel, reads): the first is the default path (store
     # "auto": storage buffers on llvmpipe; kernel "lerp": one invocation per pixel or pixel
-    # block, upsampled inputs interpolated in the shader; texture reads), the next two the same
-    # with imageLoad reads and with imageStore, side by side; "direct": upsampled inputs
-    # through the texture filter; "winograd": Winograd F(2×2, 3×3) on 2×2 blocks, "tile": 3×3
-    # convs through a shared-memory tile per work group (codegen.KERNELS)
-    variants = variants or [("compute", True, False, "auto", "lerp", "texture"),
-                            ("compute", True, False, "auto", "lerp", "image"),
-                            ("compute", True, False, "image", "lerp", "texture"),
-                            ("compute", True, False, "auto", "direct", "texture"),
-                            ("compute", True, False, "auto", "winograd", "texture"),
-                            ("compute", True, False, "auto", "tile", "texture"),
-                            ("compute", False, False, "auto", "lerp", "texture"),
-                            ("compute", True, True, "auto", "lerp", "texture"),
-                            ("fragment", True, False, "auto", "direct", "texture"),
-                            ("fragment", False, False, "auto", "direct", "texture")]
+    # block, upsampled inputs interpolated in the shader; reads "auto": imageLoad on a CPU
+    # rasteriser, texture reads elsewhere), the next two the same with texture reads and with
+    # imageStore, side by side; "direct": upsampled inputs through the texture filter;
+    # "winograd": Winograd F(2×2, 3×3) on 2×2 blocks, "tile": 3×3 convs through a
+    # shared-memory tile per work group (codegen.KERNELS)
+    variants = variants or [("compute", True, False, "auto", "lerp", "auto"),
+                            ("compute", True, False, "auto", "lerp", "texture"),
+                            ("compute", True, False, "image", "lerp", "auto"),
+                            ("compute", True, False, "auto", "direct", "auto"),
+                            ("compute", True, False, "auto", "winograd", "auto"),
+                            ("compute", True, False, "auto", "tile", "auto"),
+                            ("compute", False, False, "auto", "lerp", "auto"),
+                            ("compute", True, True, "auto", "lerp", "auto"),
+                            ("fragment", True, False, "auto", "direct", "auto"),
+                            ("fragment", False, False, "auto", "direct", "auto")]
     peak, peak_how = cpu_peak_gflops()
     rng = np.random.default_rng(0)
     for (w, h) in resolutions:

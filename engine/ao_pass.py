@@ -121,7 +121,8 @@ class AmbientOcclusion:
         self._validate(s)
         if s.method == "deepao" and ("backend" in changes or "fp16" in changes
                                      or "fused" in changes or "method" in changes
-                                     or "kernel" in changes or self._neural is None):
+                                     or "kernel" in changes or "reads" in changes
+                                     or self._neural is None):
             self._build_neural(s)       # may raise (e.g. compute on GL < 4.3): nothing applied
         self.settings = s
         # a prior model's classical pass: these settings with its recorded spec (derived here,
@@ -152,8 +153,10 @@ class AmbientOcclusion:
                 and s.thickness > 0):
             raise InputError(f"thickness must be a finite number > 0 (a fraction of R), got "
                              f"{s.thickness!r}")
-        from .inference.codegen import check_kernel
+        from .inference.codegen import check_kernel, check_reads
         check_kernel(s.kernel)
+        if s.reads != "auto":
+            check_reads(s.reads)
         if s.normal_space not in ("view", "world"):
             raise InputError(f"normal_space={s.normal_space!r}: expected 'view' or 'world'")
         if s.depth_mode not in ("linear", "hardware"):
@@ -165,7 +168,8 @@ class AmbientOcclusion:
 
         frozen = load_frozen(self._model_arg)
         backend = pick_backend(self.ctx, s.backend)
-        neural = NeuralAO(self.ctx, frozen, backend, fused=s.fused, fp16=s.fp16, kernel=s.kernel)
+        neural = NeuralAO(self.ctx, frozen, backend, fused=s.fused, fp16=s.fp16, kernel=s.kernel,
+                          reads=s.reads)
         if self._neural is not None:
             self._neural.release()
         self._neural = neural

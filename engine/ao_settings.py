@@ -64,6 +64,7 @@ class AOSettings:
     fp16: bool = False
     fused: bool = True                  # deepao: False runs the unfused reference chain
     kernel: str = "auto"                # deepao compute: 3×3 conv kernel (auto = lerp)
+    reads: str = "auto"                 # deepao compute: texture | image | auto (NeuralAO)
     resolution: float = 1.0             # 1.0, or 0.5: AO at half size, depth-aware upsampled
     footprint_exponent: float = FOOTPRINT_EXPONENT  # deepao: R·(f/f_train)^this (0: off)
     depth_mode: str = "linear"          # linear | hardware

@@ -87,6 +87,14 @@ uniform ivec2 u_image_size;     // the real (unpadded) image size
 uniform float u_radius;         // world-space AO radius R
 uniform int u_flip_y;           // 1: host textures have row 0 at the bottom (GL convention)
 uniform float u_depth_offset;   // added to geometry's depth: 0, or the orthographic footprint
+#ifdef HOST_DEPTH_IMAGE
+// reads="image" with an R32F depth texture: depth loaded from a read-only image at this
+// binding (llvmpipe's imageLoad costs about half a texelFetch), u_depth then unused
+layout(r32f, binding = HOST_DEPTH_IMAGE) readonly uniform image2D u_depth_image;
+#define HOST_DEPTH(h) imageLoad(u_depth_image, h).r
+#else
+#define HOST_DEPTH(h) texelFetch(u_depth, h, 0).r
+#endif
 
 ivec2 host_texel(ivec2 q) {
     return u_flip_y != 0 ? ivec2(q.x, u_image_size.y - 1 - q.y) : q;
@@ -95,7 +103,7 @@ ivec2 host_texel(ivec2 q) {
 #include "geometry.glsl"
 
 bool valid_depth(ivec2 q) {
-    float d = texelFetch(u_depth, host_texel(q), 0).r;
+    float d = HOST_DEPTH(host_texel(q));
     return is_geometry(d);
 }
 
@@ -116,7 +124,7 @@ vec4 fetch_input(ivec2 q, ivec2 size) {
     if (outside(q, size)) return vec4(0.0);
     if (q.x >= u_image_size.x || q.y >= u_image_size.y) return INPUT_BACKGROUND;
     ivec2 h = host_texel(q);
-    float d = texelFetch(u_depth, h, 0).r;
+    float d = HOST_DEPTH(h);
     if (!is_geometry(d)) return INPUT_BACKGROUND;
     return input_features(h, d);
 }
@@ -124,13 +132,20 @@ vec4 fetch_input(ivec2 q, ivec2 size) {
 
 #ifdef HAS_PRIOR
 uniform sampler2D u_prior;      // the host's classical AO of the model's prior spec (depth's layout)
+#ifdef HOST_PRIOR_IMAGE
+// as HOST_DEPTH_IMAGE, for an R32F prior
+layout(r32f, binding = HOST_PRIOR_IMAGE) readonly uniform image2D u_prior_image;
+#define HOST_PRIOR(h) imageLoad(u_prior_image, h).r
+#else
+#define HOST_PRIOR(h) texelFetch(u_prior, h, 0).r
+#endif
 
 const vec4 PRIOR_OPEN = vec4(1.0, 0.0, 0.0, 0.0);
 
 // The prior channel of host texel h over geometry: the classical AO clamped to [0, 1], open
 // (1) where it is not finite.
 vec4 prior_texel(ivec2 h) {
-    float a = texelFetch(u_prior, h, 0).r;
+    float a = HOST_PRIOR(h);
     return finite1(a) ? vec4(clamp(a, 0.0, 1.0), 0.0, 0.0, 0.0) : PRIOR_OPEN;
 }
 
@@ -140,7 +155,7 @@ vec4 fetch_prior(ivec2 q, ivec2 size) {
     if (outside(q, size)) return vec4(0.0);
     if (q.x >= u_image_size.x || q.y >= u_image_size.y) return PRIOR_OPEN;
     ivec2 h = host_texel(q);
-    if (!is_geometry(texelFetch(u_depth, h, 0).r)) return PRIOR_OPEN;
+    if (!is_geometry(HOST_DEPTH(h))) return PRIOR_OPEN;
     return prior_texel(h);
 }
 
@@ -154,7 +169,7 @@ void fetch_input_prior(ivec2 q, ivec2 size, out vec4 x, out vec4 pr) {
     pr = PRIOR_OPEN;
     if (q.x >= u_image_size.x || q.y >= u_image_size.y) return;
     ivec2 h = host_texel(q);
-    float d = texelFetch(u_depth, h, 0).r;
+    float d = HOST_DEPTH(h);
     if (!is_geometry(d)) return;
     x = input_features(h, d);
     pr = prior_texel(h);

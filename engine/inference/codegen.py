@@ -669,7 +669,8 @@ def _check(p: Pass, target: str, weights: str, block, store: str,
 
 def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
              weights: str = "literal", block: int | None = None,
-             store: str = "image", kernel: str = "direct", reads: str = "texture") -> Pass:
+             store: str = "image", kernel: str = "direct", reads: str = "texture",
+             host_images: bool = False) -> Pass:
     """GLSL for pass ``p``: a copy of ``p`` with the program's fields filled (``shaders``,
     ``samplers``, ``sizes``, ``has_input``, ``block``, and ``mat4s``/``biases`` with
     ``weights="ubo"``).
@@ -695,12 +696,18 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
     the unfiltered reads of tensors — read directly, the lerp kernel's coarse cells, partial
     sums — from read-only image units (``images``: [uniform, texture, binding]); the filter's
     reads (pooling, pooled cells, upsampling but by lerp) stay samples, and so does every read
-    of a tensor group the pass also filters; the host depth, normals and prior are sampled.
+    of a tensor group the pass also filters. The host textures are sampled, but with
+    ``host_images`` (``reads="image"`` only) the host depth and prior are loaded from
+    read-only R32F images too (``u_depth_image``, ``u_prior_image``, after the tensors'
+    bindings; their textures ``input:depth``, ``input:prior`` in ``images``): the host must
+    give them as R32F textures. The normals stay sampled (RGB formats are not image formats).
 
     The parts: :func:`_fetchers` (the inputs), :func:`_accumulate` (the conv of one pixel),
     :func:`_finish` (activation, head, mask), :func:`_store`, around one :class:`_Emitter`.
     """
     block = _check(p, target, weights, block, store, kernel, reads)
+    if host_images and reads != "image":
+        raise ValueError("host_images needs reads='image'")
     conv3 = target == "compute" and p.conv is not None and p.conv.kind == "conv3x3"
     tile, wino = conv3 and kernel == "tile", conv3 and kernel == "winograd"
     lerp_k = conv3 and kernel == "lerp"
@@ -767,8 +774,6 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
             e.decl.append(f"    vec4 B[{len(e.biases)}];")
         e.decl.append("};")
     e.decl.extend(_output_decls(p, target, store, fp16))
-    if e.images:
-        e.decl.insert(0, '#include "nn_images.glsl"')
     defines = {}
     if has_input:
         norm = model.graph.norm
@@ -776,6 +781,16 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
                        DEPTH_SCALE=float(norm["depth_scale"]))
     if has_prior:
         defines["HAS_PRIOR"] = True
+    if host_images and has_input:   # declared in nn_common.glsl, at the next bindings
+        for define, uniform, tex in (("HOST_DEPTH_IMAGE", "u_depth", "input:depth"),
+                                     ("HOST_PRIOR_IMAGE", "u_prior", "input:prior")):
+            if [uniform, tex] in e.samplers:
+                binding = IMAGE_BINDING_TENSORS + len(e.images)
+                defines[define] = binding
+                e.samplers.remove([uniform, tex])
+                e.images.append([uniform + "_image", tex, binding])
+    if e.images:
+        e.decl.insert(0, '#include "nn_images.glsl"')
     template = "nn_compute.glsl" if target == "compute" else "nn_fragment.glsl"
     text = shader_source.glsl_dir().joinpath(template).read_text()
     text = text.replace("//@generated declarations", "\n".join(e.decl))

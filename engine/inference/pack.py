@@ -87,7 +87,8 @@ def _gather(model: FrozenModel, p: planner.Pass) -> np.ndarray | None:
 
 def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool = False,
                limits: planner.Limits | None = None, weights: str = "literal",
-               store: str = "image", kernel: str = "auto", reads: str = "texture") -> Pack:
+               store: str = "image", kernel: str = "auto", reads: str = "texture",
+               host_images: bool = False) -> Pack:
     """Plan, split and generate every pass; ``weights``: ``"literal"`` (in the shader code,
     the fast default) or ``"ubo"`` (uniform blocks from ``weights.bin``); ``store`` (compute):
     ``"image"`` (imageStore) or ``"buffer"`` (storage buffers the host copies into the
@@ -96,7 +97,10 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     the default: :func:`codegen.pick_kernel`, lerp with literal weights, else direct;
     :func:`codegen.check_kernel` checks it); ``reads`` (compute): ``"texture"`` (the
     default: GPUs read textures through their texture caches) or ``"image"`` (the unfiltered
-    reads as imageLoad, faster on llvmpipe; :data:`codegen.READS`)."""
+    reads as imageLoad, faster on llvmpipe; :data:`codegen.READS`); ``host_images``
+    (``reads="image"``): the host depth and prior loaded as R32F images too, for a runtime
+    that knows its host textures' formats (:class:`~.runtime.NeuralAO`); packs written for
+    other hosts keep them sampled, which any depth format allows."""
     if target != "compute":
         store = "image"     # fragment passes write their render targets
     codegen.check_reads(reads, target)
@@ -110,7 +114,7 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
         textures.update(prior_textures(out))
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store,
-                             kernel=kernel, reads=reads)
+                             kernel=kernel, reads=reads, host_images=host_images)
         # the network reads the prior the pack's own prior passes rendered
         p.samplers = [[u, PRIOR if t == HOST_PRIOR else t] for u, t in p.samplers]
         p.images = [[u, PRIOR if t == HOST_PRIOR else t, b] for u, t, b in p.images]

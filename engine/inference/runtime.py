@@ -49,6 +49,14 @@ def _limits(ctx, target) -> planner.Limits:
                           max_ubo_bytes=ubo)
 
 
+def _r32f(tex) -> bool:
+    """A host texture that loads as an ``r32f`` image: one float32 channel, not a depth
+    texture (duck-typed textures without these attributes count as R32F, as in
+    :func:`~deepao.engine.textures.check_dtype`)."""
+    return getattr(tex, "dtype", "f4") == "f4" and getattr(tex, "components", 1) == 1 \
+        and not getattr(tex, "depth", False)
+
+
 def texture_slots(passes, textures: dict, staged: bool) -> dict:
     """Texture sharing by lifetime: ``{tensor: slot}``, tensors with the same slot share one
     texture. ``passes``: the pack's passes in run order (``samplers``, ``images``, ``outputs``);
@@ -111,10 +119,15 @@ class NeuralAO:
             the same bits, ~25% faster on llvmpipe, whose imageStore is slow) or ``"auto"``
             (default: ``"buffer"`` on a CPU rasteriser — llvmpipe, softpipe — else
             ``"image"``). Ignored for a pack (it has its store) and for the fragment backend.
-        reads: how compute passes read tensors: ``"texture"`` (default: texelFetch and the
-            bilinear filter) or ``"image"`` (the unfiltered reads as imageLoad from read-only
-            image units: about half a texelFetch's cost on llvmpipe, the network 2–7 % faster
-            there in the README's runs; the same bits). Ignored for a pack (its passes say).
+        reads: how compute passes read tensors: ``"texture"`` (texelFetch and the bilinear
+            filter), ``"image"`` (the unfiltered reads as imageLoad from read-only image
+            units: about half a texelFetch's cost on llvmpipe; the same bits) or ``"auto"``
+            (default: ``"image"`` on a CPU rasteriser, where the network was 14 % faster in
+            the README's runs; ``"texture"`` elsewhere: GPUs read textures through their
+            texture caches, and GL 4.3 guarantees only 8 image units). With ``"image"`` an
+            R32F host depth and prior are loaded as images too; other formats are sampled by
+            a second set of the same passes, built on first need. Ignored for a pack (its
+            passes say).
         kernel: the compute 3×3 convs' kernel variant (``deepao bench inference`` compares
             them): ``"direct"``, ``"lerp"`` (direct, with upsampled inputs interpolated in the
             shader from unfiltered coarse texels), ``"tile"`` (a shared-memory input tile per
@@ -130,7 +143,7 @@ class NeuralAO:
                  fp16: bool = False, limits: planner.Limits | None = None,
                  weights: str = "literal", store: str = "auto",
                  keep_intermediates: bool = False, kernel: str = "auto",
-                 reads: str = "texture"):
+                 reads: str = "auto"):
         from .pack import Pack, build_pack, load_pack
 
         if isinstance(model, (str, Path)):
@@ -148,10 +161,13 @@ class NeuralAO:
                              "backend='fragment' (or 'auto')")
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
+        cpu = info(ctx).cpu_rasteriser
+        if reads == "auto":
+            reads = "image" if backend == "compute" and cpu else "texture"
         codegen.check_reads(reads, None if isinstance(model, Pack) else backend,
                             needs="the compute backend")
         if store == "auto":
-            store = "buffer" if backend == "compute" and info(ctx).cpu_rasteriser else "image"
+            store = "buffer" if backend == "compute" and cpu else "image"
         self.ctx, self.backend, self.fused, self.fp16 = ctx, backend, fused, fp16
         self.keep_intermediates = keep_intermediates
         if isinstance(model, Pack):
@@ -162,7 +178,14 @@ class NeuralAO:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
-                                   kernel, reads)
+                                   kernel, reads, host_images=reads == "image")
+        # reads="image": the passes that sample the host depth and prior instead of loading
+        # them as R32F images, for textures of other formats (built on first need), as
+        # [pack or rebuild, programs, vaos, ubos] of the variant not in use
+        self._other = None
+        if not isinstance(model, Pack) and reads == "image":
+            self._other = [lambda: build_pack(model, backend, fused, fp16, self.limits, weights,
+                                              store, kernel, reads), None, None, None]
         make_current(ctx)
         # GL objects per pass, in pass order; a prior model's classical prior passes compile
         # on their first run (under AmbientOcclusion, which renders the prior, they never run)
@@ -211,6 +234,21 @@ class NeuralAO:
         if vao is not None:
             self._set_units(p, shader)
         self._programs[k], self._vaos[k], self._ubos[k] = shader, vao, ubo
+
+    def _load_host_images(self, ok: bool):
+        """Run the passes that load the host depth and prior as images (``ok``: both R32F)
+        or those that sample them; the same values. Only with ``reads="image"``."""
+        if self._other is None or ok == self._host_images_now():
+            return
+        if callable(self._other[0]):
+            pack = self._other[0]()
+            self._other = [pack] + [[None] * len(pack.passes) for _ in range(3)]
+        now = [self.pack, self._programs, self._vaos, self._ubos]
+        self.pack, self._programs, self._vaos, self._ubos = self._other
+        self._other = now
+
+    def _host_images_now(self) -> bool:
+        return any(t.startswith("input:") for p in self.pack.passes for _, t, _ in p.images or [])
 
     @staticmethod
     def _set_units(p, shader):
@@ -346,6 +384,7 @@ class NeuralAO:
         if not math.isfinite(depth_offset):
             raise InputError(f"depth_offset must be finite, got {depth_offset!r}")
         make_current(ctx)
+        self._load_host_images(_r32f(depth_tex) and (prior_tex is None or _r32f(prior_tex)))
         if self._size != (w, h):
             self._allocate(w, h)
         inputs = {"input:depth": depth_tex, "input:normal": normal_tex}
@@ -366,7 +405,8 @@ class NeuralAO:
             for unit, (uname, tex) in enumerate(p.samplers):
                 (inputs[tex] if tex in inputs else self._tensors[tex]).use(unit)
             for uname, tex, binding in p.images or []:
-                self._tensors[tex].bind_to_image(binding, read=True, write=False)
+                (inputs[tex] if tex in inputs else self._tensors[tex]).bind_to_image(
+                    binding, read=True, write=False)
             for uname, level in p.sizes.items():
                 if uname in shader:
                     shader[uname].value = self._rule_size(level)
@@ -483,7 +523,10 @@ class NeuralAO:
     def release(self):
         make_current(self.ctx)
         self._release_targets()
-        for o in self._vaos + self._ubos + self._programs:
+        other = [] if self._other is None or callable(self._other[0]) else \
+            self._other[1] + self._other[2] + self._other[3]
+        for o in self._vaos + self._ubos + self._programs + other:
             if o is not None:
                 o.release()
         self._programs, self._vaos, self._ubos = [], [], []
+        self._other = None

@@ -82,8 +82,8 @@ def test_label_writes_text_on_a_copy():
 
 def test_bench_inference_small(tmp_path, capsys):
     """The inference benchmark runs end to end on a tiny image: every variant and torch,
-    the default path first (storage-buffer outputs on llvmpipe) with imageStore and imageLoad
-    reads beside it."""
+    the default path first (storage-buffer outputs and imageLoad reads on llvmpipe) with
+    imageStore and texture reads beside it."""
     import json
     out = tmp_path / "bench.json"
     assert main(["bench", "inference", "--res", "40x24", "--repeats", "1", "--out",
@@ -96,8 +96,9 @@ def test_bench_inference_small(tmp_path, capsys):
     rows = [x for x in r["rows"] if x["width"] == 40]
     assert rows[0]["default"] and rows[0]["backend"] == "compute" and rows[0]["fused"]
     assert {x["store"] for x in rows if x["backend"] == "compute"} >= {"image", rows[0]["store"]}
-    # texture reads by default, imageLoad reads beside them
-    assert "| reads |" in text and rows[0]["reads"] == "texture"
+    # imageLoad reads by default on a CPU rasteriser (texture reads on GPUs), the other beside
+    assert "| reads |" in text
+    assert rows[0]["reads"] == ("image" if "llvmpipe" in r["renderer"] else "texture")
     assert {x["reads"] for x in rows if x["backend"] == "compute"} == {"texture", "image"}
     torch_row = next(x for x in rows if x["backend"] == "torch-cpu")
     assert r["ratios_fused_compute_over_torch"]["40x24"] == \

@@ -46,15 +46,18 @@ def hashes() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         # the direct conv kernel with texture reads under the configuration's own key (as
         # recorded before the variants), the kernel variants where they run (compute, literal
-        # weights), and imageLoad reads (compute) with the direct and the lerp kernel
-        runs = [(c, "direct", "texture", "") for c in CONFIGS] + \
-            [(c, k, "texture", f" {k}") for k in ("winograd", "lerp") for c in CONFIGS
+        # weights), and imageLoad reads (compute) with the direct and the lerp kernel, the
+        # lerp kernel's also with the host depth and prior loaded as images (NeuralAO's)
+        runs = [(c, "direct", "texture", False, "") for c in CONFIGS] + \
+            [(c, k, "texture", False, f" {k}") for k in ("winograd", "lerp") for c in CONFIGS
              if c[0] == "compute" and c[3] == "literal"] + \
-            [(c, k, "image", f" {k} reads=image") for k in ("direct", "lerp") for c in CONFIGS
-             if c[0] == "compute" and (c[3] == "literal" or k == "direct")]
-        for (target, fused, fp16, weights, store), kernel, reads, suffix in runs:
+            [(c, k, "image", False, f" {k} reads=image") for k in ("direct", "lerp")
+             for c in CONFIGS if c[0] == "compute" and (c[3] == "literal" or k == "direct")] + \
+            [(c, "lerp", "image", True, " lerp reads=image host_images") for c in CONFIGS
+             if c[0] == "compute" and c[3] == "literal"]
+        for (target, fused, fp16, weights, store), kernel, reads, host, suffix in runs:
             pack = build_pack(model, target, fused, fp16, weights=weights, store=store,
-                              kernel=kernel, reads=reads)
+                              kernel=kernel, reads=reads, host_images=host)
             key = f"{target} fused={fused} fp16={fp16} {weights} {store}{suffix}"
             out[key] = [hashlib.sha256(json.dumps(p.shaders, sort_keys=True).encode()).hexdigest()
                         for p in pack.passes]

@@ -12,6 +12,7 @@ import pytest
 from parity import (ATOL_MODEL, assert_close, check_intermediates, check_numpy_ops,
                     gbuffer_like, random_model, torch_ao)
 
+from deepao.engine.context import info
 from deepao.engine.errors import InputError
 from deepao.engine.inference import plan, reference as ref
 from deepao.engine.inference.runtime import NeuralAO
@@ -333,7 +334,8 @@ def test_image_and_buffer_stores_agree(egl_ctx, default_model, fused, size, rng)
 def test_image_reads_match_torch_and_texture_reads(egl_ctx, kernel, rng):
     """reads="image" (the unfiltered reads as imageLoad from read-only image units) gives
     torch's AO at odd sizes with every kernel, fused and unfused, fp32 and fp16 storage, and
-    the texture reads' bits; texture reads are the default."""
+    the texture reads' bits, with the R32F host depth and prior loaded as images too; image
+    reads are the default on a CPU rasteriser."""
     m = random_model(UNetConfig(prior={"method": "gtao", "preset": "low"}), seed=5)
     fm = freeze(m)
     # (llvmpipe compiles each shader again per size class: so few sizes, and unfused and
@@ -353,6 +355,11 @@ def test_image_reads_match_torch_and_texture_reads(egl_ctx, kernel, rng):
                 assert len(set(bindings)) == len(bindings) and min(bindings, default=8) >= 8
                 # no tensor group is both sampled and loaded in one pass
                 assert not {t for _, t in p.samplers} & {t for _, t, _ in p.images}
+                # a pass reading the host depth loads it (and the prior) as an image
+                if p.has_input:
+                    assert {"input:depth"} <= {t for _, t, _ in p.images}
+                    assert "input:depth" not in {t for _, t in p.samplers}
+                    assert "input:normal" in {t for _, t in p.samplers}
             for size in sizes:
                 d, n = gbuffer_like(rng, *size)
                 prior = rng.uniform(0.2, 1.0, d.shape).astype(np.float32)
@@ -366,12 +373,49 @@ def test_image_reads_match_torch_and_texture_reads(egl_ctx, kernel, rng):
             a.release()
             b.release()
     default = NeuralAO(egl_ctx, fm, "compute")
-    assert not any(p.images for p in default.passes)
+    assert any(p.images for p in default.passes) == info(egl_ctx).cpu_rasteriser
     default.release()
     with pytest.raises(InputError, match="reads='image' needs the compute backend"):
         NeuralAO(egl_ctx, fm, "fragment", reads="image")
     with pytest.raises(InputError, match="reads='sampler'"):
         NeuralAO(egl_ctx, fm, "compute", reads="sampler")
+
+
+def test_image_reads_sample_host_textures_that_are_not_r32f(egl_ctx, rng):
+    """reads="image" loads an R32F host depth and prior as images; an R16F one (which an
+    r32f image may not read) runs the same passes sampling it instead, and an R32F one after
+    it goes back to loading: the same bits as texture reads throughout."""
+    m = random_model(UNetConfig(prior={"method": "gtao", "preset": "low"}), seed=5)
+    fm = freeze(m)
+    a = NeuralAO(egl_ctx, fm, "compute", reads="texture")
+    b = NeuralAO(egl_ctx, fm, "compute", reads="image")
+    h, w = 9, 17
+    d, n = gbuffer_like(rng, h, w)
+    prior = rng.uniform(0.2, 1.0, d.shape).astype(np.float32)
+    d = d.astype(np.float16).astype(np.float32)      # values an R16F texture holds exactly
+    tex = {dt: egl_ctx.texture((w, h), 1, d.astype(np.float16 if dt == "f2" else np.float32)
+                               .tobytes(), dtype=dt) for dt in ("f4", "f2")}
+    nt = egl_ctx.texture((w, h), 3, n.astype(np.float32).tobytes(), dtype="f4")
+    pts = {dt: egl_ctx.texture((w, h), 1, prior.astype(np.float16 if dt == "f2" else
+                                                        np.float32).tobytes(), dtype=dt)
+           for dt in ("f4", "f2")}
+    try:
+        def ao(nao, dt, pt):
+            return np.frombuffer(nao.run(tex[dt], nt, 0.7, prior_tex=pts[pt]).read(),
+                                 np.float32).copy()
+
+        def loads_host(nao):
+            return any(t == "input:depth" for p in nao.passes for _, t, _ in p.images or [])
+        for dt, pt, loads in (("f4", "f4", True), ("f2", "f4", False), ("f4", "f2", False),
+                              ("f4", "f4", True)):
+            got = ao(b, dt, pt)
+            assert loads_host(b) == loads, (dt, pt)
+            assert np.array_equal(got, ao(a, dt, pt)), (dt, pt)
+    finally:
+        for t in list(tex.values()) + list(pts.values()) + [nt]:
+            t.release()
+        a.release()
+        b.release()
 
 
 def test_literal_weights_and_blocks(default_model):
