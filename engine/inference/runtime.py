@@ -49,6 +49,18 @@ def _limits(ctx, target) -> planner.Limits:
                           max_ubo_bytes=ubo)
 
 
+# image uniforms a compute shader may declare on llvmpipe (measured: 32 link, 33 do not),
+# where reads="auto" picks image reads; GL 4.3 guarantees 8
+CPU_IMAGE_UNIFORMS = 32
+
+
+def _image_uniforms(p, store: str) -> int:
+    """The image uniforms pass ``p`` declares: its read-only images, and its outputs when they
+    are stored as images."""
+    outputs = len(p.outputs) if store == "image" and "compute" in p.shaders else 0
+    return len(p.images or []) + outputs
+
+
 def _r32f(tex) -> bool:
     """A host texture that loads as an ``r32f`` image: one float32 channel, not a depth
     texture (duck-typed textures without these attributes count as R32F, as in
@@ -162,7 +174,8 @@ class NeuralAO:
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
         cpu = info(ctx).cpu_rasteriser
-        if reads == "auto":
+        auto_reads = reads == "auto"
+        if auto_reads:
             reads = "image" if backend == "compute" and cpu else "texture"
         codegen.check_reads(reads, None if isinstance(model, Pack) else backend,
                             needs="the compute backend")
@@ -179,6 +192,11 @@ class NeuralAO:
                                  f"{', '.join(codegen.WEIGHTS)}")
             self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
                                    kernel, reads, host_images=reads == "image")
+            if auto_reads and reads == "image" and \
+                    max(_image_uniforms(p, store) for p in self.pack.passes) > CPU_IMAGE_UNIFORMS:
+                reads = "texture"       # a pass would need more image units than there are
+                self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
+                                       kernel, reads)
         # reads="image": the passes that sample the host depth and prior instead of loading
         # them as R32F images, for textures of other formats (built on first need), as
         # [pack or rebuild, programs, vaos, ubos] of the variant not in use

@@ -381,12 +381,20 @@ def test_image_reads_match_torch_and_texture_reads(egl_ctx, kernel, rng):
         NeuralAO(egl_ctx, fm, "compute", reads="sampler")
 
 
-def test_image_reads_sample_host_textures_that_are_not_r32f(egl_ctx, rng):
+def test_image_reads_sample_host_textures_that_are_not_r32f(egl_ctx, rng, monkeypatch):
     """reads="image" loads an R32F host depth and prior as images; an R16F one (which an
     r32f image may not read) runs the same passes sampling it instead, and an R32F one after
-    it goes back to loading: the same bits as texture reads throughout."""
+    it goes back to loading: the same bits as texture reads throughout. reads="auto" reads
+    textures where a pass would need more image uniforms than a CPU rasteriser has."""
+    from deepao.engine.inference import runtime
     m = random_model(UNetConfig(prior={"method": "gtao", "preset": "low"}), seed=5)
     fm = freeze(m)
+    if info(egl_ctx).cpu_rasteriser:
+        monkeypatch.setattr(runtime, "CPU_IMAGE_UNIFORMS", 1)
+        few = NeuralAO(egl_ctx, fm, "compute")
+        assert not any(p.images for p in few.passes)
+        few.release()
+        monkeypatch.undo()
     a = NeuralAO(egl_ctx, fm, "compute", reads="texture")
     b = NeuralAO(egl_ctx, fm, "compute", reads="image")
     h, w = 9, 17
