@@ -155,8 +155,7 @@ class AmbientOcclusion:
                              f"{s.thickness!r}")
         from .inference.codegen import check_kernel, check_reads
         check_kernel(s.kernel)
-        if s.reads != "auto":
-            check_reads(s.reads)
+        check_reads(s.reads, auto=True)
         if s.normal_space not in ("view", "world"):
             raise InputError(f"normal_space={s.normal_space!r}: expected 'view' or 'world'")
         if s.depth_mode not in ("linear", "hardware"):

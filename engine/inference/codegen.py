@@ -625,13 +625,15 @@ def check_kernel(kernel: str, target: str | None = None, weights: str | None = N
 
 
 def check_reads(reads: str, target: str | None = None, arg: str = "reads",
-                needs: str = "the compute target") -> str:
-    """The one check of a ``reads`` choice (:data:`READS`): ``reads``, or
-    :class:`InputError` naming ``arg`` when it is not one of them, or when it is ``"image"``
-    and ``target`` (checked where given) is not compute (``needs`` says what it needs)."""
+                needs: str = "the compute target", auto: bool = False) -> str:
+    """The one check of a ``reads`` choice (:data:`READS`, and ``"auto"`` where ``auto``):
+    ``reads``, or :class:`InputError` naming ``arg`` when it is not one of them, or when it is
+    ``"image"`` and ``target`` (checked where given) is not compute (``needs`` says what it
+    needs)."""
     what = f"{arg} {reads}" if arg.startswith("--") else f"{arg}={reads!r}"
-    if reads not in READS:
-        raise InputError(f"{what}: expected one of {', '.join(READS)}")
+    allowed = (("auto",) if auto else ()) + READS
+    if reads not in allowed:
+        raise InputError(f"{what}: expected one of {', '.join(allowed)}")
     if reads == "image" and target is not None and target != "compute":
         raise InputError(f"{what} needs {needs}")
     return reads

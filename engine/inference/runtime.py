@@ -173,6 +173,7 @@ class NeuralAO:
                              "backend='fragment' (or 'auto')")
         if ctx.version_code < 310:
             raise InputError(f"DeepAO needs OpenGL >= 3.1, this context has {ctx.version_code}")
+        codegen.check_reads(reads, auto=True)
         cpu = info(ctx).cpu_rasteriser
         auto_reads = reads == "auto"
         if auto_reads:

@@ -137,6 +137,8 @@ def test_bad_settings_and_inputs(egl_ctx, view):
     with pytest.raises(InputError, match="preset='ultra'"):
         ao.configure(radius=2.0, preset="ultra")          # rejected as a whole
     assert ao.settings == before and ao.settings.radius == 0.5
+    with pytest.raises(InputError, match="reads='imageload': expected one of auto, texture"):
+        ao.configure(reads="imageload")
     with pytest.raises(InputError, match="camera is 10x10"):
         ao.render_arrays(gb.depth, gb.normal, cam.resized(10, 10))
     with pytest.raises(InputError, match="raw GL texture id"):

@@ -377,7 +377,7 @@ def test_image_reads_match_torch_and_texture_reads(egl_ctx, kernel, rng):
     default.release()
     with pytest.raises(InputError, match="reads='image' needs the compute backend"):
         NeuralAO(egl_ctx, fm, "fragment", reads="image")
-    with pytest.raises(InputError, match="reads='sampler'"):
+    with pytest.raises(InputError, match="reads='sampler': expected one of auto, texture, image"):
         NeuralAO(egl_ctx, fm, "compute", reads="sampler")
 
 
