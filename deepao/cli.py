@@ -443,7 +443,8 @@ def _add_training(sub) -> None:
     t.add_argument("--config", default=None,
                    help="TrainConfig JSON (model: network widths, prior (a classical AO "
                         "input, e.g. {\"method\": \"gtao\", \"preset\": \"low\"}); lr, "
-                        "lr_schedule, l1_weight, l2_weight, init (a model to fine-tune), ...)")
+                        "lr_schedule, l1_weight, l2_weight, init (a model to fine-tune, or a "
+                        "narrower one to widen), ...)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--epochs", type=int, default=None, help="override the config's epochs")
     t.add_argument("--max-minutes", type=float, default=None,
