@@ -191,20 +191,21 @@ class NeuralAO:
             if weights not in codegen.WEIGHTS:
                 raise InputError(f"weights={weights!r}: expected one of "
                                  f"{', '.join(codegen.WEIGHTS)}")
-            self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
-                                   kernel, reads, host_images=reads == "image")
+            def build(reads, host_images=False):
+                return build_pack(model, backend, fused, fp16, self.limits, weights, store,
+                                  kernel, reads, host_images=host_images)
+            self.pack = build(reads, reads == "image")
             if auto_reads and reads == "image" and \
                     max(_image_uniforms(p, store) for p in self.pack.passes) > CPU_IMAGE_UNIFORMS:
                 reads = "texture"       # a pass would need more image units than there are
-                self.pack = build_pack(model, backend, fused, fp16, self.limits, weights, store,
-                                       kernel, reads)
+                self.pack = build(reads)
         # reads="image": the passes that sample the host depth and prior instead of loading
         # them as R32F images, for textures of other formats (built on first need), as
         # [pack or rebuild, programs, vaos, ubos] of the variant not in use
         self._other = None
-        if not isinstance(model, Pack) and reads == "image":
-            self._other = [lambda: build_pack(model, backend, fused, fp16, self.limits, weights,
-                                              store, kernel, reads), None, None, None]
+        self._loading_host = not isinstance(model, Pack) and reads == "image"
+        if self._loading_host:
+            self._other = [lambda: build("image"), None, None, None]
         make_current(ctx)
         # GL objects per pass, in pass order; a prior model's classical prior passes compile
         # on their first run (under AmbientOcclusion, which renders the prior, they never run)
@@ -257,7 +258,7 @@ class NeuralAO:
     def _load_host_images(self, ok: bool):
         """Run the passes that load the host depth and prior as images (``ok``: both R32F)
         or those that sample them; the same values. Only with ``reads="image"``."""
-        if self._other is None or ok == self._host_images_now():
+        if self._other is None or ok == self._loading_host:
             return
         if callable(self._other[0]):
             pack = self._other[0]()
@@ -265,9 +266,7 @@ class NeuralAO:
         now = [self.pack, self._programs, self._vaos, self._ubos]
         self.pack, self._programs, self._vaos, self._ubos = self._other
         self._other = now
-
-    def _host_images_now(self) -> bool:
-        return any(t.startswith("input:") for p in self.pack.passes for _, t, _ in p.images or [])
+        self._loading_host = ok
 
     @staticmethod
     def _set_units(p, shader):
