@@ -190,15 +190,19 @@ def _frame_passes(ctx, frozen, w, h) -> list:
 
 
 def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=5,
-                    torch_too=True, variants=None, out=None, whole_frames=True) -> dict:
+                    torch_too=True, variants=None, out=None, whole_frames=True,
+                    progress=True) -> dict:
     """Time every backend variant and torch on the CPU, per resolution, and (``whole_frames``)
-    the whole frame of every method on the built-in room (``frame: …`` rows).
+    the whole frame of every method on the built-in room (``frame: …`` rows); ``progress``
+    shows the shader builds and the repeats per size (tqdm, on stderr).
 
     After warm-up, each repeat runs torch once and then every GL variant once (interleaved,
     so a machine that slows down or speeds up during the run affects all of them alike); each
     timed run follows an untimed one of the same method, and torch's a ``SETTLE_S`` pause. The
     table reports medians over the repeats and the ratios come from those medians.
     """
+    from tqdm import tqdm
+
     from deepao.engine.inference.runtime import NeuralAO
     from deepao.commands import load_frozen
 
@@ -236,9 +240,12 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")
         nt = ctx.texture((w, h), 3, normal.tobytes(), dtype="f4")
         flops = network_flops(frozen, w, h)
+        # building a variant compiles its shaders (minutes, cold, on a CPU rasteriser)
         naos = [NeuralAO(ctx, frozen, backend, fused, fp16, store=store, kernel=kernel,
                          reads=reads)
-                for backend, fused, fp16, store, kernel, reads in variants]
+                for backend, fused, fp16, store, kernel, reads in
+                tqdm(variants, desc=f"build {w}x{h}", unit="variant", leave=False,
+                     disable=not progress)]
         # a prior model's network rows read a fixed prior texture; its classical pass is
         # timed on its own row ("prior …") on the same input
         prior, pt, prior_pass = None, None, None
@@ -274,7 +281,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         gl_ms = [[] for _ in naos]
         wall_ms = [[] for _ in naos]
         torch_ms = []
-        for _ in range(repeats):
+        for _ in tqdm(range(repeats), desc=f"time {w}x{h}", unit="repeat", leave=False,
+                      disable=not progress):
             # each timed run right after an untimed one of the same method: thread pools
             # (torch's OpenMP workers, llvmpipe's rasteriser threads) are awake for it
             if run_torch:
