@@ -184,6 +184,12 @@ def test_render_runs_only_the_effects_a_scene_file_names(tmp_path, capsys, name,
         assert (tmp_path / "o" / f).is_file(), f
     if "ao gtao" not in ran and "ao deepao" not in ran:
         assert not (tmp_path / "o" / "ao.exr").exists()
+    # the README's example prints what this run printed (its pass counts included)
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    said = [line.split("# prints: ", 1)[1] for line in readme.splitlines()
+            if f"samples/scenes/{name}.json" in line and "# prints: " in line]
+    if said:
+        assert printed.split("passes that ran: ", 1)[1].split(" = ")[0] == said[0].strip()
     assert main(["render", str(scene_file), "--out", str(tmp_path / "cli"), "--size", "16"]) == 0
 
 
