@@ -202,7 +202,7 @@ def _cmd_pack(args):
     n_classical = sum(p.classical for p in pack.passes)
     extra = f" (+ {n_classical} classical prior passes)" if n_classical else ""
     print(f"wrote {f}: {len(pack.passes) - n_classical} {args.target} network passes{extra}, "
-          f"{len(pack.blob)} weight bytes")
+          f"{f'{len(pack.blob)} weight bytes' if pack.blob else 'weights in the shader code'}")
 
 
 def _add_export(sub):
