@@ -352,7 +352,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                          "width": w, "height": h, "store": None, "default": False,
                          "gl_ms": None, "wall_ms": wall, "wall_ms_min": float(np.min(ms)),
                          "passes": fr.ao.passes_last_frame, "intermediate_mib": None,
-                         "gflops": 0.0, "frame": True})
+                         "gflops": 0.0, "frame": True, "wall_ms_runs": [float(t) for t in ms]})
             fr.release()
         dt.release()
         nt.release()
@@ -367,9 +367,38 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         if tr and cf:
             result.setdefault("ratios_fused_compute_over_torch", {})[f"{w}x{h}"] = \
                 cf[0]["wall_ms"] / tr[0]["wall_ms"]
+    ratios = frame_ratios(rows)
+    if ratios:
+        result["frame_ratios"] = ratios
     if out:
         atomic_write_text(Path(out), json.dumps(result, indent=1))
     return result
+
+
+# the shipped frame is compared with these classical frames per repeat (the issue's yardsticks)
+FRAME_YARDSTICKS = ("gtao medium", "gtao high")
+
+
+def frame_ratios(rows: list) -> list:
+    """Per size, the shipped frame's time over each :data:`FRAME_YARDSTICKS` frame's, paired
+    by repeat (the two ran seconds apart in the same repeat, so a machine that speeds up or
+    slows down between repeats moves both): median, min and max over the repeats. Steadier
+    than the ratio of the two medians on a noisy CPU."""
+    out = []
+    frames = [r for r in rows if r.get("frame") and r.get("wall_ms_runs")]
+    for r in frames:
+        if not r["backend"].startswith("frame: deepao"):
+            continue
+        for name in FRAME_YARDSTICKS:
+            other = [o for o in frames if o["backend"] == f"frame: {name}"
+                     and (o["width"], o["height"]) == (r["width"], r["height"])]
+            if not other:
+                continue
+            q = np.array(r["wall_ms_runs"]) / np.array(other[0]["wall_ms_runs"])
+            out.append({"size": f"{r['width']}x{r['height']}", "over": name,
+                        "median": float(np.median(q)), "min": float(q.min()),
+                        "max": float(q.max()), "repeats": int(q.size)})
+    return out
 
 
 def format_inference(result: dict) -> str:
@@ -425,4 +454,8 @@ def format_inference(result: dict) -> str:
         for r in frames:
             lines.append(f"| {r['backend'][7:]} | {r['width']}x{r['height']} | {r['passes']} | "
                          f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} |")
+        for q in result.get("frame_ratios", []):
+            lines.append(f"\nshipped frame / {q['over']} frame at {q['size']}, paired per "
+                         f"repeat: median {q['median']:.2f} (min {q['min']:.2f}, max "
+                         f"{q['max']:.2f}, {q['repeats']} repeats)")
     return "\n".join(lines)

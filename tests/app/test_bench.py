@@ -115,3 +115,25 @@ def test_accuracy_figure_spreads_views_over_scenes_and_labels_tiles():
     one_tile = figure({}, views, preds, methods=("gtao high",), n_views=3)
     assert one_tile.shape == (3 * 48, 2 * 64, 3)
     assert np.all(img[2, 2] == 0)                        # the label box
+
+
+def test_frame_ratios_pair_the_shipped_frame_with_each_yardstick_per_repeat():
+    """The ratio is taken per repeat, then summarised: a repeat where the machine ran slow
+    moves both frames, so a 2× slower repeat leaves that repeat's ratio unchanged."""
+    from deepao.bench import frame_ratios
+
+    def row(name, w, runs):
+        return {"backend": f"frame: {name}", "frame": True, "width": w, "height": w,
+                "wall_ms_runs": runs}
+    rows = [row("deepao (shipped: prior + network)", 8, [10.0, 40.0, 12.0]),
+            row("gtao medium", 8, [10.0, 20.0, 24.0]),
+            row("gtao high", 8, [20.0, 80.0, 24.0]),
+            row("gtao medium", 16, [1.0, 1.0, 1.0]),      # no shipped frame at this size
+            {"backend": "torch-cpu", "width": 8, "height": 8, "wall_ms": 1.0}]
+    got = {(q["size"], q["over"]): q for q in frame_ratios(rows)}
+    assert set(got) == {("8x8", "gtao medium"), ("8x8", "gtao high")}
+    med = got[("8x8", "gtao medium")]
+    assert (med["median"], med["min"], med["max"], med["repeats"]) == (1.0, 0.5, 2.0, 3)
+    assert got[("8x8", "gtao high")]["median"] == 0.5
+    # the ratio of the medians would say 12 / 20 = 0.6 here: the pairing is what differs
+    assert frame_ratios([r for r in rows if "high" not in r["backend"]])[0]["median"] == 1.0

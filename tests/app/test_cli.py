@@ -116,6 +116,13 @@ def test_bench_inference_small(tmp_path, capsys):
     shipped = next(v for k, v in frames.items() if k.startswith("deepao"))
     assert shipped["passes"] > frames["gtao low"]["passes"] == 2
     assert "What a frame costs" in text
+    # the shipped frame over GTAO medium's and high's, paired per repeat, printed
+    assert {(q["size"], q["over"]) for q in r["frame_ratios"]} == \
+        {("40x24", "gtao medium"), ("40x24", "gtao high")}
+    q = next(q for q in r["frame_ratios"] if q["over"] == "gtao medium")
+    assert q["median"] == pytest.approx(shipped["wall_ms_runs"][0] /
+                                        frames["gtao medium"]["wall_ms_runs"][0])
+    assert "shipped frame / gtao medium frame at 40x24, paired per repeat" in text
 
 
 def test_no_gl_context_is_one_line_without_a_traceback(tmp_path):
