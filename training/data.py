@@ -178,7 +178,9 @@ def _cache_key(pairs: list, *extra) -> str:
 def _memmapped(folder: Path, stem: str, shapes: dict, fill) -> tuple:
     """Arrays ``{name: (shape, dtype)}`` memory-mapped from ``folder/.cache/<stem>.<name>.npy``;
     the first run fills them (``fill(list of arrays)``) under a lock, the others wait and map
-    them; a run killed while filling leaves no file behind."""
+    them. A run that fails while filling removes its temporary files; one killed outright
+    (SIGKILL, a machine stopped) leaves them, and the next run that takes the lock removes them
+    (a live run holds the lock while its own exist, so under it they are a dead run's)."""
     import fcntl
     import json
 
@@ -190,6 +192,9 @@ def _memmapped(folder: Path, stem: str, shapes: dict, fill) -> tuple:
     done = cache / f"{stem}.json"
     with open(cache / f"{stem}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)        # one run builds; the others wait, then map it
+        for left in cache.glob(f".{stem}.*"):   # a killed run's atomic_target temporaries
+            if ".tmp" in left.name:
+                left.unlink()
         if not done.is_file():
             with contextlib.ExitStack() as stack:
                 tmps = [stack.enter_context(atomic_target(names[k])) for k in shapes]

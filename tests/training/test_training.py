@@ -1,5 +1,6 @@
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -541,6 +542,30 @@ def test_compact_cache_holds_the_same_pairs(tiny_data):
         np.testing.assert_allclose(x.ao, plain.ao, atol=5e-4, rtol=0)
     d, n, ao, r, _ = b.batch(np.arange(3))
     assert d.dtype == n.dtype == ao.dtype == torch.float32
+
+
+def test_compact_cache_removes_what_a_killed_run_left(tiny_data):
+    """A run killed while filling the cache (no ``finally`` runs) leaves its temporary files;
+    the next run, under the cache's lock, removes those of its own cache and builds it; another
+    cache's temporaries (a live run may be filling it) stay."""
+    from deepao.engine.atomic import atomic_path
+    PairSet(tiny_data, "train", progress=False, compact=True)
+    cache = tiny_data / ".cache"
+    (done,) = [f for f in cache.glob("train-*.json") if "-prior-" not in f.name]
+    done.unlink()                       # as if the run had died before finishing
+    left = []
+    for f in sorted(cache.glob(f"{done.stem}.*.npy")):
+        t = atomic_path(f).with_name(atomic_path(f).name.replace(f"tmp{os.getpid()}",
+                                                                  "tmp99999"))
+        t.write_bytes(b"half-written")
+        left.append(t)
+    other = cache / ".train-0123456789abcdef.depth.tmp99999.npy"
+    other.write_bytes(b"another cache's")
+    b = PairSet(tiny_data, "train", progress=False, compact=True)
+    assert len(left) == 3 and not any(t.exists() for t in left)
+    assert other.exists() and done.is_file()
+    assert isinstance(b.depth, np.memmap) and b.depth.shape[0] == len(b)
+    other.unlink()
 
 
 def test_compact_prior_is_rendered_once_and_cached(tiny_data, monkeypatch):
