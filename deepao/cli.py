@@ -10,6 +10,7 @@ import sys
 
 from deepao.engine.ao_settings import METHODS, PRESETS
 from deepao.engine.errors import DeepAOError, InputError
+from deepao.engine.optional import missing_extra
 from deepao.training.recipes import BUILTIN, SPLITS   # plain data, no torch
 
 PRESET_NAMES = tuple(dict.fromkeys(p for presets in PRESETS.values() for p in presets))
@@ -557,6 +558,12 @@ def main(argv=None) -> int:
         args.func(args)
     except DeepAOError as exc:
         print(f"deepao {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:      # an extra the command needs is not installed
+        advice = missing_extra(exc)
+        if advice is None:
+            raise
+        print(f"deepao {args.command}: error: {advice}", file=sys.stderr)
         return 2
     return 0
 

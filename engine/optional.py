@@ -25,3 +25,22 @@ def require(module: str, what: str):
         raise MissingDependency(
             f"{what} needs the Python package {PIP_NAME.get(top, top)!r}, which is not "
             f"installed: pip install 'deepao-gl[{EXTRA}]'") from None
+
+
+# the ``train`` extra's packages (training, export, evaluation): their commands import them
+# directly; :func:`missing_extra` turns such an ImportError into the one-line advice
+TRAIN_PIP_NAME = {"torch": "torch==2.13.0", "matplotlib": "matplotlib", "dask": "dask[distributed]"}
+
+
+def missing_extra(exc: ImportError) -> str | None:
+    """The one-line advice for an ImportError of an optional package (which package, which
+    extra installs it), or None when the missing module is none of them (a real bug)."""
+    top = (getattr(exc, "name", None) or "").split(".")[0]
+    if top in TRAIN_PIP_NAME:
+        pip, extra = TRAIN_PIP_NAME[top], "train"
+    elif top in PIP_NAME:
+        pip, extra = PIP_NAME[top], EXTRA
+    else:
+        return None
+    return f"needs the Python package {pip!r}, which is not installed: " \
+           f"pip install 'deepao-gl[{extra}]'"

@@ -125,6 +125,29 @@ def test_bench_inference_small(tmp_path, capsys):
     assert "shipped frame / gtao medium frame at 40x24, paired per repeat" in text
 
 
+@pytest.mark.parametrize("argv,module,extra", [
+    (["train", "--data", "d", "--out", "o"], "torch", "train"),
+    (["eval", "--data", "d", "--out", "o"], "torch", "train"),
+])
+def test_a_command_without_its_extra_is_one_line(monkeypatch, capsys, tmp_path, argv, module,
+                                                  extra):
+    """A command whose extra is not installed (torch for training) says which package and
+    which extra in one line, exit 2, instead of a traceback; a missing module that belongs to
+    no extra (a bug) still raises."""
+    import sys
+    from deepao.engine.optional import missing_extra
+    for name in [n for n in sys.modules if n.startswith("deepao.training.")
+                 and n != "deepao.training.recipes"]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, module, None)     # import torch: ModuleNotFoundError
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"'{module}" in err and f"deepao-gl[{extra}]" in err, err
+    assert err.startswith(f"deepao {argv[0]}: error: needs the Python package")
+    assert missing_extra(ModuleNotFoundError("x", name="no_such_module")) is None
+
+
 def test_no_gl_context_is_one_line_without_a_traceback(tmp_path):
     """A machine with neither EGL nor OSMesa: `deepao demo` says so in one line, exit 2."""
     code = (
