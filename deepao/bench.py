@@ -9,6 +9,7 @@ measured and on which renderer; nothing here is asserted by tests.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -128,6 +129,26 @@ RESOLUTIONS = [(512, 512), (1280, 720), (1920, 1080)]
 SETTLE_S = 0.2
 
 
+def _same_threads(ctx) -> int | None:
+    """llvmpipe's rasteriser thread count where torch's own differs from it (then the bench
+    also times torch with that many threads), else None."""
+    import torch
+    lp = info(ctx).rasteriser_threads
+    n = lp.split()[0] if lp else ""
+    return int(n) if n.isdigit() and int(n) > 0 and int(n) != torch.get_num_threads() else None
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int):
+    import torch
+    was = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(was)
+
+
 def _torch_runner(model_path, depth, normal, prior=None):
     """A callable running the torch model on the bench's input, or None without torch."""
     try:
@@ -194,7 +215,9 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                     progress=True) -> dict:
     """Time every backend variant and torch on the CPU, per resolution, and (``whole_frames``)
     the whole frame of every method on the built-in room (``frame: …`` rows); ``progress``
-    shows the shader builds and the repeats per size (tqdm, on stderr).
+    shows the shader builds and the repeats per size (tqdm, on stderr). Torch runs with its
+    own thread count (the ratios' baseline) and, where llvmpipe's differs, with that too (a
+    ``torch-cpu, N threads`` row and ``ratios_fused_compute_over_torch_same_threads``).
 
     After warm-up, each repeat runs torch once and then every GL variant once (interleaved,
     so a machine that slows down or speeds up during the run affects all of them alike); each
@@ -281,6 +304,9 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         gl_ms = [[] for _ in naos]
         wall_ms = [[] for _ in naos]
         torch_ms = []
+        # torch also at llvmpipe's thread count where that differs from torch's own (one
+        # rasteriser thread against two torch threads is not a like-for-like ratio)
+        same_ms = [] if run_torch and _same_threads(ctx) else None
         for _ in tqdm(range(repeats), desc=f"time {w}x{h}", unit="repeat", leave=False,
                       disable=not progress):
             # each timed run right after an untimed one of the same method: thread pools
@@ -291,6 +317,13 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 run_torch()
                 torch_ms.append((time.perf_counter() - t0) * 1e3)
                 time.sleep(SETTLE_S)
+                if same_ms is not None:
+                    with _torch_threads(_same_threads(ctx)):
+                        run_torch()
+                        t0 = time.perf_counter()
+                        run_torch()
+                        same_ms.append((time.perf_counter() - t0) * 1e3)
+                    time.sleep(SETTLE_S)
             for k, nao in enumerate(naos):
                 nao.run(dt, nt, 1.0, prior_tex=pt)
                 ctx.finish()
@@ -336,6 +369,15 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                          "wall_ms_min": float(np.min(torch_ms)), "passes": None,
                          "intermediate_mib": None, "gflops": flops / (wall / 1e3) / 1e9,
                          "torch_threads": torch.get_num_threads()})
+        if same_ms:
+            wall = float(np.median(same_ms))
+            n = _same_threads(ctx)
+            rows.append({"backend": f"torch-cpu, {n} thread{'s' if n > 1 else ''}",
+                         "fused": None, "fp16": False, "width": w, "store": None,
+                         "default": False, "height": h, "gl_ms": None, "wall_ms": wall,
+                         "wall_ms_min": float(np.min(same_ms)), "passes": None,
+                         "intermediate_mib": None, "gflops": flops / (wall / 1e3) / 1e9,
+                         "torch_threads": n, "same_threads": True})
         if prior_pass:
             wall = float(np.median(prior_ms))
             rows.append({"backend": f"prior {spec['method']} {spec['preset']}", "fused": None,
@@ -367,6 +409,10 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         if tr and cf:
             result.setdefault("ratios_fused_compute_over_torch", {})[f"{w}x{h}"] = \
                 cf[0]["wall_ms"] / tr[0]["wall_ms"]
+        same = [r for r in rows if r.get("same_threads") and r["width"] == w]
+        if same and cf:
+            result.setdefault("ratios_fused_compute_over_torch_same_threads", {})[
+                f"{w}x{h}"] = cf[0]["wall_ms"] / same[0]["wall_ms"]
     ratios = frame_ratios(rows)
     if ratios:
         result["frame_ratios"] = ratios
@@ -445,6 +491,10 @@ def format_inference(result: dict) -> str:
     for k, v in result.get("ratios_fused_compute_over_torch", {}).items():
         lines.append(f"\nfused compute (default path) / torch CPU median wall time at {k}: "
                      f"{v:.2f}")
+        same = result.get("ratios_fused_compute_over_torch_same_threads", {}).get(k)
+        if same is not None:
+            lines.append(f"the same over torch with as many threads as llvmpipe's "
+                         f"({result.get('rasteriser_threads')}) at {k}: {same:.2f}")
     frames = [r for r in result["rows"] if r.get("frame")]
     if frames:
         lines += ["", "What a frame costs (every pass of each method, on the built-in room's "

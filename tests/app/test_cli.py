@@ -103,7 +103,20 @@ def test_bench_inference_small(tmp_path, capsys):
     torch_row = next(x for x in rows if x["backend"] == "torch-cpu")
     assert r["ratios_fused_compute_over_torch"]["40x24"] == \
         pytest.approx(rows[0]["wall_ms"] / torch_row["wall_ms"])
-    assert all(x["wall_ms"] > 0 and x["passes"] for x in rows if x["backend"] != "torch-cpu")
+    # torch also with llvmpipe's thread count, where that differs from torch's own
+    import torch
+    lp = r["rasteriser_threads"]
+    n = int(lp.split()[0]) if lp else None
+    same = [x for x in rows if x.get("same_threads")]
+    if n and n != torch.get_num_threads():
+        assert len(same) == 1 and same[0]["torch_threads"] == n
+        assert r["ratios_fused_compute_over_torch_same_threads"]["40x24"] == \
+            pytest.approx(rows[0]["wall_ms"] / same[0]["wall_ms"])
+        assert "over torch with as many threads as llvmpipe's" in text
+    else:
+        assert not same and "ratios_fused_compute_over_torch_same_threads" not in r
+    assert all(x["wall_ms"] > 0 and x["passes"] for x in rows
+               if not x["backend"].startswith("torch-cpu"))
     # kernel variants with their parity beside their speed (fp32 within the model tolerance)
     gl = [x for x in rows if x["backend"] in ("compute", "fragment")]
     assert rows[0]["kernel"] == "lerp"
