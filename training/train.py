@@ -224,6 +224,12 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     # every process sees the folder as it was before rank 0 writes its config.json into it
     # (else a slower rank finds a fresh run "already there")
     had_run = run.exists() and (run / "config.json").is_file()
+    # a bad --data fails here, before the run folder is written (else the folder would hold a
+    # config.json and refuse the corrected command as "already holds a run")
+    manifest = load_manifest(data)
+    for split in ("train", "val"):
+        if not any(p["split"] == split and p["rotation"] == 0 for p in manifest["pairs"]):
+            raise InputError(f"--data {data}: its manifest.json lists no {split} pairs")
     distributed.barrier()
     if had_run:
         saved = TrainConfig(**json.loads((run / "config.json").read_text()))
@@ -275,7 +281,6 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
                         footprint_ref_px=config.footprint_ref_px, prior=prior, compact=True)
     val_set = PairSet(data, "val", limit=config.val_limit, progress=progress,
                       footprint_ref_px=config.footprint_ref_px, prior=prior)
-    manifest = load_manifest(data)
     metrics_csv = run / "metrics.csv"
     if world.main and not metrics_csv.is_file():
         with open(metrics_csv, "w", newline="") as f:

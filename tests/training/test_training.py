@@ -590,6 +590,28 @@ def test_compact_prior_is_rendered_once_and_cached(tiny_data, monkeypatch):
                 compact=True)
 
 
+def test_a_bad_dataset_writes_no_run_folder(tiny_data, tmp_path, capsys):
+    """`deepao train` with a --data that is no dataset, or one without validation pairs,
+    fails in one line before it writes the run folder, so the corrected command then runs
+    (a config.json left behind would refuse it as "already holds a run")."""
+    from deepao.cli import main
+    run = tmp_path / "run"
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps({"epochs": 1, "batch": 4, "crop": None}))
+    assert main(["train", "--data", str(tmp_path / "none"), "--out", str(run),
+                 "--config", str(cfg)]) == 2
+    assert "no manifest.json" in capsys.readouterr().err and not run.exists()
+    no_val = tmp_path / "no_val"
+    no_val.mkdir()
+    m = json.loads((tiny_data / "manifest.json").read_text())
+    m["pairs"] = [q for q in m["pairs"] if q["split"] != "val"]
+    (no_val / "manifest.json").write_text(json.dumps(m))
+    assert main(["train", "--data", str(no_val), "--out", str(run), "--config", str(cfg)]) == 2
+    assert "lists no val pairs" in capsys.readouterr().err and not run.exists()
+    assert main(["train", "--data", str(tiny_data), "--out", str(run), "--config", str(cfg)]) == 0
+    assert (run / "metrics.csv").is_file()
+
+
 def test_cli_resume_with_only_a_time_limit(tiny_data, tmp_path, capsys):
     """`deepao train --resume --out RUN --max-minutes M` continues the run's own config."""
     from deepao.cli import main
