@@ -141,11 +141,25 @@ def format_results(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _check_demo_args(size, rays=1, frames=None) -> None:
+    """InputError naming the demo's argument at fault, before anything runs or is written."""
+    from deepao.engine.camera import MAX_PIXELS
+    if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_PIXELS:
+        raise InputError(f"--size must be a whole number of pixels in 1..{MAX_PIXELS}, "
+                         f"got {size!r}")
+    if rays < 1:
+        raise InputError(f"--rays must be >= 1, got {rays}")
+    if frames is not None and frames < 1:
+        raise InputError(f"--frames must be >= 1, got {frames}")
+
+
 def demo_command(scene_path, out, size=512, rays=256) -> None:
     """The main job on a built-in default: the procedural room (or a scene file) rendered with
     every AO method beside the ray-traced ground truth; PNG/EXR outputs and a timing table."""
     from deepao.engine.groundtruth import default_radius
     from deepao.engine.procedural import default_scene
+
+    _check_demo_args(size, rays)
 
     scene = load_scene(scene_path) if scene_path else default_scene()
     camera = demo_camera(scene, size)
@@ -171,6 +185,7 @@ def window_command(scene_path, size, frames=None, screenshot=None) -> None:
     from deepao.engine.procedural import default_scene
     from deepao.window import run_window
 
+    _check_demo_args(size, frames=frames)
     scene = load_scene(scene_path) if scene_path else default_scene()
     camera = demo_camera(scene, size)
     radius = default_radius(scene, 0.1) if scene_path is None else default_radius(scene)

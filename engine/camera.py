@@ -17,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+# the largest image side a camera may have (pixels)
+MAX_PIXELS = 16384
+
 from .errors import InputError
 
 _FIELDS = ("eye", "target", "up", "fov_y", "width", "height", "near", "far", "projection",
@@ -66,8 +69,8 @@ class Camera:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
                     isinstance(v, float) and v.is_integer()):
                 raise InputError(f"{where}: '{n}' must be a whole number of pixels, got {v!r}")
-            if not 1 <= int(v) <= 16384:
-                raise InputError(f"{where}: '{n}' must be in 1..16384, got {v!r}")
+            if not 1 <= int(v) <= MAX_PIXELS:
+                raise InputError(f"{where}: '{n}' must be in 1..{MAX_PIXELS}, got {v!r}")
             setattr(self, n, int(v))
         for n in ("fov_y", "near", "far"):
             v = getattr(self, n)

@@ -138,6 +138,21 @@ def test_bench_inference_small(tmp_path, capsys):
     assert "shipped frame / gtao medium frame at 40x24, paired per repeat" in text
 
 
+@pytest.mark.parametrize("args,named", [
+    (["--size", "0"], "--size"), (["--size", "40000"], "--size"), (["--rays", "0"], "--rays"),
+    (["--window", "--frames", "0"], "--frames"),
+])
+def test_demo_names_a_bad_argument_before_it_writes(tmp_path, capsys, args, named):
+    """`deepao demo` checks its numbers first: a one-line error naming the argument, exit 2,
+    and no output folder (before, --rays 0 failed after the G-buffer and named 'rays', and
+    --size 0 named the camera's 'width')."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)] + args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"deepao demo: error: {named} must be") and "\n" not in err, err
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("argv,module,extra", [
     (["train", "--data", "d", "--out", "o"], "torch", "train"),
     (["eval", "--data", "d", "--out", "o"], "torch", "train"),
