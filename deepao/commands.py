@@ -363,9 +363,9 @@ def render_command(scene_file, out, size=None) -> list:
     from deepao.engine.pipeline import Pipeline, load_scene_file
 
     spec = load_scene_file(scene_file)
-    out = _out_dir(out)
     ctx = create_context()
-    pipe = Pipeline(ctx, spec, size=size)
+    pipe = Pipeline(ctx, spec, size=size)      # checks the size before OUT is made
+    out = _out_dir(out)
     try:
         tex = pipe.frame()
         w, h = tex["depth"].size

@@ -86,16 +86,21 @@ class Pipeline:
         from .scene import load_scene
         from .camera import demo_camera
 
+        from .camera import MAX_PIXELS
+        if size is not None and (isinstance(size, bool) or not isinstance(size, int)
+                                 or not 1 <= size <= MAX_PIXELS):
+            raise InputError(f"size (--size) must be a whole number of pixels in "
+                             f"1..{MAX_PIXELS}, got {size!r}")
         self.ctx = ctx
         self.spec = spec
         src = spec.get("scene", "builtin:room")
         self.scene = default_scene() if src == "builtin:room" else load_scene(src)
         if spec.get("camera"):
             self.camera = Camera.from_dict(spec["camera"])
-            if size:
+            if size is not None:
                 self.camera = self.camera.resized(size, size)
         else:
-            self.camera = demo_camera(self.scene, size or 256)
+            self.camera = demo_camera(self.scene, 256 if size is None else size)
         fx = spec.get("effects") or {}
         self.gbuffer = GBufferRenderer(ctx, self.scene)
         self.ao = None

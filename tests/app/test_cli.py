@@ -153,6 +153,15 @@ def test_demo_names_a_bad_argument_before_it_writes(tmp_path, capsys, args, name
     assert not out.exists()
 
 
+def test_render_refuses_a_size_of_zero(tmp_path, capsys):
+    """`deepao render --size 0` said nothing and rendered at the file's own size (0 read as
+    'not given'); it is now a one-line error naming --size, with no output folder."""
+    scene_file = Path(__file__).resolve().parents[2] / "samples" / "scenes" / "ao_only.json"
+    for bad in ("0", "-2"):
+        assert main(["render", str(scene_file), "--out", str(tmp_path / "o"), "--size", bad]) == 2
+        assert "--size" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("argv,module,extra", [
     (["train", "--data", "d", "--out", "o"], "torch", "train"),
     (["eval", "--data", "d", "--out", "o"], "torch", "train"),
