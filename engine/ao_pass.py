@@ -463,7 +463,12 @@ class AmbientOcclusion:
         ctx = self.ctx
         make_current(ctx)
         depth = np.ascontiguousarray(depth, np.float32)
+        if depth.ndim != 2 or 0 in depth.shape:
+            raise InputError(f"depth: expected an H×W array, got shape {depth.shape}")
         h, w = depth.shape
+        if normal is not None and np.shape(normal) != (h, w, 3):
+            raise InputError(f"normal: expected shape {(h, w, 3)} (H×W×3, as depth's "
+                             f"{(h, w)}), got {np.shape(normal)}")
         flip = self.settings.flip_y
         self.settings.flip_y = False
         dt = ctx.texture((w, h), 1, depth.tobytes(), dtype="f4")

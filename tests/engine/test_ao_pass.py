@@ -141,6 +141,13 @@ def test_bad_settings_and_inputs(egl_ctx, view):
         ao.configure(reads="imageload")
     with pytest.raises(InputError, match="camera is 10x10"):
         ao.render_arrays(gb.depth, gb.normal, cam.resized(10, 10))
+    # arrays of the wrong shape are named (they reached GL as a size mismatch or an unpack)
+    with pytest.raises(InputError, match=r"normal: expected shape \(\d+, \d+, 3\)"):
+        ao.render_arrays(gb.depth, gb.normal[:-1], cam)
+    with pytest.raises(InputError, match="normal: expected shape"):
+        ao.render_arrays(gb.depth, gb.normal[..., :2], cam)
+    with pytest.raises(InputError, match="depth: expected an H×W array"):
+        ao.render_arrays(gb.depth[..., None].repeat(2, axis=-1), None, cam)
     with pytest.raises(InputError, match="raw GL texture id"):
         ao.render(5, None, cam)
     h, w = gb.depth.shape
