@@ -220,8 +220,10 @@ int main(int argc, char **argv) {
         } else if (argv[i][0] != '-' && !pack_dir) pack_dir = argv[i];
         else die("unknown or incomplete argument '%s' (see --help)", argv[i]);
     }
-    if (!pack_dir || !depth_path || !normal_path || !out_path || w < 1 || h < 1)
+    if (!pack_dir || !depth_path || !normal_path || !out_path || (w == 0 && h == 0))
         die("need PACK_DIR, --size W H, --depth, --normal and --out (see --help)");
+    if (w < 1 || h < 1 || w > 16384 || h > 16384)
+        die("--size %d %d: width and height must be whole numbers in 1..16384", w, h);
     if (!(radius > 0) || !isfinite(radius)) die("--radius must be a finite number > 0");
     if (fov_y != 0 && !(fov_y > 0 && fov_y < 180)) die("--fov-y must be in (0, 180) degrees");
     if (ortho_height != 0 && !(ortho_height > 0 && isfinite(ortho_height)))

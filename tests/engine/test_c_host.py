@@ -132,6 +132,9 @@ def test_c_host_rejects_bad_input(host, frozen, tmp_path):
         base += ["--fov-y", "50"]
     r = subprocess.run(base + ["--size", "4", "4"], capture_output=True, text=True)
     assert r.returncode != 0 and "has 40 bytes; --size needs 64" in r.stderr
+    for w, h in (("0", "4"), ("4", "-2"), ("20000", "4")):     # named, not "need --size"
+        r = subprocess.run(base + ["--size", w, h], capture_output=True, text=True)
+        assert r.returncode != 0 and f"--size {w} {h}: width and height must be" in r.stderr
     good = (pack / "pack.json").read_text()
     (pack / "pack.json").write_text(good.replace('"store": "image"', '"store": "texture"'))
     r = subprocess.run(base + ["--size", "5", "2"], capture_output=True, text=True)
