@@ -18,11 +18,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .optional import require
+from .scene import PROCEDURAL_KINDS as KINDS
 from .scene import Mesh, Scene
 
 trimesh = require("trimesh", "procedural scenes")
-
-KINDS = ("room", "corridor", "atrium", "stairs", "terrain", "clutter")
 
 
 @dataclass

@@ -17,6 +17,10 @@ import numpy as np
 from .errors import InputError
 from .optional import require
 
+# the procedural scene kinds (:mod:`.procedural` builds them); here, with the scene types, so that
+# recipes can check a kind without importing the mesh library
+PROCEDURAL_KINDS = ("room", "corridor", "atrium", "stairs", "terrain", "clutter")
+
 SUPPORTED = (".obj", ".ply", ".stl", ".off", ".gltf", ".glb")
 
 

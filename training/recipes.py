@@ -29,10 +29,11 @@ A recipe may also be a JSON file with the same fields.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field
 from pathlib import Path
 
 from deepao.engine.errors import InputError
+from deepao.engine.scene import PROCEDURAL_KINDS
 
 ROTATIONS = (0, 90, 180, 270)
 # Scene kinds built from asset files (the rest are procedural kinds):
@@ -60,6 +61,10 @@ class SceneEntry:
     cameras: int | None = None    # cameras of this scene (None: the recipe's cameras_per_scene)
 
     def __post_init__(self):
+        if self.kind not in PROCEDURAL_KINDS + ASSET_KINDS:
+            raise InputError(f"scene {self.name!r}: kind {self.kind!r}: expected a procedural "
+                             f"kind ({', '.join(PROCEDURAL_KINDS)}) or an asset kind "
+                             f"({', '.join(ASSET_KINDS)})")
         if self.split not in SPLITS:
             raise InputError(f"scene {self.name!r}: split must be one of {', '.join(SPLITS)}, "
                              f"got {self.split!r}")
@@ -95,7 +100,10 @@ class Recipe:
     seed: int = 0
 
     def __post_init__(self):
-        self.scenes = [s if isinstance(s, SceneEntry) else SceneEntry(**s) for s in self.scenes]
+        self.scenes = [s if isinstance(s, SceneEntry) else
+                       _fields(SceneEntry, s, f"scene {k} ({s.get('name', 'unnamed')})"
+                               if isinstance(s, dict) else f"scene {k}")
+                       for k, s in enumerate(self.scenes)]
         names = [s.name for s in self.scenes]
         if len(set(names)) != len(names):
             raise InputError(f"recipe {self.name!r}: scene names must be unique")
@@ -154,9 +162,30 @@ class Recipe:
     @classmethod
     def from_dict(cls, d: dict, where: str = "recipe") -> "Recipe":
         try:
-            return cls(**d)
-        except TypeError as exc:
+            return _fields(cls, d, "recipe")
+        except InputError as exc:
             raise InputError(f"{where}: {exc}") from None
+        except (TypeError, ValueError) as exc:     # a field of the wrong type
+            raise InputError(f"{where}: {exc}") from None
+
+
+def _fields(cls, d, where: str):
+    """``cls(**d)`` for a recipe or scene dataclass, with InputError naming ``where`` and the
+    fields at fault when ``d`` is no object, lacks a required field or has an unknown one."""
+    if not isinstance(d, dict):
+        raise InputError(f"{where}: expected a JSON object, got {type(d).__name__}")
+    fields = cls.__dataclass_fields__
+    required = [k for k, f in fields.items()
+                if f.default is MISSING and f.default_factory is MISSING]
+    unknown = sorted(set(d) - set(fields))
+    if unknown:
+        raise InputError(f"{where}: unknown field(s) {', '.join(unknown)}; expected "
+                         f"{', '.join(fields)}")
+    missing = [k for k in required if k not in d]
+    if missing:
+        raise InputError(f"{where}: missing field(s) {', '.join(missing)} (required: "
+                         f"{', '.join(required)})")
+    return cls(**d)
 
 
 def _procedural(prefix, kinds_seeds, split, scale=1.0):

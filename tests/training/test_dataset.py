@@ -110,6 +110,22 @@ def test_recipe_file(tmp_path, tiny_built):
     p.write_text(json.dumps({"name": "x", "scenes": [], "bogus": 1}))
     with pytest.raises(InputError, match="r.json"):
         load_recipe(p)
+    # each fault named with the file and the scene, before any build (a bad kind reached the
+    # build as a ValueError traceback; a missing field read "SceneEntry.__init__() missing …")
+    val = {"name": "v", "split": "val", "kind": "room"}
+    for recipe, want in [
+            ({"name": "x"}, r"r.json: recipe: missing field\(s\) scenes"),
+            ({"name": "x", "scenes": [{"name": "a", "kind": "room"}, val]},
+             r"r.json: scene 0 \(a\): missing field\(s\) split"),
+            ({"name": "x", "scenes": [{"name": "a", "split": "train", "kind": "room",
+                                       "colour": 1}, val]},
+             r"scene 0 \(a\): unknown field\(s\) colour"),
+            ({"name": "x", "scenes": [{"name": "a", "split": "train", "kind": "nope"}, val]},
+             r"r.json: scene 'a': kind 'nope': expected a procedural kind \(room"),
+            ({"name": "x", "scenes": [3, val]}, r"scene 0: expected a JSON object")]:
+        p.write_text(json.dumps(recipe))
+        with pytest.raises(InputError, match=want):
+            load_recipe(p)
 
 
 def test_preview(tiny_built):
