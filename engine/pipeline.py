@@ -84,9 +84,8 @@ class Pipeline:
     def __init__(self, ctx, spec: dict, size: int | None = None):
         from .procedural import default_scene
         from .scene import load_scene
-        from .camera import demo_camera
+        from .camera import MAX_PIXELS, demo_camera
 
-        from .camera import MAX_PIXELS
         if size is not None and (isinstance(size, bool) or not isinstance(size, int)
                                  or not 1 <= size <= MAX_PIXELS):
             raise InputError(f"size (--size) must be a whole number of pixels in "
