@@ -143,10 +143,8 @@ def format_results(results: dict) -> str:
 
 def _check_demo_args(size, rays=1, frames=None) -> None:
     """InputError naming the demo's argument at fault, before anything runs or is written."""
-    from deepao.engine.camera import MAX_PIXELS
-    if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_PIXELS:
-        raise InputError(f"--size must be a whole number of pixels in 1..{MAX_PIXELS}, "
-                         f"got {size!r}")
+    from deepao.engine.camera import check_pixels
+    check_pixels(size, "--size")
     if rays < 1:
         raise InputError(f"--rays must be >= 1, got {rays}")
     if frames is not None and frames < 1:

@@ -17,10 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
+
 # the largest image side a camera may have (pixels)
 MAX_PIXELS = 16384
 
-from .errors import InputError
+
+def check_pixels(v, what: str) -> int:
+    """An image side as an int: a whole number (an integral float too) in 1..MAX_PIXELS,
+    else InputError naming ``what``."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
+            isinstance(v, float) and v.is_integer()):
+        raise InputError(f"{what} must be a whole number of pixels, got {v!r}")
+    if not 1 <= int(v) <= MAX_PIXELS:
+        raise InputError(f"{what} must be in 1..{MAX_PIXELS}, got {v!r}")
+    return int(v)
 
 _FIELDS = ("eye", "target", "up", "fov_y", "width", "height", "near", "far", "projection",
            "ortho_height")
@@ -65,13 +76,7 @@ class Camera:
         for n in ("eye", "target", "up"):
             vec3(n)
         for n in ("width", "height"):
-            v = getattr(self, n)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
-                    isinstance(v, float) and v.is_integer()):
-                raise InputError(f"{where}: '{n}' must be a whole number of pixels, got {v!r}")
-            if not 1 <= int(v) <= MAX_PIXELS:
-                raise InputError(f"{where}: '{n}' must be in 1..{MAX_PIXELS}, got {v!r}")
-            setattr(self, n, int(v))
+            setattr(self, n, check_pixels(getattr(self, n), f"{where}: '{n}'"))
         for n in ("fov_y", "near", "far"):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) \

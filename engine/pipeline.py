@@ -84,12 +84,10 @@ class Pipeline:
     def __init__(self, ctx, spec: dict, size: int | None = None):
         from .procedural import default_scene
         from .scene import load_scene
-        from .camera import MAX_PIXELS, demo_camera
+        from .camera import check_pixels, demo_camera
 
-        if size is not None and (isinstance(size, bool) or not isinstance(size, int)
-                                 or not 1 <= size <= MAX_PIXELS):
-            raise InputError(f"size (--size) must be a whole number of pixels in "
-                             f"1..{MAX_PIXELS}, got {size!r}")
+        if size is not None:
+            size = check_pixels(size, "size (--size)")
         self.ctx = ctx
         self.spec = spec
         src = spec.get("scene", "builtin:room")
