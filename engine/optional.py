@@ -22,9 +22,12 @@ def require(module: str, what: str):
         return importlib.import_module(module)
     except ImportError:
         top = module.split(".")[0]
-        raise MissingDependency(
-            f"{what} needs the Python package {PIP_NAME.get(top, top)!r}, which is not "
-            f"installed: pip install 'deepao-gl[{EXTRA}]'") from None
+        raise MissingDependency(f"{what} {_advice(PIP_NAME.get(top, top), EXTRA)}") from None
+
+
+def _advice(pip: str, extra: str) -> str:
+    return f"needs the Python package {pip!r}, which is not installed: " \
+           f"pip install 'deepao-gl[{extra}]'"
 
 
 # the ``train`` extra's packages (training, export, evaluation): their commands import them
@@ -37,10 +40,7 @@ def missing_extra(exc: ImportError) -> str | None:
     extra installs it), or None when the missing module is none of them (a real bug)."""
     top = (getattr(exc, "name", None) or "").split(".")[0]
     if top in TRAIN_PIP_NAME:
-        pip, extra = TRAIN_PIP_NAME[top], "train"
-    elif top in PIP_NAME:
-        pip, extra = PIP_NAME[top], EXTRA
-    else:
-        return None
-    return f"needs the Python package {pip!r}, which is not installed: " \
-           f"pip install 'deepao-gl[{extra}]'"
+        return _advice(TRAIN_PIP_NAME[top], "train")
+    if top in PIP_NAME:
+        return _advice(PIP_NAME[top], EXTRA)
+    return None

@@ -163,9 +163,7 @@ class Recipe:
     def from_dict(cls, d: dict, where: str = "recipe") -> "Recipe":
         try:
             return _fields(cls, d, "recipe")
-        except InputError as exc:
-            raise InputError(f"{where}: {exc}") from None
-        except (TypeError, ValueError) as exc:     # a field of the wrong type
+        except (InputError, TypeError, ValueError) as exc:   # TypeError: a field's wrong type
             raise InputError(f"{where}: {exc}") from None
 
 

@@ -60,3 +60,8 @@ def test_wheel_without_extras_runs_every_method(tmp_path):
                        cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert "pip install 'deepao-gl[tools]'" in r.stderr
+    # and one that needs torch (the train extra), the same way
+    r = subprocess.run([str(venv / "bin" / "deepao"), "train", "--data", "d", "--out", "o"],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "pip install 'deepao-gl[train]'" in r.stderr
