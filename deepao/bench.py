@@ -306,7 +306,8 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
         torch_ms = []
         # torch also at llvmpipe's thread count where that differs from torch's own (one
         # rasteriser thread against two torch threads is not a like-for-like ratio)
-        same_ms = [] if run_torch and _same_threads(ctx) else None
+        same_n = _same_threads(ctx) if run_torch else None
+        same_ms = [] if same_n else None
         for _ in tqdm(range(repeats), desc=f"time {w}x{h}", unit="repeat", leave=False,
                       disable=not progress):
             # each timed run right after an untimed one of the same method: thread pools
@@ -318,7 +319,7 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                 torch_ms.append((time.perf_counter() - t0) * 1e3)
                 time.sleep(SETTLE_S)
                 if same_ms is not None:
-                    with _torch_threads(_same_threads(ctx)):
+                    with _torch_threads(same_n):
                         run_torch()
                         t0 = time.perf_counter()
                         run_torch()
@@ -371,13 +372,12 @@ def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=
                          "torch_threads": torch.get_num_threads()})
         if same_ms:
             wall = float(np.median(same_ms))
-            n = _same_threads(ctx)
-            rows.append({"backend": f"torch-cpu, {n} thread{'s' if n > 1 else ''}",
+            rows.append({"backend": f"torch-cpu, {same_n} thread{'s' if same_n > 1 else ''}",
                          "fused": None, "fp16": False, "width": w, "store": None,
                          "default": False, "height": h, "gl_ms": None, "wall_ms": wall,
                          "wall_ms_min": float(np.min(same_ms)), "passes": None,
                          "intermediate_mib": None, "gflops": flops / (wall / 1e3) / 1e9,
-                         "torch_threads": n, "same_threads": True})
+                         "torch_threads": same_n, "same_threads": True})
         if prior_pass:
             wall = float(np.median(prior_ms))
             rows.append({"backend": f"prior {spec['method']} {spec['preset']}", "fused": None,
