@@ -188,6 +188,14 @@ class DeepAO(nn.Module):
 
         ``prior``: (N,1,H,W) classical AO of the model's ``cfg.prior`` spec (required by a
         prior model, rejected by others)."""
+        x, mask = self.features(depth, normal, radius, prior)
+        h, w = depth.shape[-2:]
+        y = self.forward_features(x)[..., :h, :w]
+        return torch.where(mask, y, torch.ones_like(y))
+
+    def features(self, depth, normal, radius, prior=None):
+        """The normalised (N,C,H',W') features :meth:`forward` runs the network on, padded
+        with background to a multiple of ``cfg.multiple``, and the (N,1,H,W) geometry mask."""
         from deepao.engine.errors import InputError
         from deepao.engine.prior import check_given
 
@@ -208,8 +216,7 @@ class DeepAO(nn.Module):
             bg[:, 4:] = 1.0     # the prior's background value
             bg[:, :, :h, :w] = x
             x = bg
-        y = self.forward_features(x)[..., :h, :w]
-        return torch.where(mask, y, torch.ones_like(y))
+        return x, mask
 
     def n_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -265,6 +272,81 @@ def widened_state(src: "DeepAO", cfg: UNetConfig) -> dict:
                 sd[key] = old[key].clone()
         x_old, x_new = old_up[i], new_up[i]
     place("head", list(range(x_old)) + [x_new + j for j in range(n_prior)])
+    return sd
+
+
+def deepened_state(src: "DeepAO", cfg: UNetConfig, x: torch.Tensor) -> dict:
+    """The state dict of a network of ``cfg`` that computes nearly what ``src`` computes, when
+    ``cfg`` is ``src``'s config with one more, coarser level: the same ``widths`` and up convs
+    with one width appended (at least ``src``'s deepest, c) and one up conv put first (at
+    least c wide). ``x``: a batch of ``src``'s normalised features (:meth:`DeepAO.features`),
+    whose statistics set the new level's BatchNorm.
+
+    The new level passes ``src``'s pooled bottleneck through: its down conv's first c
+    channels copy their input (centre tap 1), and its up conv's first c outputs copy those
+    skip lanes, with BatchNorm's scale and shift set to the channels' mean and spread on
+    ``x`` so that it is the identity there (exactly in eval mode, nearly in training mode,
+    where a batch's statistics replace the population's). Every other new weight is fresh and
+    read with zero weight, so the coarser level changes the output only as training moves
+    those weights. Not exact where the bottleneck is negative: the copy passes a LeakyReLU a
+    second time, which scales those (already leaky, small) values by the slope again.
+    ValueError where the configs differ otherwise."""
+    L, c = len(src.cfg.widths), src.cfg.widths[-1]
+    have, want = src.cfg.to_dict(), cfg.to_dict()
+    old_up = tuple(m.out_channels for m in src.up)
+    rest = ("widths", "up_widths")
+    if {k: v for k, v in have.items() if k not in rest} != \
+            {k: v for k, v in want.items() if k not in rest} or \
+            len(cfg.widths) != L + 1 or tuple(cfg.widths[:L]) != tuple(src.cfg.widths):
+        raise ValueError(f"a deepened model keeps the init's widths {list(src.cfg.widths)} "
+                         "and config and adds one coarser level")
+    dst = DeepAO(cfg)
+    new_up = tuple(m.out_channels for m in dst.up)
+    if new_up[1:] != old_up or cfg.widths[L] < c or new_up[0] < c:
+        raise ValueError(f"up convs {list(new_up)} must be one of at least {c} channels "
+                         f"followed by the init's {list(old_up)}, and the new level at least "
+                         f"{c} wide")
+    sd = {k: v.clone() for k, v in dst.state_dict().items()}
+    old = src.state_dict()
+    for k in range(L):
+        for key in ("weight", "bias"):
+            sd[f"down.{k}.{key}"] = old[f"down.{k}.{key}"].clone()
+    eye = torch.arange(c)
+    w, b = sd[f"down.{L}.weight"], sd[f"down.{L}.bias"]
+    w[:c] = 0.0
+    w[eye, eye, 1, 1] = 1.0
+    b[:c] = 0.0
+    W = cfg.widths[L]
+    w, b = sd["up.0.weight"], sd["up.0.bias"]
+    w[:c] = 0.0
+    w[eye, W + eye, 1, 1] = 1.0                 # the skip lanes follow the upsampled ones
+    b[:c] = 0.0
+    s = src.cfg.slope
+    with torch.no_grad():                       # src's pooled bottleneck on x
+        h = x
+        for conv in src.down:
+            h = F.avg_pool2d(F.leaky_relu(conv(h), s), 2)
+        z = F.leaky_relu(h, s)                  # the new level's skip lanes, copied
+    mean = z.mean(dim=(0, 2, 3))
+    var = z.var(dim=(0, 2, 3), unbiased=False)
+    if cfg.batchnorm:
+        sd["bn.0.weight"][:c] = torch.sqrt(var + cfg.bn_eps)
+        sd["bn.0.bias"][:c] = mean
+        sd["bn.0.running_mean"][:c] = mean
+        sd["bn.0.running_var"][:c] = var
+    for i in range(L):
+        w_old = old[f"up.{i}.weight"]
+        w = sd[f"up.{i + 1}.weight"]
+        x_old = c if i == 0 else old_up[i - 1]
+        x_new = new_up[0] if i == 0 else old_up[i - 1]
+        w.zero_()
+        w[:, :x_old] = w_old[:, :x_old]
+        w[:, x_new:] = w_old[:, x_old:]
+        sd[f"up.{i + 1}.bias"] = old[f"up.{i}.bias"].clone()
+        for key in (k for k in old if k.startswith(f"bn.{i}.")):
+            sd[f"bn.{i + 1}." + key.split(".", 2)[2]] = old[key].clone()
+    for key in ("weight", "bias"):
+        sd[f"head.{key}"] = old[f"head.{key}"].clone()
     return sd
 
 

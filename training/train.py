@@ -32,7 +32,8 @@ from . import distributed
 from .data import PairSet
 from .dataset import load_manifest
 from .metrics import image_metrics, ssim_loss
-from .model import DeepAO, UNetConfig, load_model, save_model, widened_state
+from .model import (DeepAO, UNetConfig, deepened_state, load_model, save_model,
+                    widened_state)
 
 
 @dataclass
@@ -185,13 +186,16 @@ def load_checkpoint(path: Path) -> dict:
                          f"{str(exc).splitlines()[0]})") from None
 
 
-def _init_weights(config: TrainConfig) -> dict:
+def _init_weights(config: TrainConfig, train_set: PairSet | None = None) -> dict:
     """The state dict of ``config.init`` (a model file of the run's architecture), which the
     run starts from: a fine-tune. Its optimiser state starts fresh. A prior model may start
     from one with another prior spec (a prior swap: the same weights, another classical
-    input), and any model from a narrower one of the same levels (``widths`` / ``up_widths``
-    at least the init's: :func:`~.model.widened_state`, the same function at the start);
-    every other field of the model config must match."""
+    input), any model from a narrower one of the same levels (``widths`` / ``up_widths``
+    at least the init's: :func:`~.model.widened_state`, the same function at the start), or
+    from one with a level fewer (:func:`~.model.deepened_state`, nearly the same function;
+    64 training crops of ``train_set`` set the new level's BatchNorm, and without
+    ``train_set`` only the configs are checked); every other field of the model config must
+    match."""
     src = load_model(config.init)
     cfg = UNetConfig.from_dict(config.model)
     want, have = cfg.to_dict(), src.cfg.to_dict()
@@ -204,10 +208,26 @@ def _init_weights(config: TrainConfig) -> dict:
     if "prior" in have:     # a prior swap may come with the widening
         src.cfg.prior = cfg.prior
     try:
+        if len(cfg.widths) == len(src.cfg.widths) + 1:
+            return deepened_state(src, cfg, _calibration(src, config, train_set))
         return widened_state(src, cfg)
     except ValueError as exc:
         raise InputError(f"init {config.init}: its model config {have} differs from the run's "
                          f"{want} ({exc})") from None
+
+
+def _calibration(src: DeepAO, config: TrainConfig, train_set: PairSet | None,
+                 n: int = 64) -> torch.Tensor:
+    """``src``'s features of ``n`` training crops drawn as training draws them (from a
+    generator of their own, so the run's draws stay as they were), or one blank tile of the
+    run's size multiple where there is no ``train_set`` (a check of the configs only)."""
+    if train_set is None:
+        m = 2 ** (len(config.model["widths"]))
+        return torch.zeros(1, src.down[0].in_channels, m, m)
+    rng = np.random.default_rng(config.seed + 1)
+    idx = np.sort(rng.choice(len(train_set), size=min(n, len(train_set)), replace=False))
+    d, nrm, _, r, pr = train_set.batch(idx, rng, config.crop, config.crop_candidates)
+    return src.features(d, nrm, r, pr)[0]
 
 
 def train(data, run, config: TrainConfig | None = None, resume: bool = False,
@@ -220,7 +240,6 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     run = Path(run)
     data = Path(data)
     ckpt_path = run / "checkpoint.pt"
-    init = None
     # every process sees the folder as it was before rank 0 writes its config.json into it
     # (else a slower rank finds a fresh run "already there")
     had_run = run.exists() and (run / "config.json").is_file()
@@ -252,7 +271,8 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
         if resume and not ckpt_path.is_file():
             raise InputError(f"--resume: {run} holds no run to resume")
         config = (config or TrainConfig()).checked()
-        init = _init_weights(config) if config.init else None   # checked before any file
+        if config.init:
+            _init_weights(config)           # checked before any file is written
         if world.main:
             run.mkdir(parents=True, exist_ok=True)
             atomic_write_text(run / "config.json", json.dumps(asdict(config), indent=1))
@@ -265,8 +285,6 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     rng = np.random.default_rng(config.seed)
     epoch0, steps, best = 0, 0, -1.0
-    if config.init and not (resume and ckpt_path.is_file()):
-        model.load_state_dict(init if init is not None else _init_weights(config))
     if resume and ckpt_path.is_file():
         ck = load_checkpoint(ckpt_path)
         model.load_state_dict(ck["model"])
@@ -274,13 +292,16 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
         _set_rng_state(rng, ck["rng"])
         torch.set_rng_state(ck["torch_rng"])
         epoch0, steps, best = ck["epoch"], ck["steps"], ck["best_ssim"]
-    if world.size > 1:
-        distributed.broadcast_state(model)
     prior = model.cfg.prior     # the classical AO fed to a prior model, rendered per pair
     train_set = PairSet(data, "train", progress=progress,
                         footprint_ref_px=config.footprint_ref_px, prior=prior, compact=True)
     val_set = PairSet(data, "val", limit=config.val_limit, progress=progress,
                       footprint_ref_px=config.footprint_ref_px, prior=prior)
+    if config.init and not (resume and ckpt_path.is_file()):
+        with torch.random.fork_rng():       # the run's torch draws stay as they were
+            model.load_state_dict(_init_weights(config, train_set))
+    if world.size > 1:
+        distributed.broadcast_state(model)
     metrics_csv = run / "metrics.csv"
     if world.main and not metrics_csv.is_file():
         with open(metrics_csv, "w", newline="") as f:

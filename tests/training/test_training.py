@@ -254,7 +254,9 @@ def test_init_may_swap_the_prior_spec_only(tmp_path):
     DeepAO(UNetConfig.from_dict(vbao)).load_state_dict(sd)        # loads as is
     for model, msg in ((UNetConfig().to_dict(), "differs"),
                        (dict(vbao, widths=[4, 8, 16, 16]), "narrower"),
-                       (dict(vbao, widths=[4, 8, 16, 32, 64]), "same levels"),
+                       (dict(vbao, widths=[4, 8, 16, 32, 64, 64]), "same levels"),
+                       (dict(vbao, widths=[4, 8, 16, 32, 16]), "at least 32 wide"),
+                       (dict(vbao, widths=[8, 8, 16, 32, 64]), "keeps the init's widths"),
                        (dict(vbao, slope=0.2), "differs")):
         with pytest.raises(InputError, match=msg):
             _init_weights(TrainConfig(init=str(tmp_path / "g.pt"), model=model))
@@ -291,6 +293,53 @@ def test_init_from_a_narrower_model_computes_the_same(tmp_path, prior):
     assert wide.up[0].weight.grad[:16].abs().sum() > 0      # the old outputs' weights
     assert wide.down[2].weight[16:].abs().sum() > 0          # new channels' fresh inputs
     assert wide.up[0].weight.grad[:, 32 + 16:].abs().sum() > 0   # reading the new skip lanes
+
+
+@pytest.mark.parametrize("prior", [None, {"method": "gtao", "preset": "low"}])
+def test_init_from_a_shallower_model_computes_nearly_the_same(tmp_path, tiny_data, prior):
+    """A model with one more, coarser level starts from the shallower one's weights: the same
+    output where the bottleneck is not negative (exactly in eval mode, to a batch's
+    statistics in training mode), and the new level learns. The trainer sets the new
+    BatchNorm from training crops, on its own generator."""
+    from deepao.training.model import deepened_state, save_model
+    from deepao.training.train import _init_weights
+    torch.manual_seed(4)
+    cfg = UNetConfig(widths=(4, 8, 16), up_widths=(16, 4, 2), prior=prior)
+    src = DeepAO(cfg)
+    with torch.no_grad():           # a non-negative bottleneck: the copy is exact there
+        src.down[2].bias.fill_(3.0)
+        src.head.weight.uniform_(-1.0, 1.0)     # an output that varies
+        for bn in src.bn:
+            bn.running_mean.uniform_(-0.5, 0.5), bn.running_var.uniform_(0.5, 2.0)
+            bn.weight.uniform_(0.5, 1.5), bn.bias.uniform_(-0.3, 0.3)
+    src.eval()
+    deep_cfg = UNetConfig(widths=(4, 8, 16, 24), up_widths=(20, 16, 4, 2), prior=prior)
+    d = torch.rand(3, 1, 32, 48) * 4 + 0.5
+    n = torch.nn.functional.normalize(torch.randn(3, 3, 32, 48), dim=1)
+    r = torch.tensor([1.0, 0.6, 0.8])
+    p = None if prior is None else torch.rand(3, 1, 32, 48)
+    deep = DeepAO(deep_cfg)
+    deep.load_state_dict(deepened_state(src, deep_cfg, src.features(d, n, r, p)[0]))
+    deep.eval()
+    with torch.no_grad():
+        a, b = src(d, n, r, p), deep(d, n, r, p)
+        assert (a - b).abs().max() < 1e-5 and a.std() > 1e-3
+        # in training mode every BatchNorm reads this batch's statistics, the new one too,
+        # which were the population's
+        src.train(), deep.train()
+        assert (deep(d, n, r, p) - src(d, n, r, p)).abs().max() < 1e-5
+    deep(d, n, r, p).mean().backward()
+    assert deep.up[0].weight.grad[:16, :24].abs().sum() > 0     # reading the coarser level
+    assert deep.up[1].weight.grad[:, 16:20].abs().sum() > 0     # reading the new up lanes
+    assert deep.down[3].weight[16:].abs().sum() > 0             # new channels' fresh inputs
+    # the trainer's path: from a model file, its BatchNorm set from 64 training crops
+    save_model(tmp_path / "s.pt", src)
+    tc = TrainConfig(init=str(tmp_path / "s.pt"), model=deep_cfg.to_dict(), crop=16)
+    ts = PairSet(tiny_data, "train", progress=False, prior=deep_cfg.prior)
+    sd = _init_weights(tc, ts)
+    assert not torch.equal(sd["bn.0.running_mean"][:16], torch.zeros(16))
+    assert torch.equal(sd["bn.0.running_mean"], _init_weights(tc, ts)["bn.0.running_mean"])
+    assert torch.equal(sd["up.1.weight"][:, :16], src.state_dict()["up.0.weight"][:, :16])
 
 
 def test_footprint_ref_scales_radii_and_is_recorded(tiny_data, tmp_path):
