@@ -457,7 +457,9 @@ def _add_training(sub) -> None:
     t.set_defaults(func=_cmd_train, command="train")
     e = sub.add_parser("eval", help="evaluate a model on a dataset split",
                        description="SSIM/RMSE/MAE/PSNR per scene and overall, beside the "
-                                   "GT-vs-GT ceiling; writes OUT/eval.json and OUT/eval.png.")
+                                   "GT-vs-GT ceiling (and, with --visible-pairs, the "
+                                   "visible-geometry ceiling); writes OUT/eval.json and "
+                                   "OUT/eval.png.")
     e.add_argument("--model", default=None, help="model file (default: the shipped model)")
     e.add_argument("--data", required=True, help="dataset folder")
     e.add_argument("--split", default="val", choices=SPLITS,
@@ -465,6 +467,10 @@ def _add_training(sub) -> None:
     e.add_argument("--out", default=None, help="report folder (default: DATA/eval)")
     e.add_argument("--ceiling-pairs", type=int, default=8,
                    help="views re-rendered for the GT-vs-GT ceiling (0 = skip)")
+    e.add_argument("--visible-pairs", type=int, default=0,
+                   help="views traced again against only the triangles they show, for the "
+                        "visible-geometry ceiling: what knowing every visible surface but "
+                        "nothing hidden could reach (0 = skip, the default)")
     e.add_argument("--assets", default=None, help="assets folder for re-rendering")
     e.add_argument("--baselines", action="store_true",
                    help="also evaluate the calibrated GTAO/HBAO/SSAO/Crytek on the same pairs")
@@ -501,7 +507,8 @@ def _cmd_eval(args):
 
     model = load_model(args.model or shipped_model_path())
     out = args.out or str(Path(args.data) / "eval")
-    r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets)
+    r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets,
+                 visible_pairs=args.visible_pairs)
     if args.baselines:
         from deepao.training.evaluate import evaluate_baselines
         r["baselines"] = evaluate_baselines(args.data, args.split)

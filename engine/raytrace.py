@@ -32,7 +32,7 @@ import numpy as np
 from .camera import Camera
 from .errors import InputError
 from .optional import require
-from .scene import Scene
+from .scene import Mesh, Scene
 
 N_TABLES = 16
 CHUNK_RAYS = 1 << 20
@@ -100,14 +100,18 @@ class AOTracer:
         threads: tracing threads (default: CPU count).
     """
 
-    def __init__(self, scene: Scene, threads: int | None = None):
+    def __init__(self, scene: Scene, threads: int | None = None,
+                 centre: np.ndarray | None = None):
         rtcs = require("embreex.rtcore_scene", "the ground-truth ray tracer")
         TriangleMesh = require("embreex.mesh_construction", "the ground-truth ray tracer") \
             .TriangleMesh
 
         self.scene = scene
         tri = scene.triangles()
-        self.centre = scene.bounds().mean(axis=0)
+        # scene-local coordinates are relative to this point (another tracer's, to share its
+        # positions)
+        self.centre = scene.bounds().mean(axis=0) if centre is None else \
+            np.asarray(centre, np.float64)
         # Non-robust traversal is ~20% faster here and gave identical AO in our checks; the
         # normal-direction origin offset keeps rays off their own surface.
         self._embree = rtcs.EmbreeScene(robust=False)
@@ -160,6 +164,32 @@ class AOTracer:
         pos = o_local + t[:, None] * d
         return PrimaryHits(depth.reshape(h, w).astype(np.float32), pos.reshape(h, w, 3),
                            np.where(hit[:, None], ng, 0.0).reshape(h, w, 3), hit.reshape(h, w))
+
+    def visible_triangles(self, camera: Camera, supersample: int = 4) -> np.ndarray:
+        """Indices (into ``scene.triangles()``, sorted) of the triangles that the view shows:
+        those hit by primary rays through a ``supersample`` × ``supersample`` grid in every
+        pixel, so that triangles smaller than a pixel are found too."""
+        if int(supersample) < 1:
+            raise InputError(f"supersample must be >= 1, got {supersample}")
+        s = int(supersample)
+        fine = Camera.from_dict({**camera.to_dict(), "width": camera.width * s,
+                                 "height": camera.height * s})
+        eye, d = fine.world_rays()
+        o = np.broadcast_to(eye, d.shape).reshape(-1, 3)
+        _, prim = self.cast(o, d.reshape(-1, 3), fine.far)
+        return np.unique(prim[prim >= 0])
+
+    def visible_only(self, camera: Camera, supersample: int = 4) -> "AOTracer":
+        """A tracer over only the triangles the view shows (:meth:`visible_triangles`), in
+        this tracer's scene-local coordinates: AO rays from this tracer's primary hits find
+        only visible occluders. AO against it is what a method that knows every visible
+        surface (both of its sides, its whole triangle) but nothing hidden could reach; with
+        the same seed it is never darker than this tracer's AO."""
+        tri = self.scene.triangles()[self.visible_triangles(camera, supersample)]
+        faces = np.arange(3 * len(tri), dtype=np.int64).reshape(-1, 3)
+        sub = Scene([Mesh("visible", tri.reshape(-1, 3), faces)],
+                    name=f"{self.scene.name} (visible)")
+        return AOTracer(sub, self.threads, centre=self.centre)
 
     # --------------------------------------------------------------------------- AO rays
     def ambient_occlusion(self, position: np.ndarray, normal: np.ndarray, radius: float,

@@ -1,7 +1,8 @@
 """``deepao eval``: SSIM, RMSE, MAE and PSNR of a model on a dataset split, per scene and
 overall, beside the GT-vs-GT ceiling (SSIM of two independent ray-traced GTs of the same view,
-re-rendered here at the dataset's ray count with another seed), to JSON and a side-by-side PNG
-(depth | normal | prediction | GT | |error|)."""
+re-rendered here at the dataset's ray count with another seed) and, on request, the
+visible-geometry ceiling (the GT traced again against only the triangles the view shows), to
+JSON and a side-by-side PNG (depth | normal | prediction | GT | |error|)."""
 
 from __future__ import annotations
 
@@ -27,8 +28,11 @@ from .recipes import SPLITS
 from .recipes import Recipe
 
 
-def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None) -> dict:
+def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
+               progress=False) -> dict:
     """Per-scene mean SSIM/RMSE between the stored GT and an independent re-render (seed + 1)."""
+    from tqdm import tqdm
+
     from deepao.engine import exr
     from deepao.engine.context import create_context
     from deepao.engine.groundtruth import GroundTruthRenderer
@@ -42,11 +46,14 @@ def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None) -
     per_scene = max(1, n // max(1, len(by_scene)))
     ctx = create_context()
     out = {}
+    bar = tqdm(total=sum(len(_chosen(ps, per_scene)) for ps in by_scene.values()),
+               desc="GT-vs-GT ceiling", unit="view", disable=not progress, leave=False)
     for scene_name, ps in by_scene.items():
         scene = build_scene(entries[scene_name], assets)
         gtr = GroundTruthRenderer(ctx, scene)
         vals = []
-        for p in ps[::max(1, len(ps) // per_scene)][:per_scene]:
+        for p in _chosen(ps, per_scene):
+            bar.update()
             cam = Camera.of_pair(p)
             b = gtr.render(cam, p["radius"], p["rays"], seed=p["seed"] + 1).ao
             a = exr.read_ao(folder / p["path"] / "ao.exr")
@@ -55,12 +62,70 @@ def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None) -
         out[scene_name] = {"ssim": float(np.mean([v["ssim"] for v in vals])),
                            "rmse": float(np.mean([v["rmse"] for v in vals])),
                            "views": len(vals), "rays": ps[0]["rays"]}
+    bar.close()
+    return out
+
+
+def _chosen(ps: list, per_scene: int) -> list:
+    """``per_scene`` of a scene's views, spread over them."""
+    return ps[::max(1, len(ps) // per_scene)][:per_scene]
+
+
+def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
+                    supersample: int = 4, progress=False) -> dict:
+    """Per-scene mean SSIM/RMSE between the stored GT and the AO traced against only the
+    triangles that each view shows (:meth:`~deepao.engine.raytrace.AOTracer.visible_only`),
+    at the GT's rays and seed, so the two differ only by the occluders no pixel shows: the
+    most that a method could reach which knows every visible surface and guesses nothing
+    behind them. ``hidden_share``: the share of the GT's occlusion (sum of 1 − AO) that only
+    hidden geometry casts."""
+    from tqdm import tqdm
+
+    from deepao.engine import exr
+    from deepao.engine.raytrace import AOTracer
+
+    recipe = Recipe.from_dict(manifest["recipe"])
+    entries = {s.name: s for s in recipe.scenes}
+    by_scene: dict = {}
+    for p in pairs:
+        if p["rotation"] == 0:
+            by_scene.setdefault(p["scene"], []).append(p)
+    per_scene = max(1, n // max(1, len(by_scene)))
+    out = {}
+    bar = tqdm(total=sum(len(_chosen(ps, per_scene)) for ps in by_scene.values()),
+               desc="visible-geometry ceiling", unit="view", disable=not progress, leave=False)
+    for scene_name, ps in by_scene.items():
+        tracer = AOTracer(build_scene(entries[scene_name], assets))
+        vals, occ, occ_seen = [], 0.0, 0.0
+        for p in _chosen(ps, per_scene):
+            bar.update()
+            cam = Camera.of_pair(p)
+            gt = exr.read_ao(folder / p["path"] / "ao.exr")
+            depth = exr.read_depth(folder / p["path"] / "depth.exr")
+            hits = tracer.primary(cam)
+            m = hits.mask       # every hit, in the GT's order: the same rays per pixel
+            seen = np.ones(gt.shape, np.float32)
+            seen[m] = tracer.visible_only(cam, supersample).ambient_occlusion(
+                hits.position[m], hits.normal[m], p["radius"], p["rays"], seed=p["seed"])
+            seen = np.where(depth > 0, seen, 1.0)   # as the GT: 1 where the G-buffer has none
+            vals.append(image_metrics(seen, gt))
+            occ += float((1.0 - gt).sum())
+            occ_seen += float((1.0 - seen).sum())
+        out[scene_name] = {"ssim": float(np.mean([v["ssim"] for v in vals])),
+                           "rmse": float(np.mean([v["rmse"] for v in vals])),
+                           "hidden_share": 1.0 - occ_seen / occ if occ > 0 else 0.0,
+                           "views": len(vals), "rays": ps[0]["rays"],
+                           "supersample": supersample}
+    bar.close()
     return out
 
 
 def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int = 8,
-             assets=None, progress=True) -> dict:
+             assets=None, progress=True, visible_pairs: int = 0) -> dict:
     data = Path(data)
+    for flag, v in (("--ceiling-pairs", ceiling_pairs), ("--visible-pairs", visible_pairs)):
+        if v < 0:
+            raise InputError(f"{flag} {v}: expected a number of views >= 0 (0 = skip)")
     manifest = load_manifest(data)
     if split not in SPLITS:
         raise InputError(f"--split {split!r}: expected one of {', '.join(SPLITS)}")
@@ -95,11 +160,19 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
                                     f"discontinuity (> {EDGE_REL:.0%} jump); crease RMSE: "
                                     f"where GT < {CREASE_AO}"}
     if ceiling_pairs:
-        ceil = gt_ceiling(data, manifest, ps.pairs, ceiling_pairs, assets)
+        ceil = gt_ceiling(data, manifest, ps.pairs, ceiling_pairs, assets, progress)
         result["gt_vs_gt"] = ceil
         for sc, c in ceil.items():
             per_scene[sc]["gt_vs_gt_ssim"] = c["ssim"]
         result["overall"]["gt_vs_gt_ssim"] = float(np.mean([c["ssim"] for c in ceil.values()]))
+    if visible_pairs:
+        vis = visible_ceiling(data, manifest, ps.pairs, visible_pairs, assets,
+                              progress=progress)
+        result["visible_only"] = vis
+        for sc, c in vis.items():
+            per_scene[sc]["visible_only_ssim"] = c["ssim"]
+        result["overall"]["visible_only_ssim"] = float(np.average(     # per view, as SSIM
+            [c["ssim"] for c in vis.values()], weights=[c["views"] for c in vis.values()]))
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -160,16 +233,16 @@ def format_table(result: dict) -> str:
         return " | ".join("" if m.get(k) is None else f"{m[k]:.4f}" for k in REGION_KEYS)
 
     lines = [f"{result['split']} split",
-             "| scene | pairs | SSIM | GT-vs-GT SSIM | RMSE | MAE | PSNR | halo RMSE | "
-             "crease RMSE |", "|---|---|---|---|---|---|---|---|---|"]
+             "| scene | pairs | SSIM | GT-vs-GT SSIM | visible-only SSIM | RMSE | MAE | PSNR | "
+             "halo RMSE | crease RMSE |", "|---|---|---|---|---|---|---|---|---|---|"]
     for sc, m in list(result["per_scene"].items()) + [("**overall**", result["overall"])]:
-        c = m.get("gt_vs_gt_ssim")
+        c, v = m.get("gt_vs_gt_ssim"), m.get("visible_only_ssim")
         lines.append(f"| {sc} | {m.get('pairs', result['pairs'])} | {m['ssim']:.4f} | "
-                     f"{'' if c is None else f'{c:.4f}'} | {m['rmse']:.4f} | {m['mae']:.4f} | "
-                     f"{m['psnr']:.2f} | {region(m)} |")
+                     f"{'' if c is None else f'{c:.4f}'} | {'' if v is None else f'{v:.4f}'} | "
+                     f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} | {region(m)} |")
     for name, m in result.get("baselines", {}).items():
         from deepao.engine.ao_settings import calibration
         cal = "calibrated" if name.split("-")[0] in calibration() else "not calibrated"
-        lines.append(f"| baseline {name} ({cal}) | {m['pairs']} | {m['ssim']:.4f} | | "
+        lines.append(f"| baseline {name} ({cal}) | {m['pairs']} | {m['ssim']:.4f} | | | "
                      f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} | {region(m)} |")
     return "\n".join(lines)

@@ -110,3 +110,49 @@ def test_1024_stratified_rays_are_less_noisy_than_4096_plain_monte_carlo():
     rmse = float(np.sqrt(np.mean((ao - ref) ** 2)))
     plain_mc_4096 = float(np.sqrt(np.mean(ref * (1 - ref) / 4096)))
     assert plain_mc_4096 > 0.001 and rmse < 0.6 * plain_mc_4096
+
+
+def test_visible_only_drops_what_no_pixel_shows():
+    """A floor seen from above, with a roof above the camera: the roof shades the floor, but
+    the view does not show it, so AO against only the visible triangles is open. With the
+    GT's seed it is never darker than the full AO, pixel by pixel."""
+    floor = trimesh.creation.box((20, 0.1, 20))
+    floor.apply_translation((0, -0.05, 0))
+    roof = trimesh.creation.box((20, 0.1, 20))
+    roof.apply_translation((0, 3.0, 0))
+    post = trimesh.creation.box((0.5, 1.0, 0.5))
+    post.apply_translation((0, 0.5, 0))
+    tr = tracer_of(floor, roof, post)
+    cam = Camera(eye=(0, 2.5, 0.01), target=(0, 0, 0), width=32, height=32, near=0.05,
+                 far=100, fov_y=60)
+    hits, full = tr.render(cam, 4.0, 256, seed=3)
+    seen = tr.visible_only(cam)
+    assert seen.centre is tr.centre or np.array_equal(seen.centre, tr.centre)
+    ao = np.ones_like(full)
+    ao[hits.mask] = seen.ambient_occlusion(hits.position[hits.mask], hits.normal[hits.mask],
+                                           4.0, 256, seed=3)
+    assert np.all(ao >= full)
+    world = hits.position + tr.centre
+    floor_px = hits.mask & (world[..., 1] < 0.01)
+    assert full[floor_px].mean() < 0.7                  # the roof shades the floor
+    assert ao[floor_px].mean() > full[floor_px].mean() + 0.2    # not once it is gone
+    assert ao[floor_px].min() < 0.97 < np.median(ao[floor_px])  # the post (shown) shades its foot
+    # the visible set: floor and post, not the roof (12 triangles a box)
+    n_floor = len(floor.faces)
+    vis = tr.visible_triangles(cam)
+    assert vis.min() < n_floor and not np.any((vis >= n_floor) & (vis < 2 * n_floor))
+    with pytest.raises(InputError, match="supersample"):
+        tr.visible_triangles(cam, 0)
+
+
+def test_supersampled_visibility_finds_triangles_smaller_than_a_pixel():
+    floor = trimesh.creation.box((20, 0.1, 20))
+    floor.apply_translation((0, -0.05, 0))
+    speck = trimesh.creation.box((0.02, 0.02, 0.02))     # ~1/6 of a pixel across
+    speck.apply_translation((0.07, 0.01, 0.07))
+    tr = tracer_of(floor, speck)
+    cam = Camera(eye=(0, 5, 0.001), target=(0, 0, 0), width=32, height=32, near=0.05,
+                 far=100, fov_y=60)
+    n_floor = len(floor.faces)
+    found = [bool(np.any(tr.visible_triangles(cam, s) >= n_floor)) for s in (1, 8)]
+    assert found == [False, True]

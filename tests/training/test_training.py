@@ -208,6 +208,23 @@ def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
     assert set(r["overall"]) >= {"ssim", "rmse", "mae", "psnr", "gt_vs_gt_ssim"}
     assert all(np.isfinite(v) for v in r["overall"].values())
     assert (tmp_path / "ev" / "eval.png").is_file()
+    assert "visible_only" not in r          # only when asked for
+
+
+def test_eval_visible_geometry_ceiling(tiny_data):
+    """--visible-pairs traces the views again against only the triangles they show, with
+    the GT's rays and seed: never darker than the GT, so its hidden share is in [0, 1]."""
+    from deepao.training.evaluate import evaluate, format_table
+    model = DeepAO().eval()
+    r = evaluate(model, tiny_data, "val", None, ceiling_pairs=0, visible_pairs=2,
+                 progress=False)
+    vis = r["visible_only"]
+    assert vis and all(0.0 <= v["hidden_share"] <= 1.0 and 0.0 < v["ssim"] <= 1.0 and
+                       v["rays"] > 0 for v in vis.values())
+    assert 0.0 < r["overall"]["visible_only_ssim"] <= 1.0
+    assert "visible-only SSIM" in format_table(r)
+    with pytest.raises(InputError, match="--visible-pairs -1"):
+        evaluate(model, tiny_data, "val", None, visible_pairs=-1, progress=False)
 
 
 def test_l2_term_and_fine_tune_from_a_model(tiny_data, tmp_path):
