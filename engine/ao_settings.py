@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +30,10 @@ DENOISED = ("gtao", "vbao")        # methods followed by the depth-aware spatial
 # methods that march STEPS taps per direction: ``AOSettings.steps`` can set another count
 STEPPED = tuple(m for m, p in PRESETS.items() if all("STEPS" in v for v in p.values()))
 MAX_STEPS = 64
+# methods that march their taps through glsl/ao_common.glsl's march_texel: ``AOSettings.step_power``
+# spreads those taps (GTAO's horizon search and VBAO's)
+SPREAD = ("gtao", "vbao")
+MAX_STEP_POWER = 4.0
 # the denoise's filters: "5x5" (one pass, 25 taps) or "separable" (an x pass and a y pass of
 # 5 taps each: ~half the time on llvmpipe, within ~1e-4 of the 5×5 on average)
 DENOISE_FILTERS = ("5x5", "separable")
@@ -51,6 +56,9 @@ class AOSettings:
     radius: float = 1.0
     preset: str = "medium"
     steps: int | None = None            # gtao/vbao/hbao: march steps per direction (None: preset's)
+    # gtao/vbao: tap s of STEPS at ((s − 1 + jitter) / STEPS)^step_power of the way from one
+    # texel out to R, denser near the centre (XeGTAO's distribution); None: uniform (power 1)
+    step_power: float | None = None
     radius_scale: float | None = None   # None: calibrated default
     power: float | None = None          # None: calibrated default
     bias: float = 0.02                  # ssao depth bias, fraction of R
@@ -127,6 +135,20 @@ def check_steps(method: str, steps, where: str = "steps") -> None:
                          f"got {steps!r}")
 
 
+def check_step_power(method: str, power, where: str = "step_power") -> None:
+    """InputError unless ``power`` is None or a tap spread for ``method`` (one of
+    :data:`SPREAD`): a finite number in (0, :data:`MAX_STEP_POWER`]."""
+    if power is None:
+        return
+    if method not in SPREAD:
+        raise InputError(f"{where}={power!r}: applies to {', '.join(SPREAD)} only, not "
+                         f"{method} (leave it None)")
+    if isinstance(power, bool) or not isinstance(power, (int, float)) or \
+            not math.isfinite(power) or not 0 < power <= MAX_STEP_POWER:
+        raise InputError(f"{where} must be a number in (0, {MAX_STEP_POWER:g}] (None: "
+                         f"uniform taps), got {power!r}")
+
+
 def classical_passes(s: AOSettings) -> list:
     """The passes of classical method ``s.method`` with settings ``s``, in order: one
     description for the AO pass (:mod:`.ao_pass`) and the shader packs' prior passes. Each
@@ -134,6 +156,8 @@ def classical_passes(s: AOSettings) -> list:
     defines = dict(PRESETS[s.method][s.preset])
     if s.steps is not None:
         defines["STEPS"] = int(s.steps)
+    if s.step_power is not None:
+        defines["STEP_POWER"] = float(s.step_power)
     first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),
                           calibrated(s, "radius_scale"))
     if s.method not in DENOISED or not s.denoise:

@@ -7,7 +7,9 @@ A prior is described by a *spec*, a dict of the classical method's settings (the
 downsample and upsamples it depth-aware, as the AO pass does for a classical method: a
 quarter of the prior's cost; ``denoise_filter: "separable"`` denoises in an x and a y pass of 5
 taps instead of one of 5×5; ``steps: 4`` marches that many steps per direction instead of the
-preset's, for GTAO, VBAO and HBAO). :func:`resolve` fills in every field — the calibrated
+preset's, for GTAO, VBAO and HBAO; ``step_power: 1.5`` spreads a GTAO or VBAO prior's taps
+as ((s − 1 + jitter) / steps)^1.5 of the radius, denser near the centre, instead of
+uniformly). :func:`resolve` fills in every field — the calibrated
 radius scale and power of that method and preset included — so a model records the exact prior
 it was trained with and later calibration changes cannot alter it. Every path computes the
 prior with the same GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO
@@ -20,7 +22,8 @@ from __future__ import annotations
 
 import math
 
-from .ao_settings import DENOISE_FILTERS, PRESETS, AOSettings, calibration, check_steps
+from .ao_settings import (DENOISE_FILTERS, PRESETS, AOSettings, calibration,
+                          check_step_power, check_steps)
 from .errors import InputError
 
 CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
@@ -28,7 +31,7 @@ CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
 SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
              "denoise_sharpness": float, "denoise_filter": str, "thickness": float,
-             "resolution": float, "steps": int}
+             "resolution": float, "steps": int, "step_power": float}
 # fields only some methods have (others' specs stay as they were before these existed)
 METHOD_KEYS = {"thickness": ("vbao",)}
 POSITIVE = ("radius_scale", "power", "thickness")
@@ -37,13 +40,16 @@ POSITIVE = ("radius_scale", "power", "thickness")
 OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_FILTERS)}
 # "steps": march steps per direction for a method that marches (ao_settings.STEPPED), recorded
 # only where it differs from its preset's (None: the preset's)
+# "step_power": the spread of a GTAO or VBAO prior's taps (ao_settings.SPREAD), recorded only
+# where set (None: uniform taps)
 
 
 def with_defaults(spec: dict) -> dict:
     """A resolved spec with its :data:`OPTIONAL` fields and ``steps`` filled in: every setting
     of the prior's pass, so none is taken from the settings it is applied over (the AO
     pass's own)."""
-    return {**{k: d for k, (d, _) in OPTIONAL.items()}, "steps": None, **spec}
+    return {**{k: d for k, (d, _) in OPTIONAL.items()}, "steps": None, "step_power": None,
+            **spec}
 
 
 def resolve(spec, where: str = "prior") -> dict:
@@ -75,6 +81,12 @@ def resolve(spec, where: str = "prior") -> dict:
             check_steps(method, v, f"{where}: steps")
             if v is not None and v != PRESETS[method][preset].get("STEPS"):
                 out[key] = int(v)
+            continue
+        if key == "step_power":
+            v = spec.get(key)
+            check_step_power(method, v, f"{where}: step_power")
+            if v is not None:
+                out[key] = float(v)
             continue
         if key in OPTIONAL:
             default, allowed = OPTIONAL[key]
@@ -112,8 +124,10 @@ def describe(spec: dict) -> str:
     half = ", at half resolution" if spec.get("resolution", 1.0) != 1.0 else ""
     sep = ", separable denoise" if spec.get("denoise_filter", "5x5") != "5x5" else ""
     steps = f", {spec['steps']} steps" if spec.get("steps") is not None else ""
+    spread = f", taps spread ^{spec['step_power']:g}" if spec.get("step_power") is not None \
+        else ""
     return f"{spec['method']} {spec['preset']} (radius scale {spec['radius_scale']:.3g}, " \
-           f"power {spec['power']:.3g}{steps}{half}{sep})"
+           f"power {spec['power']:.3g}{steps}{spread}{half}{sep})"
 
 
 def check_given(spec: dict | None, given: bool, hint: str = "pass prior=") -> None:

@@ -134,7 +134,14 @@ bool slice_frame(float phi, ivec2 t, float d, vec3 p, vec3 n, vec3 v, out vec2 d
 // Texel of march step s (1 … STEPS) from t along sgn·dir: false once it leaves the image.
 bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_px,
                  out ivec2 si) {
+#ifdef STEP_POWER
+    // taps at ((s - 1 + jitter) / STEPS)^STEP_POWER of the way from 1 texel out to the radius:
+    // denser near the centre, where creases a texel or two wide are (XeGTAO's distribution)
+    float f = (float(s) - 1.0 + jitter2) / float(STEPS);
+    vec2 st = vec2(t) + sgn * dir * mix(1.0, float(STEPS) * step_px, pow(f, float(STEP_POWER)));
+#else
     vec2 st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
+#endif
     si = ivec2(floor(st + 0.5));
     return !(any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size)));
 }

@@ -240,3 +240,37 @@ def test_vbao_lets_light_pass_behind_thin_occluders(egl_ctx):
     assert out[4.0][:, :8].mean() > 0.99                # far from the pole: an open wall
     with pytest.raises(InputError, match="thickness"):
         AmbientOcclusion(egl_ctx, "vbao", radius=1.0, thickness=0)
+
+
+@pytest.mark.parametrize("method", ["gtao", "vbao"])
+def test_spread_taps_find_a_crease_a_texel_wide(egl_ctx, method):
+    """A wall with a groove two texels wide and as deep (view straight at it): with R many
+    texels across, uniform taps step over the groove's rims, so its floor reads nearly open;
+    taps spread towards the centre (step_power 2) land on the rims and darken it. The wall
+    away from the groove reads the same either way; no step_power is the uniform taps."""
+    h, w = 32, 96
+    depth = np.full((h, w), 4.0, np.float32)
+    depth[:, 47:49] = 4.25                              # the groove, ~2 texels deep
+    normal = np.zeros((h, w, 3), np.float32)
+    normal[..., 2] = 1.0
+    cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), fov_y=50, width=w, height=h, near=0.1,
+                 far=100)
+    ao = AmbientOcclusion(egl_ctx, method, radius=3.0, preset="low", denoise=False,
+                          flip_y=False)      # R ~26 texels: uniform steps ~4 texels apart
+    uniform = ao.render_arrays(depth, normal, cam)
+    ao.configure(step_power=2.0)
+    spread = ao.render_arrays(depth, normal, cam)
+    ao.configure(step_power=None)
+    assert np.array_equal(ao.render_arrays(depth, normal, cam), uniform)
+    for bad in (0, -1.0, 5.0, float("nan"), True, "2"):
+        with pytest.raises(InputError, match="step_power"):
+            ao.configure(step_power=bad)
+    ao.release()
+    with pytest.raises(InputError, match="not hbao"):
+        AmbientOcclusion(egl_ctx, "hbao", radius=1.0, step_power=2.0)
+    floor = (slice(4, 28), slice(47, 49))
+    assert spread[floor].mean() < uniform[floor].mean() - 0.1, \
+        (spread[floor].mean(), uniform[floor].mean())
+    # away from the groove the wall reads as it did (GTAO reads an off-axis flat wall a
+    # little occluded either way)
+    assert np.abs(spread[:, :20] - uniform[:, :20]).mean() < 0.01

@@ -405,3 +405,46 @@ def test_a_prior_with_fewer_steps_is_that_classical_pass(egl_ctx, view, tmp_path
     finally:
         nao.release()
         ao.release()
+
+
+SPREAD = {"method": "vbao", "preset": "low", "denoise_filter": "separable", "step_power": 1.5}
+
+
+def test_a_prior_with_spread_taps_is_that_classical_pass(egl_ctx, view, tmp_path):
+    """A spec with ``step_power`` (the prior's taps spread towards the centre): recorded only
+    where set; the prior is the classical pass with it, bit for bit, in the trainer's
+    renderer, the AO pass and a pack, and it is not the uniform taps' prior."""
+    cam, gb = view
+    assert "step_power" not in resolve({k: v for k, v in SPREAD.items() if k != "step_power"})
+    assert resolve(SPREAD)["step_power"] == 1.5 and resolve(resolve(SPREAD)) == resolve(SPREAD)
+    for bad, msg in ((dict(SPREAD, step_power=0.0), r"number in \(0, 4\]"),
+                     (dict(SPREAD, step_power="2"), r"number in \(0, 4\]"),
+                     ({"method": "hbao", "preset": "low", "step_power": 2.0}, "not hbao")):
+        with pytest.raises(InputError, match=msg):
+            resolve(bad, "here")
+    pr = PriorRenderer(SPREAD, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", step_power=1.5,
+                                 denoise_filter="separable", flip_y=False)
+    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+    classical.configure(step_power=None)
+    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    classical.release()
+    m = _random_model(11, SPREAD, None, batchnorm_stats=False)
+    want = run_torch(m, gb.depth, gb.normal, 0.5, prior=prior)
+    fz = freeze(m)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False)
+    pack = build_pack(fz, "compute")
+    assert "#define STEP_POWER 1.5\n" in \
+        next(p for p in pack.passes if p.classical).shaders["fragment"]
+    save_pack(pack, tmp_path / "p")
+    nao = NeuralAO(egl_ctx, load_pack(tmp_path / "p"))
+    try:
+        got = ao.render_arrays(gb.depth, gb.normal, cam)
+        assert np.abs(got - want).max() <= ATOL
+        own = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, fov_y=cam.fov_y)
+        assert np.abs(own - got).max() <= 1e-5
+    finally:
+        nao.release()
+        ao.release()
