@@ -158,6 +158,9 @@ def classical_passes(s: AOSettings) -> list:
         defines["STEPS"] = int(s.steps)
     if s.step_power is not None:
         defines["STEP_POWER"] = float(s.step_power)
+        halves = 2.0 * float(s.step_power)
+        if halves == round(halves):             # 0.5, 1, 1.5 … 4: no pow (ao_common.glsl)
+            defines["STEP_POWER_HALVES"] = int(halves)
     first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),
                           calibrated(s, "radius_scale"))
     if s.method not in DENOISED or not s.denoise:

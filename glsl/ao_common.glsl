@@ -131,6 +131,21 @@ bool slice_frame(float phi, ivec2 t, float d, vec3 p, vec3 n, vec3 v, out vec2 d
     return true;
 }
 
+#ifdef STEP_POWER
+// f^STEP_POWER. For a power in halves (STEP_POWER_HALVES = 2 × it, up to 8) products and one
+// sqrt, which the compiler unrolls: pow costs two transcendentals a tap on a CPU rasteriser
+// (~8 % of a VBAO-low pass on llvmpipe), the product one multiply
+float spread_taps(float f) {
+#ifdef STEP_POWER_HALVES
+    float r = STEP_POWER_HALVES % 2 == 1 ? sqrt(f) : 1.0;
+    for (int i = 0; i < STEP_POWER_HALVES / 2; ++i) r *= f;
+    return r;
+#else
+    return pow(f, float(STEP_POWER));
+#endif
+}
+#endif
+
 // Texel of march step s (1 … STEPS) from t along sgn·dir: false once it leaves the image.
 bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_px,
                  out ivec2 si) {
@@ -138,7 +153,7 @@ bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_
     // taps at ((s - 1 + jitter) / STEPS)^STEP_POWER of the way from 1 texel out to the radius:
     // denser near the centre, where creases a texel or two wide are (XeGTAO's distribution)
     float f = (float(s) - 1.0 + jitter2) / float(STEPS);
-    vec2 st = vec2(t) + sgn * dir * mix(1.0, float(STEPS) * step_px, pow(f, float(STEP_POWER)));
+    vec2 st = vec2(t) + sgn * dir * mix(1.0, float(STEPS) * step_px, spread_taps(f));
 #else
     vec2 st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
 #endif

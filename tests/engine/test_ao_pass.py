@@ -260,6 +260,9 @@ def test_spread_taps_find_a_crease_a_texel_wide(egl_ctx, method):
     uniform = ao.render_arrays(depth, normal, cam)
     ao.configure(step_power=2.0)
     spread = ao.render_arrays(depth, normal, cam)
+    # a power in halves is products and a sqrt, any other a pow: the same spread
+    ao.configure(step_power=2.0 + 1e-6)
+    assert np.abs(ao.render_arrays(depth, normal, cam) - spread).mean() < 1e-3
     ao.configure(step_power=None)
     assert np.array_equal(ao.render_arrays(depth, normal, cam), uniform)
     for bad in (0, -1.0, 5.0, float("nan"), True, "2"):
