@@ -366,19 +366,10 @@ def test_a_prior_with_fewer_steps_is_that_classical_pass(egl_ctx, view, tmp_path
     cam, gb = view
     assert "steps" not in resolve(dict(STEPS4, steps=6))      # vbao low's own step count
     assert resolve(STEPS4)["steps"] == 4 and resolve(resolve(STEPS4)) == resolve(STEPS4)
-    for bad, msg in ((dict(STEPS4, steps=0), "integer in 1..64"),
-                     (dict(STEPS4, steps=4.0), "integer in 1..64"),
-                     ({"method": "ssao", "preset": "low", "steps": 4}, "not ssao")):
-        with pytest.raises(InputError, match=msg):
-            resolve(bad, "here")
-    pr = PriorRenderer(STEPS4, egl_ctx)
-    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
-    pr.release()
-    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", steps=4,
-                                 denoise_filter="separable", flip_y=False)
-    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
-    classical.configure(steps=None)                           # the preset's 6
-    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    prior, classical = _the_classical_pass(
+        egl_ctx, view, STEPS4, "steps",
+        ((dict(STEPS4, steps=0), "integer in 1..64"), (dict(STEPS4, steps=4.0),
+         "integer in 1..64"), ({"method": "ssao", "preset": "low", "steps": 4}, "not ssao")))
     classical.configure(steps=6)
     six = classical.render_arrays(gb.depth, gb.normal, cam)
     classical.configure(steps=None)
@@ -389,12 +380,41 @@ def test_a_prior_with_fewer_steps_is_that_classical_pass(egl_ctx, view, tmp_path
             classical.configure(**bad)
     assert classical.settings.steps is None and classical.settings.method == "vbao"
     classical.release()
-    m = _random_model(10, STEPS4, None, batchnorm_stats=False)
+    _model_agrees_everywhere(egl_ctx, view, tmp_path, STEPS4, prior, "#define STEPS 4\n",
+                             seed=10, steps=None)
+
+
+def _the_classical_pass(egl_ctx, view, spec, field, bad_specs):
+    """``bad_specs`` (spec, message) are refused; the prior of ``spec`` is the classical VBAO
+    pass with ``spec[field]`` set, bit for bit, and not the pass without it. Returns the
+    prior and that classical pass, with ``field`` unset."""
+    cam, gb = view
+    for bad, msg in bad_specs:
+        with pytest.raises(InputError, match=msg):
+            resolve(bad, "here")
+    pr = PriorRenderer(spec, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low",
+                                 denoise_filter="separable", flip_y=False,
+                                 **{field: spec[field]})
+    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+    classical.configure(**{field: None})                      # the preset's own
+    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    return prior, classical
+
+
+def _model_agrees_everywhere(egl_ctx, view, tmp_path, spec, prior, define, seed, **ao_kw):
+    """A random model of prior ``spec``: the AO pass (rendering the prior itself) agrees with
+    torch on ``prior``, and a saved pack (whose prior pass carries ``define``) with the AO
+    pass."""
+    cam, gb = view
+    m = _random_model(seed, spec, None, batchnorm_stats=False)
     want = run_torch(m, gb.depth, gb.normal, 0.5, prior=prior)
     fz = freeze(m)
-    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False, steps=None)
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False, **ao_kw)
     pack = build_pack(fz, "compute")
-    assert "#define STEPS 4\n" in next(p for p in pack.passes if p.classical).shaders["fragment"]
+    assert define in next(p for p in pack.passes if p.classical).shaders["fragment"]
     save_pack(pack, tmp_path / "p")
     nao = NeuralAO(egl_ctx, load_pack(tmp_path / "p"))
     try:
@@ -417,34 +437,11 @@ def test_a_prior_with_spread_taps_is_that_classical_pass(egl_ctx, view, tmp_path
     cam, gb = view
     assert "step_power" not in resolve({k: v for k, v in SPREAD.items() if k != "step_power"})
     assert resolve(SPREAD)["step_power"] == 1.5 and resolve(resolve(SPREAD)) == resolve(SPREAD)
-    for bad, msg in ((dict(SPREAD, step_power=0.0), r"number in \(0, 4\]"),
-                     (dict(SPREAD, step_power="2"), r"number in \(0, 4\]"),
-                     ({"method": "hbao", "preset": "low", "step_power": 2.0}, "not hbao")):
-        with pytest.raises(InputError, match=msg):
-            resolve(bad, "here")
-    pr = PriorRenderer(SPREAD, egl_ctx)
-    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
-    pr.release()
-    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", step_power=1.5,
-                                 denoise_filter="separable", flip_y=False)
-    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
-    classical.configure(step_power=None)
-    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    prior, classical = _the_classical_pass(
+        egl_ctx, view, SPREAD, "step_power",
+        ((dict(SPREAD, step_power=0.0), r"number in \(0, 4\]"), (dict(SPREAD, step_power="2"),
+         r"number in \(0, 4\]"), ({"method": "hbao", "preset": "low", "step_power": 2.0},
+                                  "not hbao")))
     classical.release()
-    m = _random_model(11, SPREAD, None, batchnorm_stats=False)
-    want = run_torch(m, gb.depth, gb.normal, 0.5, prior=prior)
-    fz = freeze(m)
-    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False)
-    pack = build_pack(fz, "compute")
-    assert "#define STEP_POWER 1.5\n" in \
-        next(p for p in pack.passes if p.classical).shaders["fragment"]
-    save_pack(pack, tmp_path / "p")
-    nao = NeuralAO(egl_ctx, load_pack(tmp_path / "p"))
-    try:
-        got = ao.render_arrays(gb.depth, gb.normal, cam)
-        assert np.abs(got - want).max() <= ATOL
-        own = nao.run_arrays(gb.depth, gb.normal, 0.5, focal_px=cam.focal_px, fov_y=cam.fov_y)
-        assert np.abs(own - got).max() <= 1e-5
-    finally:
-        nao.release()
-        ao.release()
+    _model_agrees_everywhere(egl_ctx, view, tmp_path, SPREAD, prior,
+                             "#define STEP_POWER 1.5\n", seed=11)
