@@ -37,22 +37,16 @@ def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
     from deepao.engine.context import create_context
     from deepao.engine.groundtruth import GroundTruthRenderer
 
-    recipe = Recipe.from_dict(manifest["recipe"])
-    entries = {s.name: s for s in recipe.scenes}
-    chosen = [p for p in pairs if p["rotation"] == 0]
-    by_scene: dict = {}
-    for p in chosen:
-        by_scene.setdefault(p["scene"], []).append(p)
-    per_scene = max(1, n // max(1, len(by_scene)))
+    entries, by_scene = _ceiling_views(manifest, pairs, n)
     ctx = create_context()
     out = {}
-    bar = tqdm(total=sum(len(_chosen(ps, per_scene)) for ps in by_scene.values()),
-               desc="GT-vs-GT ceiling", unit="view", disable=not progress, leave=False)
+    bar = tqdm(total=sum(map(len, by_scene.values())), desc="GT-vs-GT ceiling", unit="view",
+               disable=not progress, leave=False)
     for scene_name, ps in by_scene.items():
         scene = build_scene(entries[scene_name], assets)
         gtr = GroundTruthRenderer(ctx, scene)
         vals = []
-        for p in _chosen(ps, per_scene):
+        for p in ps:
             bar.update()
             cam = Camera.of_pair(p)
             b = gtr.render(cam, p["radius"], p["rays"], seed=p["seed"] + 1).ao
@@ -66,9 +60,17 @@ def gt_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
     return out
 
 
-def _chosen(ps: list, per_scene: int) -> list:
-    """``per_scene`` of a scene's views, spread over them."""
-    return ps[::max(1, len(ps) // per_scene)][:per_scene]
+def _ceiling_views(manifest: dict, pairs: list, n: int) -> tuple[dict, dict]:
+    """The recipe's scene entries by name, and about ``n`` of ``pairs``' unrotated views for a
+    ceiling: as many of each scene's, spread over them, by scene."""
+    recipe = Recipe.from_dict(manifest["recipe"])
+    by_scene: dict = {}
+    for p in pairs:
+        if p["rotation"] == 0:
+            by_scene.setdefault(p["scene"], []).append(p)
+    per_scene = max(1, n // max(1, len(by_scene)))
+    return ({s.name: s for s in recipe.scenes},
+            {sc: ps[::max(1, len(ps) // per_scene)][:per_scene] for sc, ps in by_scene.items()})
 
 
 def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
@@ -84,20 +86,14 @@ def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=No
     from deepao.engine import exr
     from deepao.engine.raytrace import AOTracer
 
-    recipe = Recipe.from_dict(manifest["recipe"])
-    entries = {s.name: s for s in recipe.scenes}
-    by_scene: dict = {}
-    for p in pairs:
-        if p["rotation"] == 0:
-            by_scene.setdefault(p["scene"], []).append(p)
-    per_scene = max(1, n // max(1, len(by_scene)))
+    entries, by_scene = _ceiling_views(manifest, pairs, n)
     out = {}
-    bar = tqdm(total=sum(len(_chosen(ps, per_scene)) for ps in by_scene.values()),
-               desc="visible-geometry ceiling", unit="view", disable=not progress, leave=False)
+    bar = tqdm(total=sum(map(len, by_scene.values())), desc="visible-geometry ceiling",
+               unit="view", disable=not progress, leave=False)
     for scene_name, ps in by_scene.items():
         tracer = AOTracer(build_scene(entries[scene_name], assets))
         vals, occ, occ_seen = [], 0.0, 0.0
-        for p in _chosen(ps, per_scene):
+        for p in ps:
             bar.update()
             cam = Camera.of_pair(p)
             gt = exr.read_ao(folder / p["path"] / "ao.exr")
