@@ -244,35 +244,47 @@ def widened_state(src: "DeepAO", cfg: UNetConfig) -> dict:
                          f"{src.cfg.widths} / {old_up}")
     sd = {k: v.clone() for k, v in dst.state_dict().items()}
     old = src.state_dict()
-
-    def place(name, in_map):
-        """Copy conv ``name``'s old weights; zero every new input of the old outputs and
-        every new input column that the old inputs do not map to for new outputs."""
-        w_old, w = old[name + ".weight"], sd[name + ".weight"]
-        o_old = w_old.shape[0]
-        cols = torch.tensor(in_map)
-        new_cols = torch.ones(w.shape[1], dtype=torch.bool)
-        new_cols[cols] = False
-        w[:o_old] = 0.0
-        w[:o_old, cols] = w_old
-        w[:, new_cols] = 0.0                    # a new channel is read with zero weight
-        sd[name + ".bias"][:o_old] = old[name + ".bias"]
-
     n_prior = 1 if cfg.prior is not None else 0
-    place("down.0", list(range(4 + n_prior)))
+    _place(sd, old, "down.0", list(range(4 + n_prior)))
     for k in range(1, len(cfg.widths)):
-        place(f"down.{k}", list(range(src.cfg.widths[k - 1])))
+        _place(sd, old, f"down.{k}", list(range(src.cfg.widths[k - 1])))
     x_old, x_new = src.cfg.widths[-1], cfg.widths[-1]
     for i, k in enumerate(reversed(range(len(cfg.widths)))):
-        place(f"up.{i}", list(range(x_old)) + [x_new + j for j in range(src.cfg.widths[k])])
-        for key in (k for k in old if k.startswith(f"bn.{i}.")):   # running stats, affine
-            if old[key].dim():
-                sd[key][:old[key].shape[0]] = old[key]
-            else:
-                sd[key] = old[key].clone()
+        _place(sd, old, f"up.{i}",
+               list(range(x_old)) + [x_new + j for j in range(src.cfg.widths[k])])
+        _place_bn(sd, old, i)
         x_old, x_new = old_up[i], new_up[i]
-    place("head", list(range(x_old)) + [x_new + j for j in range(n_prior)])
+    _place(sd, old, "head", list(range(x_old)) + [x_new + j for j in range(n_prior)])
     return sd
+
+
+def _place(sd: dict, old: dict, name: str, in_map: list, old_name: str | None = None) -> None:
+    """Copy conv ``old_name``'s (default ``name``) weights from ``old`` into conv ``name`` of
+    ``sd``, its input column c going to ``in_map[c]``; zero every other input of the old
+    outputs, and every input column that no old one maps to for the new outputs (a new channel
+    is read with zero weight)."""
+    old_name = old_name or name
+    w_old, w = old[old_name + ".weight"], sd[name + ".weight"]
+    o_old = w_old.shape[0]
+    cols = torch.tensor(in_map)
+    new_cols = torch.ones(w.shape[1], dtype=torch.bool)
+    new_cols[cols] = False
+    w[:o_old] = 0.0
+    w[:o_old, cols] = w_old
+    w[:, new_cols] = 0.0
+    sd[name + ".bias"][:o_old] = old[old_name + ".bias"]
+
+
+def _place_bn(sd: dict, old: dict, i: int, old_i: int | None = None) -> None:
+    """BatchNorm ``old_i``'s (default ``i``) running statistics and affine terms from ``old``
+    into the first channels of BatchNorm ``i`` of ``sd`` (none without BatchNorm)."""
+    old_i = i if old_i is None else old_i
+    for key in (k for k in old if k.startswith(f"bn.{old_i}.")):
+        new = f"bn.{i}." + key.split(".", 2)[2]
+        if old[key].dim():
+            sd[new][:old[key].shape[0]] = old[key]
+        else:
+            sd[new] = old[key].clone()
 
 
 def deepened_state(src: "DeepAO", cfg: UNetConfig, x: torch.Tensor) -> dict:
@@ -309,8 +321,7 @@ def deepened_state(src: "DeepAO", cfg: UNetConfig, x: torch.Tensor) -> dict:
     sd = {k: v.clone() for k, v in dst.state_dict().items()}
     old = src.state_dict()
     for k in range(L):
-        for key in ("weight", "bias"):
-            sd[f"down.{k}.{key}"] = old[f"down.{k}.{key}"].clone()
+        _place(sd, old, f"down.{k}", list(range(old[f"down.{k}.weight"].shape[1])))
     eye = torch.arange(c)
     w, b = sd[f"down.{L}.weight"], sd[f"down.{L}.bias"]
     w[:c] = 0.0
@@ -334,19 +345,13 @@ def deepened_state(src: "DeepAO", cfg: UNetConfig, x: torch.Tensor) -> dict:
         sd["bn.0.bias"][:c] = mean
         sd["bn.0.running_mean"][:c] = mean
         sd["bn.0.running_var"][:c] = var
-    for i in range(L):
-        w_old = old[f"up.{i}.weight"]
-        w = sd[f"up.{i + 1}.weight"]
-        x_old = c if i == 0 else old_up[i - 1]
-        x_new = new_up[0] if i == 0 else old_up[i - 1]
-        w.zero_()
-        w[:, :x_old] = w_old[:, :x_old]
-        w[:, x_new:] = w_old[:, x_old:]
-        sd[f"up.{i + 1}.bias"] = old[f"up.{i}.bias"].clone()
-        for key in (k for k in old if k.startswith(f"bn.{i}.")):
-            sd[f"bn.{i + 1}." + key.split(".", 2)[2]] = old[key].clone()
-    for key in ("weight", "bias"):
-        sd[f"head.{key}"] = old[f"head.{key}"].clone()
+    for i in range(L):          # src's up convs one place later; the first reads U0 lanes
+        x_old, x_new = (c, new_up[0]) if i == 0 else (old_up[i - 1],) * 2
+        skips = old[f"up.{i}.weight"].shape[1] - x_old
+        _place(sd, old, f"up.{i + 1}",
+               list(range(x_old)) + [x_new + j for j in range(skips)], f"up.{i}")
+        _place_bn(sd, old, i + 1, i)
+    _place(sd, old, "head", list(range(old["head.weight"].shape[1])))
     return sd
 
 

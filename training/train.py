@@ -209,21 +209,21 @@ def _init_weights(config: TrainConfig, train_set: PairSet | None = None) -> dict
         src.cfg.prior = cfg.prior
     try:
         if len(cfg.widths) == len(src.cfg.widths) + 1:
-            return deepened_state(src, cfg, _calibration(src, config, train_set))
+            return deepened_state(src, cfg, _calibration(src, cfg, config, train_set))
         return widened_state(src, cfg)
     except ValueError as exc:
         raise InputError(f"init {config.init}: its model config {have} differs from the run's "
                          f"{want} ({exc})") from None
 
 
-def _calibration(src: DeepAO, config: TrainConfig, train_set: PairSet | None,
-                 n: int = 64) -> torch.Tensor:
+def _calibration(src: DeepAO, cfg: UNetConfig, config: TrainConfig,
+                 train_set: PairSet | None, n: int = 64) -> torch.Tensor:
     """``src``'s features of ``n`` training crops drawn as training draws them (from a
     generator of their own, so the run's draws stay as they were), or one blank tile of the
-    run's size multiple where there is no ``train_set`` (a check of the configs only)."""
+    run's (``cfg``'s) size multiple where there is no ``train_set`` (a check of the configs
+    only)."""
     if train_set is None:
-        m = 2 ** (len(config.model["widths"]))
-        return torch.zeros(1, src.down[0].in_channels, m, m)
+        return torch.zeros(1, src.down[0].in_channels, cfg.multiple, cfg.multiple)
     rng = np.random.default_rng(config.seed + 1)
     idx = np.sort(rng.choice(len(train_set), size=min(n, len(train_set)), replace=False))
     d, nrm, _, r, pr = train_set.batch(idx, rng, config.crop, config.crop_candidates)
