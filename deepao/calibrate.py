@@ -2,7 +2,8 @@
 against its reference): for every method *and every preset*, a coarse grid over
 (radius_scale, power) and then a finer grid around its best point, on training pairs spread
 evenly over the training scenes, maximising mean SSIM − mean RMSE. The power is floored at
-0.25 (see ``POWERS``); ``at_grid_edge`` marks optima on the grid's border. Writes
+0.25 (see ``POWERS``); ``at_grid_edge`` marks optima on the grid's border; GTAO and VBAO are
+fitted with the presets' tap spread, which each of their entries records (``step_power``). Writes
 ``engine/calibration.json`` (atomically); methods not recalibrated keep their values, and each
 preset names the dataset it was calibrated on (``datasets`` lists their pairs and scenes). Run
 it with ``deepao calibrate --data DIR [--methods M ...]``."""
@@ -19,6 +20,7 @@ import numpy as np
 from deepao.engine import exr
 from deepao.engine.atomic import atomic_write_text
 from deepao.engine.ao_pass import CALIBRATION_FILE, PRESETS, AmbientOcclusion
+from deepao.engine.ao_settings import SPREAD, step_power
 from deepao.engine.camera import Camera
 from deepao.engine.context import create_context
 from deepao.engine.errors import InputError
@@ -102,6 +104,7 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
     try:
         for meth, pre in jobs:
             ao = AmbientOcclusion(ctx, meth, radius=1.0, preset=pre, flip_y=False)
+            spread = step_power(ao.settings)
             best = None
             for rs, pw in itertools.product(RADIUS_SCALES, POWERS):
                 cand = score(ao, rs, pw)
@@ -119,9 +122,12 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
             # the coarse optimum on the grid's border: the true one may lie outside it
             on_edge = rs0 in (RADIUS_SCALES[0], RADIUS_SCALES[-1]) \
                 or pw0 in (POWERS[0], POWERS[-1])
+            entry = {"radius_scale": best[1], "power": best[2], "calibrated_on": pre,
+                     "dataset": name}
+            if meth in SPREAD:                  # the tap spread it was fitted with
+                entry["step_power"] = spread
             result.setdefault(meth, {})[pre] = {
-                "radius_scale": best[1], "power": best[2], "calibrated_on": pre,
-                "dataset": name,
+                **entry,
                 "train_ssim": best[3], "train_rmse": best[4], "at_grid_edge": bool(on_edge)}
             bar.set_postfix_str(f"{meth}-{pre}: r×{best[1]} p {best[2]} SSIM {best[3]:.3f}")
     finally:
@@ -156,12 +162,15 @@ def format_calibration(result: dict) -> str:
     lines = [f"objective {result['objective']}; training pairs per dataset: " + ", ".join(
                  f"{k} {v['pairs']} pairs of {len(v['scenes'])} scenes"
                  for k, v in result.get("datasets", {}).items()),
-             "", "| method | preset | calibrated on | radius scale | power | train SSIM | "
-                 "train RMSE |",
-             "|---|---|---|---|---|---|---|"]
+             "", "| method | preset | calibrated on | radius scale | power | tap spread | "
+                 "train SSIM | train RMSE |",
+             "|---|---|---|---|---|---|---|---|"]
     for meth in PRESETS:
         for pre, v in result.get(meth, {}).items():
             edge = " (grid edge)" if v.get("at_grid_edge") else ""
+            # a spread method calibrated before the presets spread their taps: uniform (1)
+            spread = v.get("step_power", 1.0) if meth in SPREAD else "—"
             lines.append(f"| {meth} | {pre} | {v.get('dataset', '?')} | {v['radius_scale']} | "
-                         f"{v['power']}{edge} | {v['train_ssim']:.4f} | {v['train_rmse']:.4f} |")
+                         f"{v['power']}{edge} | {spread} | {v['train_ssim']:.4f} | "
+                         f"{v['train_rmse']:.4f} |")
     return "\n".join(lines)

@@ -218,8 +218,9 @@ def _add_export(sub):
 def _add_calibrate(sub):
     p = sub.add_parser("calibrate", help="fit the classical baselines to the ray-traced GT",
                        description="Grid-search radius scale and power of every classical "
-                                   "method and preset against a dataset's ray-traced training "
-                                   "pairs; writes engine/calibration.json (or --out).")
+                                   "method and preset (GTAO's and VBAO's with the presets' "
+                                   "tap spread, recorded) against a dataset's ray-traced "
+                                   "training pairs; writes engine/calibration.json (or --out).")
     p.add_argument("--data", required=True, help="dataset folder (as `deepao dataset build`)")
     p.add_argument("--pairs", type=int, default=36,
                    help="training pairs, spread over the scenes (default 36)")

@@ -34,6 +34,9 @@ MAX_STEPS = 64
 # spreads those taps (GTAO's horizon search and VBAO's)
 SPREAD = ("gtao", "vbao")
 MAX_STEP_POWER = 4.0
+# their presets' spread: XeGTAO's default sample distribution power (its taps at f² of the
+# radius); ``step_power=1.0`` gives the uniform taps presets had before
+PRESET_STEP_POWER = 2.0
 # the denoise's filters: "5x5" (one pass, 25 taps) or "separable" (an x pass and a y pass of
 # 5 taps each: ~half the time on llvmpipe, within ~1e-4 of the 5×5 on average)
 DENOISE_FILTERS = ("5x5", "separable")
@@ -57,7 +60,8 @@ class AOSettings:
     preset: str = "medium"
     steps: int | None = None            # gtao/vbao/hbao: march steps per direction (None: preset's)
     # gtao/vbao: tap s of STEPS at ((s − 1 + jitter) / STEPS)^step_power of the way from one
-    # texel out to R, denser near the centre (XeGTAO's distribution); None: uniform (power 1)
+    # texel out to R, denser near the centre (XeGTAO's distribution); None: the presets'
+    # (PRESET_STEP_POWER); 1.0: uniform taps, (s − 1 + jitter) · R / STEPS
     step_power: float | None = None
     radius_scale: float | None = None   # None: calibrated default
     power: float | None = None          # None: calibrated default
@@ -145,8 +149,17 @@ def check_step_power(method: str, power, where: str = "step_power") -> None:
                          f"{method} (leave it None)")
     if isinstance(power, bool) or not isinstance(power, (int, float)) or \
             not math.isfinite(power) or not 0 < power <= MAX_STEP_POWER:
-        raise InputError(f"{where} must be a number in (0, {MAX_STEP_POWER:g}] (None: "
-                         f"uniform taps), got {power!r}")
+        raise InputError(f"{where} must be a number in (0, {MAX_STEP_POWER:g}] (1: uniform "
+                         f"taps), got {power!r}")
+
+
+def step_power(s: AOSettings) -> float:
+    """The tap spread settings ``s`` march with: ``s.step_power``, else the presets'
+    (:data:`PRESET_STEP_POWER`) for a method that spreads its taps (:data:`SPREAD`); 1.0
+    (uniform taps) for the others."""
+    if s.step_power is not None:
+        return float(s.step_power)
+    return PRESET_STEP_POWER if s.method in SPREAD else 1.0
 
 
 def classical_passes(s: AOSettings) -> list:
@@ -156,9 +169,10 @@ def classical_passes(s: AOSettings) -> list:
     defines = dict(PRESETS[s.method][s.preset])
     if s.steps is not None:
         defines["STEPS"] = int(s.steps)
-    if s.step_power is not None:
-        defines["STEP_POWER"] = float(s.step_power)
-        halves = 2.0 * float(s.step_power)
+    spread = step_power(s)
+    if spread != 1.0:                            # 1.0: the uniform taps, no define
+        defines["STEP_POWER"] = spread
+        halves = 2.0 * spread
         if halves == round(halves):             # 0.5, 1, 1.5 … 4: no pow (ao_common.glsl)
             defines["STEP_POWER_HALVES"] = int(halves)
     first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),

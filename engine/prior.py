@@ -9,9 +9,10 @@ quarter of the prior's cost; ``denoise_filter: "separable"`` denoises in an x an
 taps instead of one of 5×5; ``steps: 4`` marches that many steps per direction instead of the
 preset's, for GTAO, VBAO and HBAO; ``step_power: 1.5`` spreads a GTAO or VBAO prior's taps
 as ((s − 1 + jitter) / steps)^1.5 of the radius, denser near the centre, instead of
-uniformly). :func:`resolve` fills in every field — the calibrated
-radius scale and power of that method and preset included — so a model records the exact prior
-it was trained with and later calibration changes cannot alter it. Every path computes the
+uniformly). :func:`resolve` fills in every field — the calibrated radius scale and power of
+that method and preset included, and then the tap spread they were fitted with — so a model
+records the exact prior it was trained with and later calibration or preset changes cannot
+alter it. Every path computes the
 prior with the same GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO
 pass itself for textures), from the world radius R as given (the footprint rule scales only the
 network's own radius input). This module is the spec only (plain data, no GL), so the runtime,
@@ -41,14 +42,17 @@ OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_F
 # "steps": march steps per direction for a method that marches (ao_settings.STEPPED), recorded
 # only where it differs from its preset's (None: the preset's)
 # "step_power": the spread of a GTAO or VBAO prior's taps (ao_settings.SPREAD), recorded only
-# where set (None: uniform taps)
+# where it is not 1 (uniform taps). A spec that takes its radius scale and power from the
+# calibration takes the spread they were fitted with too (calibration.json's "step_power",
+# uniform where it has none); a spec with either of its own and no step_power (every resolved
+# spec from before the field existed) has uniform taps, not the presets' spread
 
 
 def with_defaults(spec: dict) -> dict:
-    """A resolved spec with its :data:`OPTIONAL` fields and ``steps`` filled in: every setting
-    of the prior's pass, so none is taken from the settings it is applied over (the AO
-    pass's own)."""
-    return {**{k: d for k, (d, _) in OPTIONAL.items()}, "steps": None, "step_power": None,
+    """A resolved spec with its :data:`OPTIONAL` fields, ``steps`` and ``step_power`` filled
+    in: every setting of the prior's pass as :class:`AOSettings` fields, so none is taken
+    from the settings it is applied over (the AO pass's own) or from the presets."""
+    return {**{k: d for k, (d, _) in OPTIONAL.items()}, "steps": None, "step_power": 1.0,
             **spec}
 
 
@@ -84,8 +88,10 @@ def resolve(spec, where: str = "prior") -> dict:
             continue
         if key == "step_power":
             v = spec.get(key)
+            if v is None and "radius_scale" not in spec and "power" not in spec:
+                v = cal.get(key)       # the calibrated preset's, as its scale and power
             check_step_power(method, v, f"{where}: step_power")
-            if v is not None:
+            if v is not None and v != 1.0:
                 out[key] = float(v)
             continue
         if key in OPTIONAL:

@@ -8,7 +8,7 @@ import numpy as np
 
 from .ao_pass import AmbientOcclusion
 from .context import create_context
-from .prior import resolve
+from .prior import resolve, with_defaults
 
 
 class PriorRenderer:
@@ -19,7 +19,7 @@ class PriorRenderer:
         self.spec = resolve(spec)
         self._own = ctx is None
         self.ctx = ctx or create_context()
-        st = dict(self.spec)      # a resolved spec's fields are AO pass settings
+        st = with_defaults(self.spec)      # every field an AO pass setting
         self._ao = AmbientOcclusion(self.ctx, st.pop("method"), radius=1.0, **st)
 
     def render(self, depth: np.ndarray, normal: np.ndarray, camera, radius: float) -> np.ndarray:

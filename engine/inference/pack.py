@@ -154,9 +154,9 @@ def prior_passes(spec: dict) -> list:
     result depth-aware into :data:`PRIOR`: the chain the AO pass runs for it."""
     from deepao.engine import shader_source
     from deepao.engine.ao_settings import AOSettings, classical_passes
-    from deepao.engine.prior import resolve
+    from deepao.engine.prior import resolve, with_defaults
 
-    s = AOSettings(**resolve(spec))
+    s = AOSettings(**with_defaults(resolve(spec)))
     passes = classical_passes(s)
     if "SAMPLES" in passes[0].defines:
         raise InputError(f"prior {s.method}: packs carry gtao, hbao and vbao priors (this "

@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from deepao.engine.ao_pass import METHODS, PRESETS, AmbientOcclusion
+from deepao.engine.ao_settings import PRESET_STEP_POWER
 from deepao.engine.camera import Camera
 from deepao.engine.errors import InputError
 from deepao.engine.gbuffer import render_gbuffer
@@ -247,7 +248,8 @@ def test_spread_taps_find_a_crease_a_texel_wide(egl_ctx, method):
     """A wall with a groove two texels wide and as deep (view straight at it): with R many
     texels across, uniform taps step over the groove's rims, so its floor reads nearly open;
     taps spread towards the centre (step_power 2) land on the rims and darken it. The wall
-    away from the groove reads the same either way; no step_power is the uniform taps."""
+    away from the groove reads the same either way; step_power 1 is the uniform taps, and no
+    step_power the presets' spread (XeGTAO's power 2)."""
     h, w = 32, 96
     depth = np.full((h, w), 4.0, np.float32)
     depth[:, 47:49] = 4.25                              # the groove, ~2 texels deep
@@ -256,7 +258,7 @@ def test_spread_taps_find_a_crease_a_texel_wide(egl_ctx, method):
     cam = Camera(eye=(0, 0, 0), target=(0, 0, -1), fov_y=50, width=w, height=h, near=0.1,
                  far=100)
     ao = AmbientOcclusion(egl_ctx, method, radius=3.0, preset="low", denoise=False,
-                          flip_y=False)      # R ~26 texels: uniform steps ~4 texels apart
+                          flip_y=False, step_power=1.0)  # R ~26 texels: steps ~4 texels apart
     uniform = ao.render_arrays(depth, normal, cam)
     ao.configure(step_power=2.0)
     spread = ao.render_arrays(depth, normal, cam)
@@ -264,7 +266,8 @@ def test_spread_taps_find_a_crease_a_texel_wide(egl_ctx, method):
     ao.configure(step_power=2.0 + 1e-6)
     assert np.abs(ao.render_arrays(depth, normal, cam) - spread).mean() < 1e-3
     ao.configure(step_power=None)
-    assert np.array_equal(ao.render_arrays(depth, normal, cam), uniform)
+    assert PRESET_STEP_POWER == 2.0
+    assert np.array_equal(ao.render_arrays(depth, normal, cam), spread)
     for bad in (0, -1.0, 5.0, float("nan"), True, "2"):
         with pytest.raises(InputError, match="step_power"):
             ao.configure(step_power=bad)

@@ -432,10 +432,10 @@ SPREAD = {"method": "vbao", "preset": "low", "denoise_filter": "separable", "ste
 
 def test_a_prior_with_spread_taps_is_that_classical_pass(egl_ctx, view, tmp_path):
     """A spec with ``step_power`` (the prior's taps spread towards the centre): recorded only
-    where set; the prior is the classical pass with it, bit for bit, in the trainer's
+    where not 1; the prior is the classical pass with it, bit for bit, in the trainer's
     renderer, the AO pass and a pack, and it is not the uniform taps' prior."""
     cam, gb = view
-    assert "step_power" not in resolve({k: v for k, v in SPREAD.items() if k != "step_power"})
+    assert "step_power" not in resolve(dict(SPREAD, step_power=1.0))     # 1: uniform taps
     assert resolve(SPREAD)["step_power"] == 1.5 and resolve(resolve(SPREAD)) == resolve(SPREAD)
     prior, classical = _the_classical_pass(
         egl_ctx, view, SPREAD, "step_power",
@@ -445,3 +445,36 @@ def test_a_prior_with_spread_taps_is_that_classical_pass(egl_ctx, view, tmp_path
     classical.release()
     _model_agrees_everywhere(egl_ctx, view, tmp_path, SPREAD, prior,
                              "#define STEP_POWER 1.5\n", seed=11)
+
+
+def test_a_spec_takes_the_spread_its_calibration_was_fitted_with(egl_ctx, view, tmp_path):
+    """A spec that leaves radius scale and power to the calibration takes the tap spread they
+    were fitted with; one with its own and no ``step_power`` (every model's resolved spec from
+    before the presets spread their taps) keeps uniform taps in the trainer's renderer, the AO
+    pass and a pack: the classical pass with ``step_power=1``, not the presets' spread."""
+    cal = calibration().get("vbao", {}).get("low", {})
+    assert resolve({"method": "vbao", "preset": "low"}).get("step_power", 1.0) == \
+        cal.get("step_power", 1.0)
+    old = {"method": "vbao", "preset": "low", "radius_scale": 1.275, "power": 1.725}
+    assert "step_power" not in resolve(old) and "step_power" not in resolve(dict(old,
+                                                                                 step_power=1))
+    cam, gb = view
+    pr = PriorRenderer(old, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", radius_scale=1.275,
+                                 power=1.725, step_power=1.0, flip_y=False)
+    assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+    classical.configure(step_power=None)                      # the presets' spread
+    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    classical.release()
+    fz = freeze(_random_model(12, old, None, batchnorm_stats=False))
+    shader = next(p for p in build_pack(fz, "compute").passes if p.classical).shaders["fragment"]
+    assert "#define STEPS 6\n" in shader and "#define STEP_POWER" not in shader
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False)
+    try:
+        want = run_torch(_random_model(12, old, None, batchnorm_stats=False), gb.depth,
+                         gb.normal, 0.5, prior=prior)
+        assert np.abs(ao.render_arrays(gb.depth, gb.normal, cam) - want).max() <= ATOL
+    finally:
+        ao.release()

@@ -572,24 +572,29 @@ def test_numpy_and_torch_ssim_agree(rng, monkeypatch, matmul_max_side):
 def test_calibrate_fits_every_preset(tiny_data, tmp_path, capsys):
     import json
     from deepao.cli import main
+    from deepao.engine.ao_settings import PRESET_STEP_POWER
     out = tmp_path / "cal.json"
     # a file from before per-method provenance: its other methods keep their dataset
     out.write_text(json.dumps({"dataset": "older", "pairs": 9, "scenes": ["a"],
                                "gtao": {"low": {"radius_scale": 2.0, "power": 1.0,
                                                 "train_ssim": 0.5, "train_rmse": 0.1}}}))
     assert main(["calibrate", "--data", str(tiny_data), "--pairs", "2", "--methods", "ssao",
-                 "--out", str(out)]) == 0
+                 "vbao", "--out", str(out)]) == 0
     cal = json.loads(out.read_text())
-    assert set(cal["ssao"]) == {"low", "medium", "high"}
+    assert set(cal["ssao"]) == set(cal["vbao"]) == {"low", "medium", "high"}
     name = json.loads((tiny_data / "manifest.json").read_text())["recipe"]["name"]
-    for pre, v in cal["ssao"].items():
-        assert v["calibrated_on"] == pre and 0 <= v["train_ssim"] <= 1 and v["power"] > 0
-        assert v["dataset"] == name
+    for meth in ("ssao", "vbao"):
+        for pre, v in cal[meth].items():
+            assert v["calibrated_on"] == pre and 0 <= v["train_ssim"] <= 1 and v["power"] > 0
+            assert v["dataset"] == name
+            # a method that spreads its taps records the spread it was fitted with
+            assert v.get("step_power") == (PRESET_STEP_POWER if meth == "vbao" else None)
     assert cal["gtao"]["low"]["dataset"] == "older" and cal["gtao"]["low"]["radius_scale"] == 2
     assert cal["datasets"] == {"older": {"pairs": 9, "scenes": ["a"]},
                                name: {"pairs": 2, "scenes": cal["datasets"][name]["scenes"]}}
     printed = capsys.readouterr().out
     assert f"| ssao | high | {name} |" in printed and "| gtao | low | older |" in printed
+    assert f" | {PRESET_STEP_POWER} | " in printed and "| 2.0 | 1.0 | 1.0 | 0.5000 |" in printed
     assert main(["calibrate", "--data", str(tiny_data), "--methods", "vxao",
                  "--out", str(out)]) == 2
     assert "unknown method" in capsys.readouterr().err
