@@ -11,6 +11,7 @@ import pytest
 import trimesh
 
 from deepao.engine.ao_pass import METHODS, AmbientOcclusion
+from deepao.engine.ao_settings import SPREAD
 from deepao.engine.camera import Camera, camera_from_matrices, demo_camera
 from deepao.engine.context import info
 from deepao.engine.errors import InputError
@@ -245,9 +246,11 @@ def perspective_hashes(ctx) -> dict:
     out = {}
     for method in METHODS:
         # fixed settings, not the calibration file's (a recalibration is not a change here)
-        # (deepao: the direct conv kernel, which the hashes were recorded with)
+        # (deepao: the direct conv kernel, which the hashes were recorded with; gtao/vbao:
+        # the uniform taps, not the presets' spread, added later)
         kw = {"model": model, "kernel": "direct"} if method == "deepao" else \
-            {"preset": "medium", "radius_scale": 1.0, "power": 1.0}
+            {"preset": "medium", "radius_scale": 1.0, "power": 1.0,
+             **({"step_power": 1.0} if method in SPREAD else {})}
         ao = AmbientOcclusion(ctx, method, **kw)      # one pass: the network compiles once
         for tag, mode, depth, normal in [("linear", "linear", gb.depth, gb.normal),
                                          ("hardware", "hardware", hw, gb.normal),
