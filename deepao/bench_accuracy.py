@@ -409,8 +409,10 @@ def variant_table(report_dirs) -> str:
         raise InputError("these reports hold no network points with their facts (re-run "
                          "`deepao bench accuracy`)")
     head = ["network", "file", "parameters", "MAC/pixel"]
-    for rep in reports:
-        where = f"{rep.get('data', '?')} {rep['split']}, {rep['pairs']} views"
+    wheres = [f"{rep.get('data', '?')} {rep['split']}, {rep['pairs']} views" for rep in reports]
+    for d, where in zip(report_dirs, wheres):
+        if wheres.count(where) > 1:          # two runs on one split: name each run's folder
+            where += f", `{Path(d).name}`"
         head += [f"GLSL ms ({where})", f"SSIM / RMSE ({where})"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     order = sorted(nets.values(), key=lambda r: -max(c["ssim"] for c in r["cells"].values()))

@@ -547,6 +547,10 @@ def test_bench_accuracy_quick(tiny_data, tmp_path):
         row = next(r for r in rows if v["network"]["file"] in r)
         assert f"{v['ssim']:.4f} / {v['rmse']:.4f}" in row and f"{v['ms']:.1f}" in row
         assert f"{v['network']['params']:,}" in row
+    # two runs on one split: each pair of columns names its run's folder
+    head = variant_table([out, tmp_path / "norays"]).splitlines()[0]
+    assert f", `{out.name}`)" in head and ", `norays`)" in head
+    assert "`" not in table.splitlines()[0]
     with pytest.raises(InputError, match="no accuracy.json"):
         variant_table([tmp_path])
 
