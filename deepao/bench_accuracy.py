@@ -73,6 +73,8 @@ def _network(path):
         # the spec's optional fields where set: two priors of one preset are two inputs
         extra = [w for k, w in (("resolution", "half-res"), ("denoise_filter", "separable "
                                                                "denoise")) if k in cfg.prior]
+        if cfg.prior.get("tap_plane"):
+            extra.insert(0, "taps on the slice")
         if "step_power" in cfg.prior:
             extra.insert(0, f"taps spread ^{cfg.prior['step_power']:g}")
         if "steps" in cfg.prior:

@@ -3,7 +3,8 @@ against its reference): for every method *and every preset*, a coarse grid over
 (radius_scale, power) and then a finer grid around its best point, on training pairs spread
 evenly over the training scenes, maximising mean SSIM − mean RMSE. The power is floored at
 0.25 (see ``POWERS``); ``at_grid_edge`` marks optima on the grid's border; GTAO and VBAO are
-fitted with the presets' tap spread, which each of their entries records (``step_power``). Writes
+fitted with the presets' tap spread and taps on the slice's line, which each of their
+entries records (``step_power``, ``tap_plane``). Writes
 ``engine/calibration.json`` (atomically); methods not recalibrated keep their values, and each
 preset names the dataset it was calibrated on (``datasets`` lists their pairs and scenes). Run
 it with ``deepao calibrate --data DIR [--methods M ...]``."""
@@ -20,7 +21,7 @@ import numpy as np
 from deepao.engine import exr
 from deepao.engine.atomic import atomic_write_text
 from deepao.engine.ao_pass import CALIBRATION_FILE, PRESETS, AmbientOcclusion
-from deepao.engine.ao_settings import SPREAD, step_power
+from deepao.engine.ao_settings import SPREAD, step_power, tap_plane
 from deepao.engine.camera import Camera
 from deepao.engine.context import create_context
 from deepao.engine.errors import InputError
@@ -104,7 +105,7 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
     try:
         for meth, pre in jobs:
             ao = AmbientOcclusion(ctx, meth, radius=1.0, preset=pre, flip_y=False)
-            spread = step_power(ao.settings)
+            spread, on_slice = step_power(ao.settings), tap_plane(ao.settings)
             best = None
             for rs, pw in itertools.product(RADIUS_SCALES, POWERS):
                 cand = score(ao, rs, pw)
@@ -124,8 +125,9 @@ def calibrate(data, n_pairs: int = 36, out=CALIBRATION_FILE, methods=None, progr
                 or pw0 in (POWERS[0], POWERS[-1])
             entry = {"radius_scale": best[1], "power": best[2], "calibrated_on": pre,
                      "dataset": name}
-            if meth in SPREAD:                  # the tap spread it was fitted with
+            if meth in SPREAD:                  # the taps it was fitted with
                 entry["step_power"] = spread
+                entry["tap_plane"] = on_slice
             result.setdefault(meth, {})[pre] = {
                 **entry,
                 "train_ssim": best[3], "train_rmse": best[4], "at_grid_edge": bool(on_edge)}
@@ -162,14 +164,16 @@ def format_calibration(result: dict) -> str:
     lines = [f"objective {result['objective']}; training pairs per dataset: " + ", ".join(
                  f"{k} {v['pairs']} pairs of {len(v['scenes'])} scenes"
                  for k, v in result.get("datasets", {}).items()),
-             "", "| method | preset | calibrated on | radius scale | power | tap spread | "
+             "", "| method | preset | calibrated on | radius scale | power | taps | "
                  "train SSIM | train RMSE |",
              "|---|---|---|---|---|---|---|---|"]
     for meth in PRESETS:
         for pre, v in result.get(meth, {}).items():
             edge = " (grid edge)" if v.get("at_grid_edge") else ""
-            # a spread method calibrated before the presets spread their taps: uniform (1)
-            spread = v.get("step_power", 1.0) if meth in SPREAD else "—"
+            # a spread method calibrated before the presets spread their taps: uniform (1),
+            # at texel centres
+            spread = f"spread {v.get('step_power', 1.0)}" + (
+                ", on the slice" if v.get("tap_plane") else "") if meth in SPREAD else "—"
             lines.append(f"| {meth} | {pre} | {v.get('dataset', '?')} | {v['radius_scale']} | "
                          f"{v['power']}{edge} | {spread} | {v['train_ssim']:.4f} | "
                          f"{v['train_rmse']:.4f} |")

@@ -48,7 +48,7 @@ from .camera import Camera
 from .context import make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
-                          calibration, check_step_power, check_steps,
+                          calibration, check_step_power, check_steps, check_tap_plane,
                           classical_passes)
 from .footprint import check_exponent, network_view
 from .prior import with_defaults
@@ -145,6 +145,7 @@ class AmbientOcclusion:
                              f"{', '.join(PRESETS[s.method])}")
         check_steps(s.method, s.steps)
         check_step_power(s.method, s.step_power)
+        check_tap_plane(s.method, s.tap_plane)
         if s.resolution not in (1.0, 0.5):
             raise InputError(f"resolution={s.resolution!r}: expected 1.0 (full) or 0.5 (half)")
         if s.denoise_filter not in DENOISE_FILTERS:

@@ -37,6 +37,8 @@ MAX_STEP_POWER = 4.0
 # their presets' spread: XeGTAO's default sample distribution power (its taps at f² of the
 # radius); ``step_power=1.0`` gives the uniform taps presets had before
 PRESET_STEP_POWER = 2.0
+# and their taps are moved back onto the slice's line (glsl/ao_common.glsl's TAP_PLANE), so an
+# open plane reads 1; ``tap_plane=False`` leaves them at their texels' centres, as before
 # the denoise's filters: "5x5" (one pass, 25 taps) or "separable" (an x pass and a y pass of
 # 5 taps each: ~half the time on llvmpipe, within ~1e-4 of the 5×5 on average)
 DENOISE_FILTERS = ("5x5", "separable")
@@ -63,6 +65,10 @@ class AOSettings:
     # texel out to R, denser near the centre (XeGTAO's distribution); None: the presets'
     # (PRESET_STEP_POWER); 1.0: uniform taps, (s − 1 + jitter) · R / STEPS
     step_power: float | None = None
+    # gtao/vbao: each tap moved from its texel's centre back onto the slice's line, along the
+    # plane through it parallel to the shading point's (an open plane then reads 1, not 2-5 %
+    # occluded); None: the presets' (on), False: off
+    tap_plane: bool | None = None
     radius_scale: float | None = None   # None: calibrated default
     power: float | None = None          # None: calibrated default
     bias: float = 0.02                  # ssao depth bias, fraction of R
@@ -153,6 +159,25 @@ def check_step_power(method: str, power, where: str = "step_power") -> None:
                          f"taps), got {power!r}")
 
 
+def check_tap_plane(method: str, on, where: str = "tap_plane") -> None:
+    """InputError unless ``on`` is None or a bool, and False (or None) for a method that does
+    not march its taps through ``march_point`` (:data:`SPREAD`)."""
+    if on is None:
+        return
+    if not isinstance(on, bool):
+        raise InputError(f"{where} must be true or false (None: the presets'), got {on!r}")
+    if on and method not in SPREAD:
+        raise InputError(f"{where}=True: applies to {', '.join(SPREAD)} only, not {method}")
+
+
+def tap_plane(s: AOSettings) -> bool:
+    """Whether settings ``s`` move their taps onto the slice's line: ``s.tap_plane``, else
+    on for a method that marches slices (:data:`SPREAD`), as the presets do."""
+    if s.tap_plane is not None:
+        return bool(s.tap_plane)
+    return s.method in SPREAD
+
+
 def step_power(s: AOSettings) -> float:
     """The tap spread settings ``s`` march with: ``s.step_power``, else the presets'
     (:data:`PRESET_STEP_POWER`) for a method that spreads its taps (:data:`SPREAD`); 1.0
@@ -175,6 +200,8 @@ def classical_passes(s: AOSettings) -> list:
         halves = 2.0 * spread
         if halves == round(halves):             # 0.5, 1, 1.5 … 4: no pow (ao_common.glsl)
             defines["STEP_POWER_HALVES"] = int(halves)
+    if tap_plane(s):
+        defines["TAP_PLANE"] = 1
     first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),
                           calibrated(s, "radius_scale"))
     if s.method not in DENOISED or not s.denoise:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 
 from .ao_settings import (DENOISE_FILTERS, PRESETS, AOSettings, calibration,
-                          check_step_power, check_steps)
+                          check_step_power, check_steps, check_tap_plane)
 from .errors import InputError
 
 CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
@@ -32,7 +32,7 @@ CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
 SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
              "denoise_sharpness": float, "denoise_filter": str, "thickness": float,
-             "resolution": float, "steps": int, "step_power": float}
+             "resolution": float, "steps": int, "step_power": float, "tap_plane": bool}
 # fields only some methods have (others' specs stay as they were before these existed)
 METHOD_KEYS = {"thickness": ("vbao",)}
 POSITIVE = ("radius_scale", "power", "thickness")
@@ -45,7 +45,10 @@ OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_F
 # where it is not 1 (uniform taps). A spec that takes its radius scale and power from the
 # calibration takes the spread they were fitted with too (calibration.json's "step_power",
 # uniform where it has none); a spec with either of its own and no step_power (every resolved
-# spec from before the field existed) has uniform taps, not the presets' spread
+# spec from before the field existed) has uniform taps, not the presets' spread. "tap_plane"
+# (taps moved onto the slice's line, ao_settings.AOSettings.tap_plane) likewise: recorded only
+# where on; the calibrated preset's (calibration.json's "tap_plane") where the scale and power
+# are, else off
 
 
 def with_defaults(spec: dict) -> dict:
@@ -53,7 +56,7 @@ def with_defaults(spec: dict) -> dict:
     in: every setting of the prior's pass as :class:`AOSettings` fields, so none is taken
     from the settings it is applied over (the AO pass's own) or from the presets."""
     return {**{k: d for k, (d, _) in OPTIONAL.items()}, "steps": None, "step_power": 1.0,
-            **spec}
+            "tap_plane": False, **spec}
 
 
 def resolve(spec, where: str = "prior") -> dict:
@@ -86,13 +89,18 @@ def resolve(spec, where: str = "prior") -> dict:
             if v is not None and v != PRESETS[method][preset].get("STEPS"):
                 out[key] = int(v)
             continue
-        if key == "step_power":
+        if key in ("step_power", "tap_plane"):
             v = spec.get(key)
             if v is None and "radius_scale" not in spec and "power" not in spec:
                 v = cal.get(key)       # the calibrated preset's, as its scale and power
-            check_step_power(method, v, f"{where}: step_power")
-            if v is not None and v != 1.0:
-                out[key] = float(v)
+            if key == "step_power":
+                check_step_power(method, v, f"{where}: step_power")
+                if v is not None and v != 1.0:
+                    out[key] = float(v)
+            else:
+                check_tap_plane(method, v, f"{where}: tap_plane")
+                if v:
+                    out[key] = True
             continue
         if key in OPTIONAL:
             default, allowed = OPTIONAL[key]
@@ -132,6 +140,7 @@ def describe(spec: dict) -> str:
     steps = f", {spec['steps']} steps" if spec.get("steps") is not None else ""
     spread = f", taps spread ^{spec['step_power']:g}" if spec.get("step_power") is not None \
         else ""
+    spread += ", taps on the slice" if spec.get("tap_plane") else ""
     return f"{spec['method']} {spec['preset']} (radius scale {spec['radius_scale']:.3g}, " \
            f"power {spec['power']:.3g}{steps}{spread}{half}{sep})"
 

@@ -146,25 +146,42 @@ float spread_taps(float f) {
 }
 #endif
 
-// Texel of march step s (1 … STEPS) from t along sgn·dir: false once it leaves the image.
+// Texel si of march step s (1 … STEPS) from t along sgn·dir, and st, the point on the slice's
+// line it was rounded from: false once it leaves the image.
 bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_px,
-                 out ivec2 si) {
+                 out ivec2 si, out vec2 st) {
 #ifdef STEP_POWER
     // taps at ((s - 1 + jitter) / STEPS)^STEP_POWER of the way from 1 texel out to the radius:
     // denser near the centre, where creases a texel or two wide are (XeGTAO's distribution)
     float f = (float(s) - 1.0 + jitter2) / float(STEPS);
-    vec2 st = vec2(t) + sgn * dir * mix(1.0, float(STEPS) * step_px, spread_taps(f));
+    st = vec2(t) + sgn * dir * mix(1.0, float(STEPS) * step_px, spread_taps(f));
 #else
-    vec2 st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
+    st = vec2(t) + sgn * dir * (float(s) - 1.0 + jitter2) * step_px;
 #endif
     si = ivec2(floor(st + 0.5));
     return !(any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size)));
 }
 
-// The view-space point q of march texel si from the shading texel t: false where it gives no
-// tap (si is t itself, or there is no geometry there).
-bool march_point(ivec2 t, ivec2 si, out vec3 q) {
+// The view-space point q of march texel si (rounded from st) from the shading point p, normal n,
+// at texel t: false where it gives no tap (si is t itself, or there is no geometry there).
+// TAP_PLANE: q is moved from si's centre back onto the slice's line at st, along the plane
+// through it parallel to the shading point's (the ray through st meets that plane there). A
+// tap left at the texel centre lies off the slice, up to half a texel to either side, and the
+// horizon is the largest angle over the taps, so on a plane such taps raise false horizons:
+// GTAO and VBAO then read an open plane 2-5 % occluded at grazing views, and more with taps
+// spread towards the centre; with this it reads 1. (Not moved where the ray is parallel to
+// that plane or meets it behind the camera.)
+bool march_point(ivec2 t, ivec2 si, vec2 st, vec3 p, vec3 n, out vec3 q) {
     float ds = depth_at(si);
     q = view_pos(vec2(si), ds);
+#ifdef TAP_PLANE
+    vec3 o = view_pos(st, 0.0);             // the ray through st: o + w·depth
+    vec3 w = view_pos(st, 1.0) - o;
+    float den = dot(n, w);
+    if (abs(den) > 1e-6) {
+        float dd = dot(n, q - o) / den;
+        if (dd > 0.0) q = o + w * dd;
+    }
+#endif
     return si != t && ds != 0.0;
 }

@@ -1,7 +1,8 @@
 #version 330
 // GTAO (Jimenez et al. 2016): per slice, the two horizons are found in screen space and the
 // cosine-weighted visibility is integrated analytically against the normal projected into the
-// slice. Radius R bounds the horizon search. Defines: SLICES, STEPS.
+// slice. Radius R bounds the horizon search. Defines: SLICES, STEPS (STEP_POWER, TAP_PLANE:
+// ao_common.glsl).
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -13,14 +14,15 @@ out vec4 o_ao;
 // cos of the horizon angle from v on one side (sgn = ±1) of a slice, -1 where none. A
 // function called once per side rather than a loop over the two sides: the same AO bit for
 // bit, less time on llvmpipe (as VBAO's side_mask). fall (the fade range) is per pixel.
-float side_horizon(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, vec3 p, vec3 v,
-                   float fall) {
+float side_horizon(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, vec3 p, vec3 n,
+                   vec3 v, float fall) {
     float best = -1.0;
     for (int s = 1; s <= STEPS; ++s) {
         ivec2 si;
-        if (!march_texel(t, dir, sgn, s, jitter2, step_px, si)) break;
+        vec2 st;
+        if (!march_texel(t, dir, sgn, s, jitter2, step_px, si, st)) break;
         vec3 q;
-        if (!march_point(t, si, q)) continue;
+        if (!march_point(t, si, st, p, n, q)) continue;
         vec3 hv = q - p;
         float l = length(hv);
         if (l < 1e-12) continue;
@@ -47,9 +49,9 @@ void main() {
         float np_len, gamma;
         if (!slice_frame(phi, t, d, p, n, v, dir, np_len, gamma)) continue;
         float h[2];
-        h[0] = acos(clamp(side_horizon(t, dir, 1.0, jitter2, step_px, p, v, fall), -1.0,
+        h[0] = acos(clamp(side_horizon(t, dir, 1.0, jitter2, step_px, p, n, v, fall), -1.0,
                           1.0));
-        h[1] = -acos(clamp(side_horizon(t, dir, -1.0, jitter2, step_px, p, v, fall), -1.0,
+        h[1] = -acos(clamp(side_horizon(t, dir, -1.0, jitter2, step_px, p, n, v, fall), -1.0,
                            1.0));
         // clamp horizons to the hemisphere of the projected normal
         float h1 = gamma + max(h[1] - gamma, -0.5 * PI);

@@ -6,7 +6,8 @@
 // railings) occludes only what it covers and light passes behind it. Sectors are uniform in
 // sin(angle from the projected normal), i.e. cosine-weighted within the slice, and each slice
 // is weighted by the projected normal's length, as GTAO does. R bounds the search; u_thickness
-// is the assumed depth of every surface, a fraction of R. Defines: SLICES, STEPS.
+// is the assumed depth of every surface, a fraction of R. Defines: SLICES, STEPS (STEP_POWER,
+// TAP_PLANE: ao_common.glsl).
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -53,14 +54,15 @@ int popcount32(uint x) {
 // The sectors that one side (sgn = ±1) of a slice's march covers. A function called once per
 // side rather than a loop over the two sides: the same AO bit for bit, ~10 % less time on
 // llvmpipe. thick, r2 (R²) and inv_fall (1 / the fade range) are per pixel.
-uint side_mask(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, vec3 p, vec3 v,
-               float thick, float r2, float inv_fall, float cg, float sg) {
+uint side_mask(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, vec3 p, vec3 n,
+               vec3 v, float thick, float r2, float inv_fall, float cg, float sg) {
     uint mask = 0u;
     for (int s = 1; s <= STEPS; ++s) {
         ivec2 si;
-        if (!march_texel(t, dir, sgn, s, jitter2, step_px, si)) break;
+        vec2 st;
+        if (!march_texel(t, dir, sgn, s, jitter2, step_px, si, st)) break;
         vec3 q;
-        if (!march_point(t, si, q)) continue;
+        if (!march_point(t, si, st, p, n, q)) continue;
         vec3 front = q - p;
         float lf2 = dot(front, front);
         if (lf2 < 1e-24 || lf2 > r2) continue;
@@ -103,8 +105,10 @@ void main() {
         float np_len, gamma;
         if (!slice_frame(phi, t, d, p, n, v, dir, np_len, gamma)) continue;
         float cg = cos(gamma), sg = sin(gamma);
-        uint mask = side_mask(t, dir, 1.0, jitter2, step_px, p, v, thick, r2, inv_fall, cg, sg)
-                  | side_mask(t, dir, -1.0, jitter2, step_px, p, v, thick, r2, inv_fall, cg, sg);
+        uint mask = side_mask(t, dir, 1.0, jitter2, step_px, p, n, v, thick, r2, inv_fall, cg,
+                              sg)
+                  | side_mask(t, dir, -1.0, jitter2, step_px, p, n, v, thick, r2, inv_fall, cg,
+                              sg);
         vis += np_len * (1.0 - float(popcount32(mask)) / float(SECTORS));
         weight += np_len;
     }

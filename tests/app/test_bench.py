@@ -77,8 +77,8 @@ def test_gpu_cost_model(capsys):
 
 def test_a_variant_label_names_its_prior_settings(tmp_path):
     """bench accuracy's network label names a prior's optional settings (two priors of one
-    preset are two different inputs): steps, a tap spread, half resolution, a separable
-    denoise."""
+    preset are two different inputs): steps, a tap spread, taps on the slice, half resolution,
+    a separable denoise."""
     import torch
 
     from deepao.bench_accuracy import _network
@@ -87,13 +87,13 @@ def test_a_variant_label_names_its_prior_settings(tmp_path):
     from deepao.training.model import DeepAO, UNetConfig
     torch.manual_seed(0)
     spec = {"method": "vbao", "preset": "low", "steps": 4, "denoise_filter": "separable",
-            "step_power": 1.5}
+            "step_power": 1.5, "tap_plane": True}
     path = tmp_path / "s4" / "model.deepao"
     path.parent.mkdir()
     fmt.save(path, freeze(DeepAO(UNetConfig(prior=spec)).eval()))
     net = _network(path)
     assert net["architecture"] == "widths 4-8-16-32 + vbao low prior (4 steps, taps spread " \
-                                  "^1.5, separable denoise)"
+                                  "^1.5, taps on the slice, separable denoise)"
     assert net["label"].startswith("[s4: ")
 
 

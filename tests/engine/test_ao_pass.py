@@ -243,6 +243,37 @@ def test_vbao_lets_light_pass_behind_thin_occluders(egl_ctx):
         AmbientOcclusion(egl_ctx, "vbao", radius=1.0, thickness=0)
 
 
+def test_taps_on_the_slice_read_an_open_plane_open(egl_ctx):
+    """A ground plane seen at a grazing angle, nothing on it: GTAO and VBAO with their taps
+    left at texel centres (off the slice's line) raise false horizons and read it occluded;
+    moved back onto the slice's line (``tap_plane``, the presets' default) VBAO reads it 1
+    and GTAO within its few slices' estimator error. HBAO has no such taps."""
+    import trimesh
+    from deepao.engine.scene import from_trimesh
+    scene = from_trimesh(trimesh.creation.box(extents=(40, 0.01, 40)))
+    cam = Camera(eye=(0, 0.5, 6), target=(0, 0, 0), fov_y=50, width=64, height=64, near=0.01,
+                 far=100)
+    gb = render_gbuffer(egl_ctx, scene, cam)
+    plane = gb.depth > 0
+    assert plane.mean() > 0.4
+    mean = {}
+    for method in ("gtao", "vbao"):
+        for on in (None, True, False):
+            ao = AmbientOcclusion(egl_ctx, method, radius=0.5, preset="high", denoise=False,
+                                  flip_y=False, tap_plane=on)
+            mean[method, on] = float(ao.render_arrays(gb.depth, gb.normal, cam)[plane].mean())
+            ao.release()
+        assert mean[method, None] == mean[method, True]          # the presets' default: on
+        assert mean[method, False] < 0.99, mean
+    assert mean["vbao", True] > 0.9999 and mean["gtao", True] > 0.995, mean
+    for bad in ("yes", 1):
+        with pytest.raises(InputError, match="tap_plane must be true or false"):
+            AmbientOcclusion(egl_ctx, "vbao", radius=1.0, tap_plane=bad)
+    with pytest.raises(InputError, match="not hbao"):
+        AmbientOcclusion(egl_ctx, "hbao", radius=1.0, tap_plane=True)
+    AmbientOcclusion(egl_ctx, "hbao", radius=1.0, tap_plane=False).release()
+
+
 @pytest.mark.parametrize("method", ["gtao", "vbao"])
 def test_spread_taps_find_a_crease_a_texel_wide(egl_ctx, method):
     """A wall with a groove two texels wide and as deep (view straight at it): with R many

@@ -247,10 +247,10 @@ def perspective_hashes(ctx) -> dict:
     for method in METHODS:
         # fixed settings, not the calibration file's (a recalibration is not a change here)
         # (deepao: the direct conv kernel, which the hashes were recorded with; gtao/vbao:
-        # the uniform taps, not the presets' spread, added later)
+        # the uniform taps at texel centres, not the presets' taps, changed later)
         kw = {"model": model, "kernel": "direct"} if method == "deepao" else \
             {"preset": "medium", "radius_scale": 1.0, "power": 1.0,
-             **({"step_power": 1.0} if method in SPREAD else {})}
+             **({"step_power": 1.0, "tap_plane": False} if method in SPREAD else {})}
         ao = AmbientOcclusion(ctx, method, **kw)      # one pass: the network compiles once
         for tag, mode, depth, normal in [("linear", "linear", gb.depth, gb.normal),
                                          ("hardware", "hardware", hw, gb.normal),

@@ -447,11 +447,12 @@ def test_a_prior_with_spread_taps_is_that_classical_pass(egl_ctx, view, tmp_path
                              "#define STEP_POWER 1.5\n", seed=11)
 
 
-def test_a_spec_takes_the_spread_its_calibration_was_fitted_with(egl_ctx, view, tmp_path):
-    """A spec that leaves radius scale and power to the calibration takes the tap spread they
-    were fitted with; one with its own and no ``step_power`` (every model's resolved spec from
-    before the presets spread their taps) keeps uniform taps in the trainer's renderer, the AO
-    pass and a pack: the classical pass with ``step_power=1``, not the presets' spread."""
+def test_a_spec_takes_the_taps_its_calibration_was_fitted_with(egl_ctx, view, tmp_path):
+    """A spec that leaves radius scale and power to the calibration takes the taps they were
+    fitted with (spread, on the slice's line); one with its own and neither field (every
+    model's resolved spec from before the presets changed their taps) keeps uniform taps at
+    texel centres in the trainer's renderer, the AO pass and a pack: the classical pass with
+    ``step_power=1, tap_plane=False``, not the presets' taps."""
     cal = calibration().get("vbao", {}).get("low", {})
     assert resolve({"method": "vbao", "preset": "low"}).get("step_power", 1.0) == \
         cal.get("step_power", 1.0)
@@ -463,14 +464,20 @@ def test_a_spec_takes_the_spread_its_calibration_was_fitted_with(egl_ctx, view, 
     prior = pr.render(gb.depth, gb.normal, cam, 0.5)
     pr.release()
     classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", radius_scale=1.275,
-                                 power=1.725, step_power=1.0, flip_y=False)
+                                 power=1.725, step_power=1.0, tap_plane=False, flip_y=False)
     assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
-    classical.configure(step_power=None)                      # the presets' spread
-    assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    for field in ("step_power", "tap_plane"):                 # the presets' taps
+        classical.configure(**{field: None})
+        assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+        classical.configure(step_power=1.0, tap_plane=False)
     classical.release()
+    assert resolve({"method": "vbao", "preset": "low"}).get("tap_plane", False) == \
+        cal.get("tap_plane", False)
+    assert "tap_plane" not in resolve(old) and resolve(dict(old, tap_plane=True))["tap_plane"]
     fz = freeze(_random_model(12, old, None, batchnorm_stats=False))
     shader = next(p for p in build_pack(fz, "compute").passes if p.classical).shaders["fragment"]
     assert "#define STEPS 6\n" in shader and "#define STEP_POWER" not in shader
+    assert "#define TAP_PLANE" not in shader
     ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=fz, flip_y=False)
     try:
         want = run_torch(_random_model(12, old, None, batchnorm_stats=False), gb.depth,

@@ -593,12 +593,14 @@ def test_calibrate_fits_every_preset(tiny_data, tmp_path, capsys):
             assert v["dataset"] == name
             # a method that spreads its taps records the spread it was fitted with
             assert v.get("step_power") == (PRESET_STEP_POWER if meth == "vbao" else None)
+            assert v.get("tap_plane") == (True if meth == "vbao" else None)
     assert cal["gtao"]["low"]["dataset"] == "older" and cal["gtao"]["low"]["radius_scale"] == 2
     assert cal["datasets"] == {"older": {"pairs": 9, "scenes": ["a"]},
                                name: {"pairs": 2, "scenes": cal["datasets"][name]["scenes"]}}
     printed = capsys.readouterr().out
     assert f"| ssao | high | {name} |" in printed and "| gtao | low | older |" in printed
-    assert f" | {PRESET_STEP_POWER} | " in printed and "| 2.0 | 1.0 | 1.0 | 0.5000 |" in printed
+    assert f" | spread {PRESET_STEP_POWER}, on the slice | " in printed
+    assert "| 2.0 | 1.0 | spread 1.0 | 0.5000 |" in printed
     assert main(["calibrate", "--data", str(tiny_data), "--methods", "vxao",
                  "--out", str(out)]) == 2
     assert "unknown method" in capsys.readouterr().err
