@@ -37,8 +37,8 @@ MAX_STEP_POWER = 4.0
 # their presets' spread: XeGTAO's default sample distribution power (its taps at f² of the
 # radius); ``step_power=1.0`` gives the uniform taps presets had before
 PRESET_STEP_POWER = 2.0
-# and their taps are moved back onto the slice's line (glsl/ao_common.glsl's TAP_PLANE), so an
-# open plane reads 1; ``tap_plane=False`` leaves them at their texels' centres, as before
+# (their presets also move each tap back onto the slice's line, glsl/ao_common.glsl's
+# TAP_PLANE, so an open plane reads 1: AOSettings.tap_plane, False as before)
 # the denoise's filters: "5x5" (one pass, 25 taps) or "separable" (an x pass and a y pass of
 # 5 taps each: ~half the time on llvmpipe, within ~1e-4 of the 5×5 on average)
 DENOISE_FILTERS = ("5x5", "separable")

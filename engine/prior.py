@@ -9,8 +9,9 @@ quarter of the prior's cost; ``denoise_filter: "separable"`` denoises in an x an
 taps instead of one of 5×5; ``steps: 4`` marches that many steps per direction instead of the
 preset's, for GTAO, VBAO and HBAO; ``step_power: 1.5`` spreads a GTAO or VBAO prior's taps
 as ((s − 1 + jitter) / steps)^1.5 of the radius, denser near the centre, instead of
-uniformly). :func:`resolve` fills in every field — the calibrated radius scale and power of
-that method and preset included, and then the tap spread they were fitted with — so a model
+uniformly; ``tap_plane: true`` moves them from their texels' centres back onto the slice's
+line). :func:`resolve` fills in every field — the calibrated radius scale and power of
+that method and preset included, and then the taps they were fitted with — so a model
 records the exact prior it was trained with and later calibration or preset changes cannot
 alter it. Every path computes the
 prior with the same GL pass (:class:`deepao.engine.prior_pass.PriorRenderer` for arrays, the AO
@@ -52,8 +53,8 @@ OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_F
 
 
 def with_defaults(spec: dict) -> dict:
-    """A resolved spec with its :data:`OPTIONAL` fields, ``steps`` and ``step_power`` filled
-    in: every setting of the prior's pass as :class:`AOSettings` fields, so none is taken
+    """A resolved spec with its :data:`OPTIONAL` fields, ``steps``, ``step_power`` and
+    ``tap_plane`` filled in: every setting of the prior's pass as :class:`AOSettings` fields, so none is taken
     from the settings it is applied over (the AO pass's own) or from the presets."""
     return {**{k: d for k, (d, _) in OPTIONAL.items()}, "steps": None, "step_power": 1.0,
             "tap_plane": False, **spec}
