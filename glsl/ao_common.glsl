@@ -162,8 +162,8 @@ bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_
     return !(any(lessThan(si, ivec2(0))) || any(greaterThanEqual(si, u_size)));
 }
 
-// The view-space point q of march texel si (rounded from st) from the shading point p, normal n,
-// at texel t: false where it gives no tap (si is t itself, or there is no geometry there).
+// The view-space point q of march texel si (rounded from st), for the shading texel t and its
+// normal n: false where it gives no tap (si is t itself, or there is no geometry there).
 // TAP_PLANE: q is moved from si's centre back onto the slice's line at st, along the plane
 // through it parallel to the shading point's (the ray through st meets that plane there). A
 // tap left at the texel centre lies off the slice, up to half a texel to either side, and the
@@ -171,9 +171,10 @@ bool march_texel(ivec2 t, vec2 dir, float sgn, int s, float jitter2, float step_
 // GTAO and VBAO then read an open plane 2-5 % occluded at grazing views, and more with taps
 // spread towards the centre; with this it reads 1. (Not moved where the ray is parallel to
 // that plane or meets it behind the camera.)
-bool march_point(ivec2 t, ivec2 si, vec2 st, vec3 p, vec3 n, out vec3 q) {
+bool march_point(ivec2 t, ivec2 si, vec2 st, vec3 n, out vec3 q) {
     float ds = depth_at(si);
     q = view_pos(vec2(si), ds);
+    if (si == t || ds == 0.0) return false;
 #ifdef TAP_PLANE
     vec3 o = view_pos(st, 0.0);             // the ray through st: o + w·depth
     vec3 w = view_pos(st, 1.0) - o;
@@ -183,5 +184,5 @@ bool march_point(ivec2 t, ivec2 si, vec2 st, vec3 p, vec3 n, out vec3 q) {
         if (dd > 0.0) q = o + w * dd;
     }
 #endif
-    return si != t && ds != 0.0;
+    return true;
 }

@@ -22,7 +22,7 @@ float side_horizon(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, v
         vec2 st;
         if (!march_texel(t, dir, sgn, s, jitter2, step_px, si, st)) break;
         vec3 q;
-        if (!march_point(t, si, st, p, n, q)) continue;
+        if (!march_point(t, si, st, n, q)) continue;
         vec3 hv = q - p;
         float l = length(hv);
         if (l < 1e-12) continue;

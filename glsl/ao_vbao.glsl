@@ -62,7 +62,7 @@ uint side_mask(ivec2 t, vec2 dir, float sgn, float jitter2, float step_px, vec3 
         vec2 st;
         if (!march_texel(t, dir, sgn, s, jitter2, step_px, si, st)) break;
         vec3 q;
-        if (!march_point(t, si, st, p, n, q)) continue;
+        if (!march_point(t, si, st, n, q)) continue;
         vec3 front = q - p;
         float lf2 = dot(front, front);
         if (lf2 < 1e-24 || lf2 > r2) continue;
