@@ -63,6 +63,7 @@ def _network(path):
     prior, 33,941 params]' (the model's folder first)."""
     from deepao.commands import load_frozen
     from deepao.training.infer import shipped_model_path
+    from deepao.engine.prior import options
     from deepao.training.model import DeepAO, UNetConfig
     frozen = load_frozen(path)
     cfg = UNetConfig.from_dict(frozen.meta["config"])
@@ -70,15 +71,7 @@ def _network(path):
     if cfg.up_widths:
         name += " up " + "-".join(str(w) for w in cfg.up_widths)
     if cfg.prior:
-        # the spec's optional fields where set: two priors of one preset are two inputs
-        extra = [w for k, w in (("resolution", "half-res"), ("denoise_filter", "separable "
-                                                               "denoise")) if k in cfg.prior]
-        if cfg.prior.get("tap_plane"):
-            extra.insert(0, "taps on the slice")
-        if "step_power" in cfg.prior:
-            extra.insert(0, f"taps spread ^{cfg.prior['step_power']:g}")
-        if "steps" in cfg.prior:
-            extra.insert(0, f"{cfg.prior['steps']} steps")
+        extra = options(cfg.prior, half="half-res")    # two priors of one preset differ
         name += f" + {cfg.prior['method']} {cfg.prior['preset']} prior" + \
             (f" ({', '.join(extra)})" if extra else "")
     else:

@@ -135,15 +135,26 @@ def resolve(spec, where: str = "prior") -> dict:
     return out
 
 
+def options(spec: dict, half: str = "at half resolution") -> list:
+    """A resolved spec's settings beyond its method, preset, scale and power, in words, where
+    set: two priors of one preset that differ in these are two different inputs."""
+    out = []
+    if spec.get("steps") is not None:
+        out.append(f"{spec['steps']} steps")
+    if spec.get("step_power") is not None:
+        out.append(f"taps spread ^{spec['step_power']:g}")
+    if spec.get("tap_plane"):
+        out.append("taps on the slice")
+    if spec.get("resolution", 1.0) != 1.0:
+        out.append(half)
+    if spec.get("denoise_filter", "5x5") != "5x5":
+        out.append("separable denoise")
+    return out
+
+
 def describe(spec: dict) -> str:
-    half = ", at half resolution" if spec.get("resolution", 1.0) != 1.0 else ""
-    sep = ", separable denoise" if spec.get("denoise_filter", "5x5") != "5x5" else ""
-    steps = f", {spec['steps']} steps" if spec.get("steps") is not None else ""
-    spread = f", taps spread ^{spec['step_power']:g}" if spec.get("step_power") is not None \
-        else ""
-    spread += ", taps on the slice" if spec.get("tap_plane") else ""
     return f"{spec['method']} {spec['preset']} (radius scale {spec['radius_scale']:.3g}, " \
-           f"power {spec['power']:.3g}{steps}{spread}{half}{sep})"
+           f"power {spec['power']:.3g}{''.join(', ' + o for o in options(spec))})"
 
 
 def check_given(spec: dict | None, given: bool, hint: str = "pass prior=") -> None:
