@@ -16,7 +16,8 @@ behaviour beyond what is stated are left out.
 * The classical passes are counted from their shaders' loops (``glsl/ao_*.glsl`` with the
   preset's sizes): every tap reads a depth texel; ``bytes`` counts two bounds, every tap from
   DRAM (``worst``: large radii in pixels, no reuse between neighbours) and every texel once
-  (``best``); FLOPs per tap are estimates of each loop body, stated in ``TAP_FLOPS``.
+  (``best``); FLOPs per tap are estimates of each loop body, stated in ``TAP_FLOPS``. A pass
+  that a denoise reads writes 8 bytes a pixel (AO and depth, RG32F), the others 4.
 """
 
 from __future__ import annotations
@@ -107,12 +108,14 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     best = n * (4 + 12)                       # each depth and normal texel once
     worst = n * (taps * 4 + 4 + 12)           # every tap a DRAM read
     label = f"{method} {preset}" + ("" if steps is None else f", {steps} steps")
-    out = [PassCost(label, flops, best, n * 4, worst)]
-    if method in DENOISED and denoise and denoise_filter == "separable":
-        # two passes of 5 taps (x, then y over the x pass's output), from the cache
+    denoised = method in DENOISED and denoise
+    # a pass that a denoise reads writes (AO, depth) as RG32F, 8 bytes (ClassicalPass.packed)
+    out = [PassCost(label, flops, best, n * (8 if denoised else 4), worst)]
+    if denoised and denoise_filter == "separable":
+        # two passes of 5 taps (x, then y over the x pass's (AO, depth)), from the cache
         out += [PassCost(f"{method} denoise {axis}", n * (PIXEL_FLOPS["denoise"] + 5 * TAP_FLOPS[
-            "denoise"]), n * 8, n * 4) for axis in "xy"]
-    elif method in DENOISED and denoise:
+            "denoise"]), n * 8, n * (8 if axis == "x" else 4)) for axis in "xy"]
+    elif denoised:
         # a 5×5 neighbourhood: its taps come from the cache (no worst-case bound)
         out.append(PassCost(f"{method} denoise", n * (PIXEL_FLOPS["denoise"] + 25 * TAP_FLOPS[
             "denoise"]), n * 8, n * 4))

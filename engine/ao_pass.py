@@ -186,13 +186,16 @@ class AmbientOcclusion:
 
     def _target(self, key, size, *components):
         """Float textures (``components`` channels each; default one R32F) and one framebuffer
-        over them, kept under ``key`` and reallocated when the size changes."""
+        over them, kept under ``key`` and reallocated when the size or the channels change
+        (a pass that a denoise follows writes two: ``configure(denoise=...)`` switches)."""
+        components = components or (1,)
         texs, fbo = self._targets.get(key, ((), None))
-        if not texs or texs[0].size != size:
+        if not texs or texs[0].size != size or \
+                tuple(t.components for t in texs) != tuple(components):
             if fbo is not None:
                 release_framebuffers(self.ctx, fbo, *texs)
             texs = []
-            for c in components or (1,):
+            for c in components:
                 tex = self.ctx.texture(size, c, dtype="f4")
                 tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
                 texs.append(tex)
@@ -373,11 +376,14 @@ class AmbientOcclusion:
             last = k == len(passes) - 1
             # the last denoise writes "ao_denoised"; a separable denoise's x pass its own target
             name = "ao_raw" if not cp.denoise else "ao_denoised" if last else f"ao_{cp.tag}"
-            (tex,), fbo = self._target(key + name, (w, h))
+            # a pass that a denoise follows writes (AO, depth) into an RG target (cp.packed)
+            (tex,), fbo = self._target(key + name, (w, h), 2 if cp.packed else 1)
             if cp.denoise:
                 out.use(0)
-                depth.use(1)
-                values = {"u_ao": 0, "u_depth": 1, "u_size": (w, h)}
+                values = {"u_ao": 0, "u_size": (w, h)}
+                if cp.reads_depth:
+                    depth.use(1)
+                    values["u_depth"] = 1
             else:
                 depth.use(0)
                 normal.use(1)

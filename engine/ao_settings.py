@@ -112,7 +112,8 @@ def classical_uniforms(s: AOSettings) -> dict:
 class ClassicalPass:
     """One pass of a classical method: its shader file, defines and constant uniforms. The AO
     pass reads depth and normals and has ``radius_scale`` (``u_radius`` = R × it); the
-    denoise (``radius_scale`` None) reads the AO pass's output (``u_ao``) and depth."""
+    denoise (``radius_scale`` None) reads the pass before it (``u_ao``): (AO, depth) packed in
+    an RG texture (:attr:`packed`), or AO and ``u_depth``."""
     shader: str
     defines: dict = field(default_factory=dict)
     uniforms: dict = field(default_factory=dict)
@@ -121,6 +122,18 @@ class ClassicalPass:
     @property
     def denoise(self) -> bool:
         return self.radius_scale is None
+
+    @property
+    def packed(self) -> bool:
+        """Whether the pass writes (AO, depth) into an RG target (``PACK_DEPTH``: a denoise
+        reads it) rather than AO alone."""
+        return "PACK_DEPTH" in self.defines
+
+    @property
+    def reads_depth(self) -> bool:
+        """Whether the pass reads the depth buffer: every pass but a denoise that takes the
+        depth packed beside the AO (``PACKED_INPUT``)."""
+        return "PACKED_INPUT" not in self.defines
 
     @property
     def tag(self) -> str:
@@ -202,11 +215,16 @@ def classical_passes(s: AOSettings) -> list:
             defines["STEP_POWER_HALVES"] = int(halves)
     if tap_plane(s):
         defines["TAP_PLANE"] = 1
+    denoised = s.method in DENOISED and s.denoise
+    if denoised:        # the denoise reads each tap's AO and depth in one fetch (PACK_DEPTH)
+        defines["PACK_DEPTH"] = 1
     first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),
                           calibrated(s, "radius_scale"))
-    if s.method not in DENOISED or not s.denoise:
+    if not denoised:
         return [first]
     u = {"u_sharpness": float(s.denoise_sharpness)}
-    if s.denoise_filter == "separable":
-        return [first] + [ClassicalPass("ao_denoise.glsl", {"DENOISE_AXIS": a}, u) for a in (0, 1)]
-    return [first, ClassicalPass("ao_denoise.glsl", uniforms=u)]
+    if s.denoise_filter == "separable":     # the x pass hands (AO, depth) on to the y pass
+        return [first] + [ClassicalPass("ao_denoise.glsl", dict(
+            {"DENOISE_AXIS": a, "PACKED_INPUT": 1}, **({"PACK_DEPTH": 1} if a == 0 else {})), u)
+            for a in (0, 1)]
+    return [first, ClassicalPass("ao_denoise.glsl", {"PACKED_INPUT": 1}, u)]

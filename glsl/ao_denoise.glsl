@@ -2,6 +2,9 @@
 // Depth-aware spatial denoise (5×5, Gaussian × depth similarity), as GTAO's spatial pass.
 // DENOISE_AXIS 0 or 1: one axis (x or y) of its separable approximation, 5 taps instead of 25
 // (two passes, x then y; the Gaussian is separable, the depth weight is taken per pass).
+// PACKED_INPUT: u_ao holds (AO, geometry depth or 0) — the AO pass's PACK_DEPTH output
+// (ao_common.glsl ao_output) — and each tap reads both in one fetch (u_depth unused); else the
+// depth comes from u_depth. PACK_DEPTH: the output is (AO, depth) too, for the next denoise pass.
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -11,10 +14,32 @@ uniform ivec2 u_size;
 uniform float u_sharpness;   // relative depth difference that halves a weight
 out vec4 o_ao;
 #include "geometry.glsl"
+
+// AO (x) and depth (y) at texel s
+vec2 ao_depth(ivec2 s) {
+#ifdef PACKED_INPUT
+    return texelFetch(u_ao, s, 0).rg;
+#else
+    return vec2(texelFetch(u_ao, s, 0).r, texelFetch(u_depth, s, 0).r);
+#endif
+}
+
+vec4 denoised(float ao, float d) {
+#ifdef PACK_DEPTH
+    return vec4(ao, d, 0.0, 0.0);
+#else
+    return vec4(ao);
+#endif
+}
+
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
+#ifdef PACKED_INPUT
+    float d = texelFetch(u_ao, t, 0).g;
+#else
     float d = texelFetch(u_depth, t, 0).r;
-    if (!is_geometry(d)) { o_ao = vec4(1.0); return; }
+#endif
+    if (!is_geometry(d)) { o_ao = denoised(1.0, 0.0); return; }
 #if !defined DENOISE_AXIS
     const int RX = 2, RY = 2;
 #elif DENOISE_AXIS == 0
@@ -26,14 +51,14 @@ void main() {
     for (int y = -RY; y <= RY; ++y) {
         for (int x = -RX; x <= RX; ++x) {
             ivec2 s = clamp(t + ivec2(x, y), ivec2(0), u_size - ivec2(1));
-            float ds = texelFetch(u_depth, s, 0).r;
-            if (!is_geometry(ds)) continue;
-            float rel = abs(ds - d) / d / u_sharpness;
+            vec2 ad = ao_depth(s);
+            if (!is_geometry(ad.y)) continue;
+            float rel = abs(ad.y - d) / d / u_sharpness;
             float w = exp(-0.5 * float(x * x + y * y) / 2.25) / (1.0 + rel * rel);
-            sum += w * texelFetch(u_ao, s, 0).r;
+            sum += w * ad.x;
             wsum += w;
         }
     }
-    o_ao = vec4(sum / max(wsum, 1e-12));
+    o_ao = denoised(sum / max(wsum, 1e-12), d);
 }
 #endif

@@ -1,8 +1,8 @@
 #version 330
 // GTAO (Jimenez et al. 2016): per slice, the two horizons are found in screen space and the
 // cosine-weighted visibility is integrated analytically against the normal projected into the
-// slice. Radius R bounds the horizon search. Defines: SLICES, STEPS (STEP_POWER, TAP_PLANE:
-// ao_common.glsl).
+// slice. Radius R bounds the horizon search. Defines: SLICES, STEPS (STEP_POWER, TAP_PLANE,
+// PACK_DEPTH: ao_common.glsl).
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -37,7 +37,7 @@ void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
     float d;
     vec3 p, n;
-    if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
+    if (!surface_at(t, d, p, n)) { o_ao = ao_output(1.0, 0.0); return; }
     vec3 v = -view_ray(p);
     float step_px, jitter, jitter2;
     march_setup(t, d, STEPS, step_px, jitter, jitter2);
@@ -61,6 +61,6 @@ void main() {
         float a1 = 0.25 * (-cos(2.0 * h1 - gamma) + cg + 2.0 * h1 * sg);
         vis += np_len * (a0 + a1);
     }
-    o_ao = vec4(pow(clamp(vis / float(SLICES), 0.0, 1.0), u_power));
+    o_ao = ao_output(pow(clamp(vis / float(SLICES), 0.0, 1.0), u_power), d);
 }
 #endif

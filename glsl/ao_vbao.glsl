@@ -7,7 +7,7 @@
 // sin(angle from the projected normal), i.e. cosine-weighted within the slice, and each slice
 // is weighted by the projected normal's length, as GTAO does. R bounds the search; u_thickness
 // is the assumed depth of every surface, a fraction of R. Defines: SLICES, STEPS (STEP_POWER,
-// TAP_PLANE: ao_common.glsl).
+// TAP_PLANE, PACK_DEPTH: ao_common.glsl).
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -87,7 +87,7 @@ void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
     float d;
     vec3 p, n;
-    if (!surface_at(t, d, p, n)) { o_ao = vec4(1.0); return; }
+    if (!surface_at(t, d, p, n)) { o_ao = ao_output(1.0, 0.0); return; }
     vec3 v = -view_ray(p);
     float step_px, jitter, jitter2;
     march_setup(t, d, STEPS, step_px, jitter, jitter2);
@@ -113,6 +113,6 @@ void main() {
         weight += np_len;
     }
     float ao = weight > 0.0 ? vis / weight : 1.0;
-    o_ao = vec4(pow(clamp(ao, 0.0, 1.0), u_power));
+    o_ao = ao_output(pow(clamp(ao, 0.0, 1.0), u_power), d);
 }
 #endif

@@ -121,7 +121,7 @@ static void link(GLuint prog, const char *name) {
 
 /* ------------------------------------------------------------------------ textures */
 typedef struct { char name[128]; GLuint tex; int level; GLenum fmt; int w, h; } texture;
-#define PACK_VERSION 5
+#define PACK_VERSION 6
 static texture textures[MAX_TEX];
 static int n_textures = 0;
 
@@ -310,18 +310,21 @@ int main(int argc, char **argv) {
         const char *fmt = jstr(t, "format", t->key);
         const jval *size = json_get(t, "size");
         if (size && size->type == J_STR) {
-            /* a classical pass's whole texture (the prior, a half-resolution prior's
-             * intermediates): R32F or RGBA32F at the image size or half of it, sampled NEAREST */
+            /* a classical pass's whole texture (the prior, what its denoise reads, a
+             * half-resolution prior's intermediates): R32F, RG32F (AO and depth, pack version
+             * 6) or RGBA32F at the image size or half of it, sampled NEAREST */
             int half = !strcmp(size->str, "half");
             if (!half && strcmp(size->str, "image"))
                 die("pack.json: texture %s: size '%s' (expected image or half)", t->key, size->str);
-            int rgba = !strcmp(fmt, "rgba32f");
-            if (!rgba && strcmp(fmt, "r32f"))
-                die("pack.json: texture %s: whole-image textures are r32f or rgba32f", t->key);
-            x->fmt = rgba ? GL_RGBA32F : GL_R32F;
+            int rgba = !strcmp(fmt, "rgba32f"), rg = !strcmp(fmt, "rg32f");
+            if (!rgba && !rg && strcmp(fmt, "r32f"))
+                die("pack.json: texture %s: whole-image textures are r32f, rg32f or rgba32f",
+                    t->key);
+            x->fmt = rgba ? GL_RGBA32F : rg ? GL_RG32F : GL_R32F;
             x->w = half ? (w + 1) / 2 : w;
             x->h = half ? (h + 1) / 2 : h;
-            x->tex = make_tex(x->w, x->h, x->fmt, rgba ? GL_RGBA : GL_RED, NULL, GL_NEAREST);
+            x->tex = make_tex(x->w, x->h, x->fmt, rgba ? GL_RGBA : rg ? GL_RG : GL_RED, NULL,
+                              GL_NEAREST);
             continue;
         }
         x->fmt = !strcmp(fmt, "rgba16f") ? GL_RGBA16F : GL_RGBA32F;

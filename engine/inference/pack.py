@@ -40,8 +40,10 @@ it), read ``u_tan_half_fov``, ``u_ortho_half_height`` and ``u_aspect`` from the 
 (``projection`` in pack.json: perspective or orthographic), and write the image-size
 R32F texture ``prior`` (``textures``: ``"size": "image"``) that the network passes sample.
 A half-resolution prior's passes also write half-size textures (``"size": "half"``, R32F, the
-downsampled normals RGBA32F; sampled NEAREST like ``prior``). So a host runs one list from
-depth and normals alone (``host_uniforms`` in pack.json).
+downsampled normals RGBA32F; sampled NEAREST like ``prior``). Since version 6 the pass a
+denoise reads (``prior_raw``, a separable denoise's ``prior_denoise_x``) writes RG32F: (AO,
+depth), so each denoise tap is one fetch. So a host runs one list from depth and normals alone
+(``host_uniforms`` in pack.json).
 """
 
 from __future__ import annotations
@@ -60,7 +62,9 @@ from deepao.engine.format import FrozenModel
 
 from . import codegen, plan as planner
 
-PACK_VERSION = 5
+PACK_VERSION = 6
+# whole-texture formats of classical passes (pack.json "textures" with a "size" rule) -> channels
+WHOLE_FORMATS = {"r32f": 1, "rg32f": 2, "rgba32f": 4}
 ALIGN = 256
 
 
@@ -110,8 +114,8 @@ def build_pack(model: FrozenModel, target: str, fused: bool = True, fp16: bool =
     fmt = "rgba16f" if fp16 else "rgba32f"
     textures, out, blob = {}, [], bytearray()
     if model.graph.prior_spec is not None:
-        out = prior_passes(model.graph.prior_spec)
-        textures.update(prior_textures(out))
+        out, prior_tex = prior_passes(model.graph.prior_spec)
+        textures.update(prior_tex)
     for p in passes:
         p = codegen.generate(p, model, target, fp16, weights, store=store,
                              kernel=kernel, reads=reads, host_images=host_images)
@@ -142,8 +146,9 @@ PRIOR_HALF, PRIOR_HALF_DEPTH, PRIOR_HALF_NORMAL = "prior_half", "prior_half_dept
     "prior_half_normal"         # a half-resolution prior's textures (half size)
 
 
-def prior_passes(spec: dict) -> list:
-    """A prior model's classical prior as pack passes: the AO pass's own passes
+def prior_passes(spec: dict) -> tuple:
+    """A prior model's classical prior as pack passes and the whole textures they write
+    (pack.json ``textures`` entries: :func:`prior_textures`): the AO pass's own passes
     (:func:`~deepao.engine.ao_settings.classical_passes`: shader, defines, uniforms) as
     fragment passes — the method's pass into ``prior_raw`` and, for a denoised method, the
     depth-aware denoise into :data:`PRIOR` (else the first pass writes it), at image size; a
@@ -151,7 +156,8 @@ def prior_passes(spec: dict) -> list:
     into a texture of that name, then ``prior_denoise_y`` into :data:`PRIOR`.
     A half-resolution prior (spec ``resolution: 0.5``) runs them at the half size
     (``"half"``: ⌈W/2⌉×⌈H/2⌉) on the inputs' 2×2 nearest-geometry downsample and upsamples the
-    result depth-aware into :data:`PRIOR`: the chain the AO pass runs for it."""
+    result depth-aware into :data:`PRIOR`: the chain the AO pass runs for it. A pass that a
+    denoise reads writes (AO, depth) into an RG32F texture (``ClassicalPass.packed``)."""
     from deepao.engine import shader_source
     from deepao.engine.ao_settings import AOSettings, classical_passes
     from deepao.engine.prior import resolve, with_defaults
@@ -175,6 +181,7 @@ def prior_passes(spec: dict) -> list:
                             radius_scale=radius_scale, half=on == "half")
     depth, normal = "input:depth", "input:normal"
     out = []
+    packed = set()      # targets holding (AO, depth): RG32F (prior_textures)
     if half:
         out.append(classical("prior_downsample", "ao_downsample.glsl", {},
                              [["u_depth", depth], ["u_normal", normal]],
@@ -184,30 +191,33 @@ def prior_passes(spec: dict) -> list:
     for k, cp in enumerate(passes):
         last = k == len(passes) - 1
         # a denoise reads the pass before it (a separable one's y pass reads its x pass)
-        samplers = [["u_ao", prev], ["u_depth", depth]] if cp.denoise else \
-            [["u_depth", depth], ["u_normal", normal]]
+        samplers = [["u_ao", prev]] + ([["u_depth", depth]] if cp.reads_depth else []) \
+            if cp.denoise else [["u_depth", depth], ["u_normal", normal]]
         name = f"prior_{cp.tag}" if cp.denoise else f"prior_{s.method}"
         target = (PRIOR_HALF if half else PRIOR) if last else \
             "prior_raw" if not cp.denoise else name
         out.append(classical(name, cp.shader, cp.defines, samplers, target, {"u_size": size},
                              cp.uniforms, None if cp.denoise else float(cp.radius_scale)))
+        if cp.packed:
+            packed.add(target)
         prev = target
     if half:
         out.append(classical("prior_upsample", "ao_upsample.glsl", {},
                              [["u_ao", PRIOR_HALF], ["u_depth_lo", PRIOR_HALF_DEPTH],
                               ["u_depth", "input:depth"]], PRIOR, {"u_lo_size": "half"},
                              {"u_sharpness": float(s.denoise_sharpness)}, on="image"))
-    return out
+    return out, prior_textures(out, packed)
 
 
-def prior_textures(passes: list) -> dict:
-    """The whole textures :func:`prior_passes` write: pack.json ``textures`` entries (R32F,
-    the half-size normals RGBA32F; ``"size"``: their size rule)."""
+def prior_textures(passes: list, packed=()) -> dict:
+    """The whole textures ``passes`` (:func:`prior_passes`) write: pack.json ``textures``
+    entries (R32F; RG32F for those in ``packed``, (AO, depth) that a denoise reads; the
+    half-size normals RGBA32F; ``"size"``: their size rule)."""
     out = {}
     for p in passes:
         for t in p.outputs:
-            out[t] = {"level": 0, "format": "rgba32f" if t == PRIOR_HALF_NORMAL else "r32f",
-                      "size": p.dispatch}
+            fmt = "rgba32f" if t == PRIOR_HALF_NORMAL else "rg32f" if t in packed else "r32f"
+            out[t] = {"level": 0, "format": fmt, "size": p.dispatch}
     return out
 
 
@@ -373,6 +383,10 @@ def load_pack(folder) -> Pack:
     if focal is not None and not (isinstance(focal, (int, float)) and focal > 0):
         raise InputError(f"{f}: footprint.train_focal_px must be a number > 0 or null, "
                          f"got {focal!r}")
+    for name, spec in doc["textures"].items():
+        if "size" in spec and spec.get("format") not in WHOLE_FORMATS:
+            raise InputError(f"{f}: texture {name}: format {spec.get('format')!r}; whole-image "
+                             f"textures are {', '.join(WHOLE_FORMATS)}")
     prior = doc.get("prior")
     if prior is not None:
         from deepao.engine.prior import resolve

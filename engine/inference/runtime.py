@@ -33,6 +33,7 @@ from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
 from deepao.engine.prior import check_given
 
 from . import codegen, plan as planner
+from .pack import WHOLE_FORMATS
 from .reference import padded_size
 
 
@@ -301,7 +302,7 @@ class NeuralAO:
             if slot not in by_slot:
                 if spec.get("size") in planner.SIZE_RULES:      # a classical pass's whole texture
                     tex = ctx.texture(self._rule_size(spec["size"]),
-                                      1 if spec["format"] == "r32f" else 4, dtype="f4")
+                                      WHOLE_FORMATS[spec["format"]], dtype="f4")
                     tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
                 else:
                     dtype = "f2" if spec["format"] == "rgba16f" else "f4"

@@ -190,7 +190,8 @@ def test_c_host_runs_a_half_resolution_prior(egl_ctx, host, tmp_path):
 
 def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path):
     """A separable denoise (an x and a y pass, the x pass into its own texture) runs in the
-    host as in the Python AO pass (≤ 1e-5)."""
+    host as in the Python AO pass (≤ 1e-5); the passes a denoise reads write (AO, depth) into
+    RG32F textures, which the host allocates from pack.json."""
     import json
     from deepao.training.model import UNetConfig
     torch.manual_seed(8)
@@ -206,7 +207,11 @@ def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path):
     doc = json.loads((pack / "pack.json").read_text())
     assert [p["name"] for p in doc["passes"][:3]] == \
         ["prior_vbao", "prior_denoise_x", "prior_denoise_y"]
-    assert doc["textures"]["prior_denoise_x"] == {"level": 0, "format": "r32f", "size": "image"}
+    for t in ("prior_raw", "prior_denoise_x"):
+        assert doc["textures"][t] == {"level": 0, "format": "rg32f", "size": "image"}
+    assert doc["textures"]["prior"]["format"] == "r32f"
+    # a denoise takes the depth packed beside the AO: it samples u_ao only
+    assert [s for s, _ in doc["passes"][1]["samplers"]] == ["u_ao"]
     c = _run_host(host, pack, tmp_path, 40, 24, "--fov-y", str(cam.fov_y))
     assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, "compute")).max() <= 1e-5
 

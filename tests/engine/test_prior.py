@@ -177,6 +177,13 @@ def test_pack_records_the_prior(egl_ctx, tmp_path):
         assert np.abs(nao.run_arrays(d, n, 1.3, prior=pr) - torch_ao(m, d, n, 1.3, pr)).max() <= ATOL
     finally:
         nao.release()
+    # the AO pass's output, which the denoise reads: (AO, depth) in RG32F
+    assert doc["textures"]["prior_raw"]["format"] == "rg32f"
+    bad = dict(doc, textures=dict(doc["textures"], prior_raw=dict(doc["textures"]["prior_raw"],
+                                                                  format="rgb32f")))
+    (tmp_path / "pk" / "pack.json").write_text(json.dumps(bad))
+    with pytest.raises(InputError, match="prior_raw: format 'rgb32f'"):
+        load_pack(tmp_path / "pk")
     doc["prior"] = {"method": "gtao", "preset": "ultra"}
     (tmp_path / "pk" / "pack.json").write_text(json.dumps(doc))
     with pytest.raises(InputError, match="preset"):
