@@ -16,6 +16,7 @@ uniform float u_ortho_half_height;   // 0: perspective; > 0: orthographic, half 
 const float PI = 3.14159265358979;
 
 #include "geometry.glsl"
+#include "ao_packed.glsl"
 
 float depth_at(ivec2 t) {
     t = clamp(t, ivec2(0), u_size - ivec2(1));
@@ -89,18 +90,6 @@ bool surface_at(ivec2 t, out float d, out vec3 p, out vec3 n) {
     p = view_pos(vec2(t), d);
     n = normal_at(t, p);
     return true;
-}
-
-// What a horizon pass (GTAO, VBAO) writes for AO `ao` at a pixel of geometry depth `d` (0 on
-// background, as depth_at gives it). PACK_DEPTH (the pass is followed by its depth-aware denoise):
-// (ao, d) in an RG target, so the denoise reads each tap's AO and depth in one fetch (on a CPU
-// rasteriser a fetch costs more than the few multiply-adds of a tap; the same AO bit for bit).
-vec4 ao_output(float ao, float d) {
-#ifdef PACK_DEPTH
-    return vec4(ao, d, 0.0, 0.0);
-#else
-    return vec4(ao);
-#endif
 }
 
 // Interleaved gradient noise (Jimenez 2014) of texel t: a per-pixel rotation in [0, 1).

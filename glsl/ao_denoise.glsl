@@ -3,8 +3,9 @@
 // DENOISE_AXIS 0 or 1: one axis (x or y) of its separable approximation, 5 taps instead of 25
 // (two passes, x then y; the Gaussian is separable, the depth weight is taken per pass).
 // PACKED_INPUT: u_ao holds (AO, geometry depth or 0) — the AO pass's PACK_DEPTH output
-// (ao_common.glsl ao_output) — and each tap reads both in one fetch (u_depth unused); else the
-// depth comes from u_depth. PACK_DEPTH: the output is (AO, depth) too, for the next denoise pass.
+// (ao_packed.glsl) — and each tap reads both in one fetch (u_depth unused); else the
+// depth comes from u_depth. PACK_DEPTH: the output is (AO, depth) too, for the next denoise
+// pass.
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -14,6 +15,7 @@ uniform ivec2 u_size;
 uniform float u_sharpness;   // relative depth difference that halves a weight
 out vec4 o_ao;
 #include "geometry.glsl"
+#include "ao_packed.glsl"
 
 // AO (x) and depth (y) at texel s
 vec2 ao_depth(ivec2 s) {
@@ -24,14 +26,6 @@ vec2 ao_depth(ivec2 s) {
 #endif
 }
 
-vec4 denoised(float ao, float d) {
-#ifdef PACK_DEPTH
-    return vec4(ao, d, 0.0, 0.0);
-#else
-    return vec4(ao);
-#endif
-}
-
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
 #ifdef PACKED_INPUT
@@ -39,7 +33,7 @@ void main() {
 #else
     float d = texelFetch(u_depth, t, 0).r;
 #endif
-    if (!is_geometry(d)) { o_ao = denoised(1.0, 0.0); return; }
+    if (!is_geometry(d)) { o_ao = ao_output(1.0, 0.0); return; }
 #if !defined DENOISE_AXIS
     const int RX = 2, RY = 2;
 #elif DENOISE_AXIS == 0
@@ -59,6 +53,6 @@ void main() {
             wsum += w;
         }
     }
-    o_ao = denoised(sum / max(wsum, 1e-12), d);
+    o_ao = ao_output(sum / max(wsum, 1e-12), d);
 }
 #endif
