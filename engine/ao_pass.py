@@ -379,11 +379,8 @@ class AmbientOcclusion:
             # a pass that a denoise follows writes (AO, depth) into an RG target (cp.packed)
             (tex,), fbo = self._target(key + name, (w, h), 2 if cp.packed else 1)
             if cp.denoise:
-                out.use(0)
+                out.use(0)         # (AO, depth) of the pass before
                 values = {"u_ao": 0, "u_size": (w, h)}
-                if cp.reads_depth:
-                    depth.use(1)
-                    values["u_depth"] = 1
             else:
                 depth.use(0)
                 normal.use(1)

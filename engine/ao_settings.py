@@ -112,8 +112,8 @@ def classical_uniforms(s: AOSettings) -> dict:
 class ClassicalPass:
     """One pass of a classical method: its shader file, defines and constant uniforms. The AO
     pass reads depth and normals and has ``radius_scale`` (``u_radius`` = R × it); the
-    denoise (``radius_scale`` None) reads the pass before it (``u_ao``): (AO, depth) packed in
-    an RG texture (:attr:`packed`), or AO and ``u_depth``."""
+    denoise (``radius_scale`` None) reads the pass before it (``u_ao``): its AO and depth,
+    packed in an RG texture (that pass is :attr:`packed`)."""
     shader: str
     defines: dict = field(default_factory=dict)
     uniforms: dict = field(default_factory=dict)
@@ -128,12 +128,6 @@ class ClassicalPass:
         """Whether the pass writes (AO, depth) into an RG target (``PACK_DEPTH``: a denoise
         reads it) rather than AO alone."""
         return "PACK_DEPTH" in self.defines
-
-    @property
-    def reads_depth(self) -> bool:
-        """Whether the pass reads the depth buffer: every pass but a denoise that takes the
-        depth packed beside the AO (``PACKED_INPUT``)."""
-        return "PACKED_INPUT" not in self.defines
 
     @property
     def tag(self) -> str:
@@ -225,6 +219,5 @@ def classical_passes(s: AOSettings) -> list:
     u = {"u_sharpness": float(s.denoise_sharpness)}
     if s.denoise_filter == "separable":     # the x pass hands (AO, depth) on to the y pass
         return [first] + [ClassicalPass("ao_denoise.glsl", dict(
-            {"DENOISE_AXIS": a, "PACKED_INPUT": 1}, **({"PACK_DEPTH": 1} if a == 0 else {})), u)
-            for a in (0, 1)]
-    return [first, ClassicalPass("ao_denoise.glsl", {"PACKED_INPUT": 1}, u)]
+            {"DENOISE_AXIS": a}, **({"PACK_DEPTH": 1} if a == 0 else {})), u) for a in (0, 1)]
+    return [first, ClassicalPass("ao_denoise.glsl", uniforms=u)]

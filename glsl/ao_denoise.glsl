@@ -2,37 +2,22 @@
 // Depth-aware spatial denoise (5×5, Gaussian × depth similarity), as GTAO's spatial pass.
 // DENOISE_AXIS 0 or 1: one axis (x or y) of its separable approximation, 5 taps instead of 25
 // (two passes, x then y; the Gaussian is separable, the depth weight is taken per pass).
-// PACKED_INPUT: u_ao holds (AO, geometry depth or 0) — the AO pass's PACK_DEPTH output
-// (ao_packed.glsl) — and each tap reads both in one fetch (u_depth unused); else the
-// depth comes from u_depth. PACK_DEPTH: the output is (AO, depth) too, for the next denoise
-// pass.
+// u_ao holds (AO, geometry depth or 0): the PACK_DEPTH output (ao_packed.glsl) of the pass
+// before, so each tap reads both in one fetch. PACK_DEPTH: this pass writes (AO, depth) too,
+// for the next denoise pass.
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
-uniform sampler2D u_ao;
-uniform sampler2D u_depth;
+uniform sampler2D u_ao;      // (AO, depth)
 uniform ivec2 u_size;
 uniform float u_sharpness;   // relative depth difference that halves a weight
 out vec4 o_ao;
 #include "geometry.glsl"
 #include "ao_packed.glsl"
 
-// AO (x) and depth (y) at texel s
-vec2 ao_depth(ivec2 s) {
-#ifdef PACKED_INPUT
-    return texelFetch(u_ao, s, 0).rg;
-#else
-    return vec2(texelFetch(u_ao, s, 0).r, texelFetch(u_depth, s, 0).r);
-#endif
-}
-
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
-#ifdef PACKED_INPUT
     float d = texelFetch(u_ao, t, 0).g;
-#else
-    float d = texelFetch(u_depth, t, 0).r;
-#endif
     if (!is_geometry(d)) { o_ao = ao_output(1.0, 0.0); return; }
 #if !defined DENOISE_AXIS
     const int RX = 2, RY = 2;
@@ -45,7 +30,7 @@ void main() {
     for (int y = -RY; y <= RY; ++y) {
         for (int x = -RX; x <= RX; ++x) {
             ivec2 s = clamp(t + ivec2(x, y), ivec2(0), u_size - ivec2(1));
-            vec2 ad = ao_depth(s);
+            vec2 ad = texelFetch(u_ao, s, 0).rg;
             if (!is_geometry(ad.y)) continue;
             float rel = abs(ad.y - d) / d / u_sharpness;
             float w = exp(-0.5 * float(x * x + y * y) / 2.25) / (1.0 + rel * rel);

@@ -1,8 +1,8 @@
 #version 330
 // GTAO (Jimenez et al. 2016): per slice, the two horizons are found in screen space and the
 // cosine-weighted visibility is integrated analytically against the normal projected into the
-// slice. Radius R bounds the horizon search. Defines: SLICES, STEPS (STEP_POWER, TAP_PLANE,
-// PACK_DEPTH: ao_common.glsl).
+// slice. Radius R bounds the horizon search. Defines: SLICES, STEPS (STEP_POWER, TAP_PLANE:
+// ao_common.glsl; PACK_DEPTH: ao_packed.glsl).
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER

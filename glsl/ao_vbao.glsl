@@ -7,7 +7,7 @@
 // sin(angle from the projected normal), i.e. cosine-weighted within the slice, and each slice
 // is weighted by the projected normal's length, as GTAO does. R bounds the search; u_thickness
 // is the assumed depth of every surface, a fraction of R. Defines: SLICES, STEPS (STEP_POWER,
-// TAP_PLANE, PACK_DEPTH: ao_common.glsl).
+// TAP_PLANE: ao_common.glsl; PACK_DEPTH: ao_packed.glsl).
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER

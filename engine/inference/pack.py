@@ -190,9 +190,9 @@ def prior_passes(spec: dict) -> tuple:
     prev = None
     for k, cp in enumerate(passes):
         last = k == len(passes) - 1
-        # a denoise reads the pass before it (a separable one's y pass reads its x pass)
-        samplers = [["u_ao", prev]] + ([["u_depth", depth]] if cp.reads_depth else []) \
-            if cp.denoise else [["u_depth", depth], ["u_normal", normal]]
+        # a denoise reads the pass before it, its AO and depth (a separable one's y pass reads
+        # its x pass)
+        samplers = [["u_ao", prev]] if cp.denoise else [["u_depth", depth], ["u_normal", normal]]
         name = f"prior_{cp.tag}" if cp.denoise else f"prior_{s.method}"
         target = (PRIOR_HALF if half else PRIOR) if last else \
             "prior_raw" if not cp.denoise else name

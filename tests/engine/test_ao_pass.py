@@ -314,16 +314,15 @@ def test_spread_taps_find_a_crease_a_texel_wide(egl_ctx, method):
 
 
 def test_a_denoised_pass_hands_its_depth_on_packed():
-    """A pass that a denoise reads writes (AO, depth) (PACK_DEPTH: an RG target), and every
-    denoise takes its taps' depth from it (PACKED_INPUT, no depth buffer bound); the last pass
-    and an undenoised method write AO alone."""
+    """A pass that a denoise reads writes (AO, depth) (PACK_DEPTH: an RG target), which the
+    denoise reads instead of the depth buffer; the last pass and an undenoised method write AO
+    alone."""
     from deepao.engine.ao_settings import AOSettings, classical_passes
     sep = classical_passes(AOSettings(method="vbao", denoise_filter="separable"))
-    assert [(p.tag, p.packed, p.reads_depth) for p in sep] == \
-        [("ao", True, True), ("denoise_x", True, False), ("denoise_y", False, False)]
+    assert [(p.tag, p.packed) for p in sep] == \
+        [("ao", True), ("denoise_x", True), ("denoise_y", False)]
     full = classical_passes(AOSettings(method="gtao"))
-    assert [(p.tag, p.packed, p.reads_depth) for p in full] == \
-        [("ao", True, True), ("denoise", False, False)]
+    assert [(p.tag, p.packed) for p in full] == [("ao", True), ("denoise", False)]
     for s in (AOSettings(method="gtao", denoise=False), AOSettings(method="hbao")):
         (only,) = classical_passes(s)
         assert not only.packed and "PACK_DEPTH" not in only.defines
