@@ -45,7 +45,7 @@ import numpy as np
 
 from . import shader_source, textures
 from .camera import Camera
-from .context import make_current, release_framebuffers
+from .context import FIXED_FUNCTION_OFF, make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
                           calibration, check_step_power, check_steps, check_tap_plane,
@@ -227,10 +227,16 @@ class AmbientOcclusion:
 
         Pass either a deepao ``camera`` or the host's ``projection`` matrix (PyGLM ``mat4``,
         numpy 4×4 or 16 numbers in OpenGL order; :mod:`.projection`). ``view`` (the same kinds)
-        is needed with ``normal_space="world"`` unless ``camera`` gives it."""
+        is needed with ``normal_space="world"`` unless ``camera`` gives it.
+
+        Its passes draw with blending, the depth test and face culling disabled, and leave
+        them so: a host's context often has them on (a blend would mix the AO into whatever
+        the target held), and moderngl cannot read them back to restore them; a host sets what
+        its next draw needs."""
         s = self.settings
         ctx = self.ctx
         make_current(ctx)
+        ctx.disable(FIXED_FUNCTION_OFF)
         depth = self._wrap(depth, "depth", 1)
         normal = self._wrap(normal, "normal", 3)
         camera = self._camera_of(camera, projection, view, depth.size)

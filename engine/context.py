@@ -225,6 +225,13 @@ def release_framebuffers(ctx: moderngl.Context, *objects) -> None:
             o.release()
 
 
+# Context state a full-screen pass must not inherit from its host: a blend mixes its output
+# into the target's old contents, a depth test or face culling can drop its triangle. The AO
+# pass and the network's fragment passes disable them (and leave them so: moderngl cannot read
+# a host's state back to restore it).
+FIXED_FUNCTION_OFF = moderngl.BLEND | moderngl.DEPTH_TEST | moderngl.CULL_FACE
+
+
 def make_current(ctx: moderngl.Context) -> None:
     """Make ``ctx`` current on this thread and leave it current.
 

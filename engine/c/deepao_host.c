@@ -488,6 +488,7 @@ int main(int argc, char **argv) {
             GL(glViewport(0, 0, ow, oh));
             GL(glDisable(GL_DEPTH_TEST));
             GL(glDisable(GL_BLEND));
+            GL(glDisable(GL_CULL_FACE));
             GL(glDrawArrays(GL_TRIANGLES, 0, 3));
             GL(glBindFramebuffer(GL_FRAMEBUFFER, 0));
             GL(glDeleteFramebuffers(1, &fbo));

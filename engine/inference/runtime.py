@@ -27,7 +27,7 @@ import numpy as np
 import moderngl
 
 from deepao.engine import textures
-from deepao.engine.context import info, make_current, release_framebuffers
+from deepao.engine.context import FIXED_FUNCTION_OFF, info, make_current, release_framebuffers
 from deepao.engine.errors import InputError
 from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
 from deepao.engine.prior import check_given
@@ -469,7 +469,7 @@ class NeuralAO:
                 fbo = self._fbos[k]
                 fbo.use()
                 fbo.viewport = (0, 0, ow, oh)
-                ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+                ctx.disable(FIXED_FUNCTION_OFF)
                 vao.render(moderngl.TRIANGLES, vertices=3)
         return self._out
 

@@ -326,3 +326,30 @@ def test_a_denoised_pass_hands_its_depth_on_packed():
     for s in (AOSettings(method="gtao", denoise=False), AOSettings(method="hbao")):
         (only,) = classical_passes(s)
         assert not only.packed and "PACK_DEPTH" not in only.defines
+
+
+@pytest.mark.parametrize("method", ["gtao", "vbao", "hbao", "deepao"])
+def test_a_hosts_blend_cull_and_depth_state_do_not_reach_the_passes(egl_ctx, view, frozen,
+                                                                     method):
+    """A host context left with blending (alpha blend), face culling of counter-clockwise
+    faces and the depth test on — as pyrender leaves its own — gives the same AO bits as a
+    clean one: the passes disable them (a blend mixed the AO with the target's old contents,
+    and the (AO, depth) a denoise reads has alpha 0). A pass of its own for each, so the
+    hosted one draws into fresh targets, not onto the same frame."""
+    import moderngl
+    _, cam, gb = view
+    clean, hosted = (make(egl_ctx, method, frozen) for _ in range(2))
+    try:
+        want = clean.render_arrays(gb.depth, gb.normal, cam)
+        egl_ctx.enable(moderngl.BLEND | moderngl.CULL_FACE | moderngl.DEPTH_TEST)
+        egl_ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        egl_ctx.front_face = "cw"
+        try:
+            got = hosted.render_arrays(gb.depth, gb.normal, cam)
+        finally:
+            egl_ctx.disable(moderngl.BLEND | moderngl.CULL_FACE | moderngl.DEPTH_TEST)
+            egl_ctx.front_face = "ccw"
+        assert np.array_equal(want, got)
+    finally:
+        clean.release()
+        hosted.release()
