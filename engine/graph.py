@@ -2,8 +2,10 @@
 
 Ops (``KNOWN_OPS``):
 
-* ``input``      — features from depth/normal: d/R clamped and scaled, sanitised unit normal;
-                   background → (clamp·scale, 0, 0, 0). Output: 4 channels at level 0.
+* ``input``      — features from depth/normal: d/R clamped to [0, clamp] and scaled, or with
+                   ``depth_encoding: "log"`` log2 of d/R clamped to [1/clamp, clamp], scaled;
+                   sanitised unit normal; background → (far·scale, 0, 0, 0), far = clamp (log:
+                   log2 clamp). Output: 4 channels at level 0.
 * ``prior``      — (models with a classical AO prior) the host's classical AO of ``params.spec``
                    (:mod:`deepao.engine.prior`), clamped to [0, 1]; 1 on background, where it
                    is not finite and in the padding. Output: 1 channel at level 0. Such a
@@ -37,6 +39,7 @@ from dataclasses import asdict, dataclass, field
 KNOWN_OPS = ("input", "prior", "conv3x3", "conv1x1", "leaky_relu", "avgpool2", "upsample2",
              "concat", "sigmoid", "clamp01", "output")
 SQUASH_OPS = ("sigmoid", "clamp01")
+DEPTH_ENCODINGS = ("linear", "log")     # how ``input`` encodes d/R (``norm["depth_encoding"]``)
 
 
 @dataclass
@@ -71,7 +74,7 @@ class Graph:
     tensors: dict            # name -> Tensor
     ops: list                # topologically ordered
     levels: int
-    norm: dict               # depth_clamp, depth_scale
+    norm: dict               # depth_clamp, depth_scale, depth_encoding (absent: "linear")
 
     @property
     def multiple(self) -> int:
@@ -142,6 +145,10 @@ class Graph:
                                  f"(channels {t.channels}, level {t.level})")
         if not self.ops or self.ops[0].kind != "input" or self.ops[-1].kind != "output":
             raise ValueError(f"{where}: a graph starts with 'input' and ends with 'output'")
+        enc = self.norm.get("depth_encoding", "linear")
+        if enc not in DEPTH_ENCODINGS:
+            raise ValueError(f"{where}: depth_encoding {enc!r} is not one of "
+                             f"{', '.join(DEPTH_ENCODINGS)}")
         priors = [op for op in self.ops if op.kind == "prior"]
         if len(priors) > 1 or any(self.tensors[op.output].channels != 1
                                   or self.tensors[op.output].level != 0 for op in priors):

@@ -2,7 +2,8 @@
 // Tensors are lists of RGBA textures, one per group of 4 channels; texel (x, y) = pixel
 // (column x, row y) of the padded tensor at its level. A fetch outside the consumer's input
 // size returns 0 (the conv's zero padding).
-// Requires: DEPTH_CLAMP, DEPTH_SCALE (input normalisation) when HAS_INPUT is defined;
+// Requires: DEPTH_CLAMP, DEPTH_SCALE (input normalisation; DEPTH_LOG: log2 of d/R, clamped to
+// [1/DEPTH_CLAMP, DEPTH_CLAMP]) when HAS_INPUT is defined;
 // HAS_PRIOR (a model with a classical AO prior) needs HAS_INPUT.
 
 // fp16 storage: values beyond half's range saturate at ±65504 instead of turning into Inf
@@ -107,7 +108,11 @@ bool valid_depth(ivec2 q) {
     return is_geometry(d);
 }
 
+#ifdef DEPTH_LOG
+const vec4 INPUT_BACKGROUND = vec4(log2(DEPTH_CLAMP) * DEPTH_SCALE, 0.0, 0.0, 0.0);
+#else
 const vec4 INPUT_BACKGROUND = vec4(DEPTH_CLAMP * DEPTH_SCALE, 0.0, 0.0, 0.0);
+#endif
 
 // The input features of host texel h whose depth d is geometry: normalised depth, unit normal
 // (0 where the normal is not finite or has no length).
@@ -116,7 +121,12 @@ vec4 input_features(ivec2 h, float d) {
     if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
     float len = sqrt(dot(n, n));
     n = len > 1e-12 ? n / len : vec3(0.0);
-    return vec4(clamp((d + u_depth_offset) / u_radius, 0.0, DEPTH_CLAMP) * DEPTH_SCALE, n);
+#ifdef DEPTH_LOG
+    float e = log2(clamp((d + u_depth_offset) / u_radius, 1.0 / DEPTH_CLAMP, DEPTH_CLAMP));
+#else
+    float e = clamp((d + u_depth_offset) / u_radius, 0.0, DEPTH_CLAMP);
+#endif
+    return vec4(e * DEPTH_SCALE, n);
 }
 
 // Network input features at level-0 position q (padded coordinates).

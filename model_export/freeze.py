@@ -79,9 +79,11 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
         blocks.append(packed)
         offset[0] += len(packed)
 
+    norm = {"depth_clamp": cfg.depth_clamp, "depth_scale": cfg.depth_scale}
+    if cfg.depth_encoding != "linear":      # linear models' files stay as they were
+        norm["depth_encoding"] = cfg.depth_encoding
     x = tensor("x", 4, 0)
-    ops.append(Op("input", [], x, {"depth_clamp": cfg.depth_clamp,
-                                   "depth_scale": cfg.depth_scale}))
+    ops.append(Op("input", [], x, dict(norm)))
     prior = None
     cur, level = x, 0
     if getattr(cfg, "prior", None) is not None:
@@ -125,8 +127,7 @@ def freeze(model, meta: dict | None = None) -> FrozenModel:
     ops.append(Op(squash, [h], s))
     ao = tensor("ao", 1, 0)
     ops.append(Op("output", [s, x], ao))
-    graph = Graph(tensors, ops, cfg.levels, {"depth_clamp": cfg.depth_clamp,
-                                             "depth_scale": cfg.depth_scale})
+    graph = Graph(tensors, ops, cfg.levels, norm)
     graph.validate()
     weights = np.concatenate(blocks) if blocks else np.zeros((0, 4), np.float32)
     return FrozenModel(graph, weights, dict(meta or {}, config=cfg.to_dict()))

@@ -10,8 +10,9 @@ or squashed by a sigmoid (``output="sigmoid"``). The clamp lets the many fully o
 moves the output very slowly (we measured a −0.08 bias after 10 epochs).
 
 Input normalisation is part of the model (:class:`InputNorm`): depth is divided by the AO
-radius R, clamped to ``depth_clamp`` and scaled by ``depth_scale``, so one model serves scenes
-of any scale (scaling a scene and R together leaves the input unchanged). Background pixels
+radius R, clamped to ``depth_clamp`` and scaled by ``depth_scale`` (``depth_encoding="log"``:
+log2 of d/R, clamped to [1/``depth_clamp``, ``depth_clamp``], scaled), so one model serves
+scenes of any scale (scaling a scene and R together leaves the input unchanged). Background pixels
 (depth 0, denormal or non-finite) are handled explicitly: they get the "far" depth value and a zero
 normal, and the output there is forced to 1. Non-finite or zero normals are sanitised to 0.
 
@@ -27,6 +28,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from deepao.engine.graph import DEPTH_ENCODINGS
 from deepao.engine.inference.reference import FLT_MIN, padded_size  # one definition each
 
 from .distributed import BatchNorm2d
@@ -38,6 +40,9 @@ class UNetConfig:
     slope: float = 0.01
     depth_clamp: float = 32.0       # d/R is clamped here (also the background value)
     depth_scale: float = 0.25       # then multiplied by this
+    # "linear": the feature is (d/R) · depth_scale; "log": log2(d/R) · depth_scale, d/R first
+    # clamped to [1 / depth_clamp, depth_clamp] (depth differences become relative ones)
+    depth_encoding: str = "linear"
     batchnorm: bool = True
     bn_eps: float = 1e-5
     output: str = "clamp"           # "clamp" (to [0, 1]) or "sigmoid"
@@ -58,6 +63,9 @@ class UNetConfig:
             if len(self.up_widths) != len(self.widths) or any(w < 1 for w in self.up_widths):
                 raise ValueError(f"up_widths must be {len(self.widths)} positive channel counts "
                                  f"(one per level, deepest first), got {self.up_widths}")
+        if self.depth_encoding not in DEPTH_ENCODINGS:
+            raise ValueError(f"depth_encoding must be one of {', '.join(DEPTH_ENCODINGS)}, "
+                             f"got {self.depth_encoding!r}")
         if self.output not in ("clamp", "sigmoid"):
             raise ValueError(f"output must be 'clamp' or 'sigmoid', got {self.output!r}")
         if self.prior is not None:
@@ -80,6 +88,8 @@ class UNetConfig:
             del d["up_widths"]      # files from before the field existed stay byte-identical
         else:
             d["up_widths"] = list(self.up_widths)
+        if self.depth_encoding == "linear":
+            del d["depth_encoding"]  # likewise
         if self.prior is None:
             del d["prior"]          # likewise
         else:
@@ -110,9 +120,20 @@ def normalise_inputs(depth: torch.Tensor, normal: torch.Tensor, radius: torch.Te
     n = torch.where(good_n, n / torch.where(good_n, ln, torch.ones_like(ln)), torch.zeros_like(n))
     mask = finite
     d = torch.where(mask, depth / r, torch.full_like(depth, cfg.depth_clamp))
-    d = torch.clamp(d, 0.0, cfg.depth_clamp) * cfg.depth_scale
+    if cfg.depth_encoding == "log":
+        d = torch.log2(torch.clamp(d, 1.0 / cfg.depth_clamp, cfg.depth_clamp)) * cfg.depth_scale
+    else:
+        d = torch.clamp(d, 0.0, cfg.depth_clamp) * cfg.depth_scale
     n = torch.where(mask, n, torch.zeros_like(n))
     return torch.cat([d, n], dim=1), mask
+
+
+def background_depth_feature(cfg: UNetConfig) -> float:
+    """The depth feature of a background pixel (and of the padding): the clamp's far end."""
+    import math
+
+    far = math.log2(cfg.depth_clamp) if cfg.depth_encoding == "log" else cfg.depth_clamp
+    return far * cfg.depth_scale
 
 
 def normalise_prior(prior: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -212,7 +233,7 @@ class DeepAO(nn.Module):
         if ph or pw:
             bg = torch.zeros(x.shape[0], x.shape[1], h + ph, w + pw, dtype=x.dtype,
                              device=x.device)
-            bg[:, 0] = self.cfg.depth_clamp * self.cfg.depth_scale
+            bg[:, 0] = background_depth_feature(self.cfg)
             bg[:, 4:] = 1.0     # the prior's background value
             bg[:, :, :h, :w] = x
             x = bg

@@ -781,6 +781,8 @@ def generate(p: Pass, model: FrozenModel, target: str, fp16: bool = False,
         norm = model.graph.norm
         defines.update(HAS_INPUT=True, DEPTH_CLAMP=float(norm["depth_clamp"]),
                        DEPTH_SCALE=float(norm["depth_scale"]))
+        if norm.get("depth_encoding", "linear") == "log":
+            defines["DEPTH_LOG"] = True
     if has_prior:
         defines["HAS_PRIOR"] = True
     if host_images and has_input:   # declared in nn_common.glsl, at the next bindings

@@ -23,7 +23,7 @@ def padded_size(h: int, w: int, multiple: int) -> tuple[int, int]:
     return h + (-h) % multiple, w + (-w) % multiple
 
 
-def input_features(depth, normal, radius, clamp, scale, multiple):
+def input_features(depth, normal, radius, clamp, scale, multiple, encoding="linear"):
     """(1,Hp,Wp,4) features and the H×W validity mask (see graph.py ``input``)."""
     depth = np.asarray(depth, np.float64)
     normal = np.asarray(normal, np.float64)
@@ -35,9 +35,14 @@ def input_features(depth, normal, radius, clamp, scale, multiple):
         ln = np.sqrt(np.sum(n * n, -1, keepdims=True))
         n = np.where(ln > 1e-12, n / np.where(ln > 1e-12, ln, 1.0), 0.0)
         d = np.where(valid, depth / radius, clamp)
-    d = np.clip(d, 0.0, clamp) * scale
+    if encoding == "log":
+        d = np.log2(np.clip(d, 1.0 / clamp, clamp)) * scale
+        far = np.log2(clamp) * scale
+    else:
+        d = np.clip(d, 0.0, clamp) * scale
+        far = clamp * scale
     x = np.zeros((1, hp, wp, 4))
-    x[0, :, :, 0] = clamp * scale
+    x[0, :, :, 0] = far
     x[0, :h, :w, 0] = d
     x[0, :h, :w, 1:] = np.where(valid[..., None], n, 0.0)
     return x, valid
@@ -129,8 +134,9 @@ def run(model: FrozenModel, depth, normal, radius: float, keep: bool = False,
     for op in g.ops:
         t = g.tensor(op.output)
         if op.kind == "input":
-            env[op.output], mask = input_features(depth, normal, radius, op.params["depth_clamp"],
-                                                  op.params["depth_scale"], g.multiple)
+            env[op.output], mask = input_features(
+                depth, normal, radius, op.params["depth_clamp"], op.params["depth_scale"],
+                g.multiple, op.params.get("depth_encoding", "linear"))
         elif op.kind == "prior":
             env[op.output] = prior_features(prior, mask, g.multiple)
         elif op.kind in ("conv3x3", "conv1x1"):

@@ -480,7 +480,8 @@ def test_osmesa_compute_matches_torch(ctx, default_model, rng):
 
 @pytest.mark.parametrize("cfg", [UNetConfig(widths=(8, 12, 20), slope=0.1, output="sigmoid"),
                                  UNetConfig(up_widths=(32, 16, 8, 4)),
-                                 UNetConfig(widths=(4, 6), up_widths=(5, 3))])
+                                 UNetConfig(widths=(4, 6), up_widths=(5, 3)),
+                                 UNetConfig(widths=(4, 8), depth_encoding="log")])
 def test_changed_config_needs_no_code_change(egl_ctx, rng, cfg):
     m = random_model(cfg, seed=3)
     fm = freeze(m)
@@ -581,6 +582,16 @@ def test_unknown_op_rejected(tmp_path, default_model):
     fmt.save(tmp_path / "u.deepao", fmt.FrozenModel(g, fm.weights, {}))
     with pytest.raises(InputError, match="unknown kind 'swish'"):
         fmt.load(tmp_path / "u.deepao")
+
+
+def test_unknown_depth_encoding_rejected(tmp_path, default_model):
+    import copy
+    _, fm = default_model
+    g = copy.deepcopy(fm.graph)
+    g.norm["depth_encoding"] = "sqrt"
+    fmt.save(tmp_path / "e.deepao", fmt.FrozenModel(g, fm.weights, {}))
+    with pytest.raises(InputError, match="depth_encoding 'sqrt'"):
+        fmt.load(tmp_path / "e.deepao")
 
 
 def test_batchnorm_folded_in_float64(default_model, rng):

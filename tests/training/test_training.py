@@ -97,6 +97,29 @@ def test_config_variants_need_no_code_change():
         UNetConfig(up_widths=(4, 2))
 
 
+def test_log_depth_encoding():
+    """``depth_encoding="log"``: the depth feature is log2(d/R) clamped to [1/clamp, clamp]
+    and scaled (background and padding at the far end); still scale-free; linear configs
+    keep their files."""
+    from deepao.training.model import normalise_inputs
+    cfg = UNetConfig(depth_encoding="log")
+    d = torch.tensor([0.001, 0.5, 2.0, 8.0, 1e6, 0.0]).reshape(1, 1, 1, 6)
+    x, mask = normalise_inputs(d, torch.ones(1, 3, 1, 6), torch.tensor([2.0]), cfg)
+    want = [-5.0, -2.0, 0.0, 2.0, 5.0, 5.0]       # log2 of d/R clamped to [1/32, 32]
+    torch.testing.assert_close(x[0, 0, 0], torch.tensor(want) * 0.25)
+    assert mask[0, 0, 0].tolist() == [True] * 5 + [False]
+    m = DeepAO(cfg).eval()
+    dd, n = torch.rand(1, 1, 20, 28) + 0.5, torch.randn(1, 3, 20, 28)   # padded to 32×32
+    torch.testing.assert_close(m(dd, n, torch.tensor([0.3])),
+                               m(dd * 1000, n, torch.tensor([300.0])), atol=1e-6, rtol=0)
+    xp, _ = m.features(dd, n, torch.tensor([0.3]))
+    assert (xp[0, 0, 20:] == 5.0 * 0.25).all() and (xp[0, 0, :, 28:] == 5.0 * 0.25).all()
+    assert UNetConfig.from_dict(cfg.to_dict()) == cfg
+    assert "depth_encoding" not in UNetConfig().to_dict()   # old config files stay identical
+    with pytest.raises(ValueError, match="depth_encoding"):
+        UNetConfig(depth_encoding="sqrt")
+
+
 def test_crop_candidates_keep_the_most_occluded_window():
     """Per-pair crops: the kept window is the most occluded of the drawn candidates, and
     depth, normal and AO are cut from the same window (then flipped/turned together)."""
