@@ -45,7 +45,7 @@ import numpy as np
 
 from . import shader_source, textures
 from .camera import Camera
-from .context import FIXED_FUNCTION_OFF, make_current, release_framebuffers
+from .context import FIXED_FUNCTION_OFF, info, make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
                           calibration, check_step_power, check_steps, check_tap_plane,
@@ -120,12 +120,14 @@ class AmbientOcclusion:
                                  f"{', '.join(AOSettings.__dataclass_fields__)}")
         s = dataclasses.replace(self.settings, **changes)
         self._validate(s)
+        image_reads = self._classical_image_reads(s)
         if s.method == "deepao" and ("backend" in changes or "fp16" in changes
                                      or "fused" in changes or "method" in changes
                                      or "kernel" in changes or "reads" in changes
                                      or self._neural is None):
             self._build_neural(s)       # may raise (e.g. compute on GL < 4.3): nothing applied
         self.settings = s
+        self._image_reads = image_reads
         # a prior model's classical pass: these settings with its recorded spec (derived here,
         # not per frame)
         spec = self._neural.prior if s.method == "deepao" and self._neural is not None else None
@@ -163,6 +165,21 @@ class AmbientOcclusion:
             raise InputError(f"normal_space={s.normal_space!r}: expected 'view' or 'world'")
         if s.depth_mode not in ("linear", "hardware"):
             raise InputError(f"depth_mode={s.depth_mode!r}: expected 'linear' or 'hardware'")
+
+    def _classical_image_reads(self, s: AOSettings) -> bool:
+        """Whether the classical passes load depth (and a denoise its (AO, depth)) as images:
+        ``reads="image"``, or ``"auto"`` on a CPU rasteriser (llvmpipe's imageLoad costs about
+        half a texelFetch; GPUs' texture caches serve fetches), with GL >= 4.2. The same
+        values either way."""
+        if s.reads == "texture":
+            return False
+        if self.ctx.version_code < 420:
+            if s.reads == "image":
+                raise InputError(f"reads='image' needs OpenGL >= 4.2 (image loads), this "
+                                 f"context has {self.ctx.version_code // 100}."
+                                 f"{self.ctx.version_code % 100 // 10}; use reads='auto'")
+            return False
+        return s.reads == "image" or info(self.ctx).cpu_rasteriser
 
     def _build_neural(self, s: AOSettings):
         from .inference.model_file import load_frozen, pick_backend
@@ -378,7 +395,12 @@ class AmbientOcclusion:
         out = None
         passes = classical_passes(s)
         for k, cp in enumerate(passes):
-            prog, vao = self._program(cp.shader, cp.defines)
+            # image loads of what the pass reads most (see _classical_image_reads): a
+            # denoise's (AO, depth) target, always RG32F; the depth where it is R32F
+            image = self._image_reads and (cp.denoise or textures.loads_as_r32f_image(depth))
+            defines = dict(cp.defines, **{"AO_IMAGE" if cp.denoise else "DEPTH_IMAGE": 1}) \
+                if image else cp.defines
+            prog, vao = self._program(cp.shader, defines)
             last = k == len(passes) - 1
             # the last denoise writes "ao_denoised"; a separable denoise's x pass its own target
             name = "ao_raw" if not cp.denoise else "ao_denoised" if last else f"ao_{cp.tag}"
@@ -392,6 +414,9 @@ class AmbientOcclusion:
                 normal.use(1)
                 values = dict(common, u_depth=0, u_normal=1,
                               u_radius=float(s.radius) * cp.radius_scale)
+            if image:              # image unit 0, read-only, in the texture's own format
+                (out if cp.denoise else depth).bind_to_image(0, read=True, write=False)
+                values["u_ao_img" if cp.denoise else "u_depth_img"] = 0
             self._set(prog, dict(values, **cp.uniforms))
             if "SAMPLES" in cp.defines and "u_kernel" in prog:
                 prog["u_kernel"].write(_kernel(cp.defines["SAMPLES"], s.method == "ssao"))

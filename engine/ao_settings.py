@@ -82,7 +82,10 @@ class AOSettings:
     fp16: bool = False
     fused: bool = True                  # deepao: False runs the unfused reference chain
     kernel: str = "auto"                # deepao compute: 3×3 conv kernel (auto = lerp)
-    reads: str = "auto"                 # deepao compute: texture | image | auto (NeuralAO)
+    # texture | image | auto: how passes read their inputs (NeuralAO's compute passes; the
+    # classical passes' depth and denoise input with GL >= 4.2); auto: images on CPU
+    # rasterisers, textures on GPUs. The same values either way
+    reads: str = "auto"
     resolution: float = 1.0             # 1.0, or 0.5: AO at half size, depth-aware upsampled
     footprint_exponent: float = FOOTPRINT_EXPONENT  # deepao: R·(f/f_train)^this (0: off)
     depth_mode: str = "linear"          # linear | hardware

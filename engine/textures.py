@@ -23,3 +23,11 @@ def check_dtype(tex, what: str, allowed: tuple, hint: str) -> None:
     dt = getattr(tex, "dtype", "f4")
     if dt not in allowed:
         raise InputError(f"{what} texture has dtype {dt!r}; {hint}")
+
+
+def loads_as_r32f_image(tex) -> bool:
+    """A texture that loads as an ``r32f`` image (``imageLoad``): one float32 channel, not a
+    depth texture (duck-typed textures without these attributes count as R32F, as in
+    :func:`check_dtype`)."""
+    return getattr(tex, "dtype", "f4") == "f4" and getattr(tex, "components", 1) == 1 \
+        and not getattr(tex, "depth", False)

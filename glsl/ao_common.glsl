@@ -1,4 +1,10 @@
 // Shared by the classical AO passes: G-buffer access and view-space reconstruction.
+// DEPTH_IMAGE: depth is loaded from u_depth_img (the same R32F texture bound read-only as an
+// image) instead of fetched from u_depth — the same values; llvmpipe's imageLoad costs about
+// half a texelFetch. Included first in a fragment stage, so its #extension comes first.
+#ifdef DEPTH_IMAGE
+#extension GL_ARB_shader_image_load_store : require
+#endif
 // Textures are in the host's layout: u_flip_y = 1 when row 0 is the bottom (GL convention),
 // 0 when row 0 is the top (images loaded from EXR). Depth is linear view depth, 0 = none.
 // Projection: perspective (u_ortho_half_height = 0; u_tan_half_fov) or orthographic
@@ -18,9 +24,17 @@ const float PI = 3.14159265358979;
 #include "geometry.glsl"
 #include "ao_packed.glsl"
 
+#ifdef DEPTH_IMAGE
+layout(r32f) readonly uniform image2D u_depth_img;
+#endif
+
 float depth_at(ivec2 t) {
     t = clamp(t, ivec2(0), u_size - ivec2(1));
+#ifdef DEPTH_IMAGE
+    float d = imageLoad(u_depth_img, t).r;
+#else
     float d = texelFetch(u_depth, t, 0).r;
+#endif
     return is_geometry(d) ? d : 0.0;
 }
 

@@ -4,7 +4,11 @@
 // (two passes, x then y; the Gaussian is separable, the depth weight is taken per pass).
 // u_ao holds (AO, geometry depth or 0): the PACK_DEPTH output (ao_packed.glsl) of the pass
 // before, so each tap reads both in one fetch. PACK_DEPTH: this pass writes (AO, depth) too,
-// for the next denoise pass.
+// for the next denoise pass. AO_IMAGE: u_ao is loaded as an rg32f image (u_ao_img, the same
+// texture) instead of fetched: the same values, cheaper on llvmpipe (ao_common.glsl).
+#ifdef AO_IMAGE
+#extension GL_ARB_shader_image_load_store : require
+#endif
 #if defined VERTEX_SHADER
 #include "fullscreen.glsl"
 #elif defined FRAGMENT_SHADER
@@ -14,10 +18,16 @@ uniform float u_sharpness;   // relative depth difference that halves a weight
 out vec4 o_ao;
 #include "geometry.glsl"
 #include "ao_packed.glsl"
+#ifdef AO_IMAGE
+layout(rg32f) readonly uniform image2D u_ao_img;
+#define AO_DEPTH(t) imageLoad(u_ao_img, t).rg
+#else
+#define AO_DEPTH(t) texelFetch(u_ao, t, 0).rg
+#endif
 
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
-    float d = texelFetch(u_ao, t, 0).g;
+    float d = AO_DEPTH(t).g;
     if (!is_geometry(d)) { o_ao = ao_output(1.0, 0.0); return; }
 #if !defined DENOISE_AXIS
     const int RX = 2, RY = 2;
@@ -30,7 +40,7 @@ void main() {
     for (int y = -RY; y <= RY; ++y) {
         for (int x = -RX; x <= RX; ++x) {
             ivec2 s = clamp(t + ivec2(x, y), ivec2(0), u_size - ivec2(1));
-            vec2 ad = texelFetch(u_ao, s, 0).rg;
+            vec2 ad = AO_DEPTH(s);
             if (!is_geometry(ad.y)) continue;
             float rel = abs(ad.y - d) / d / u_sharpness;
             float w = exp(-0.5 * float(x * x + y * y) / 2.25) / (1.0 + rel * rel);

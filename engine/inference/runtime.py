@@ -62,14 +62,6 @@ def _image_uniforms(p, store: str) -> int:
     return len(p.images or []) + outputs
 
 
-def _r32f(tex) -> bool:
-    """A host texture that loads as an ``r32f`` image: one float32 channel, not a depth
-    texture (duck-typed textures without these attributes count as R32F, as in
-    :func:`~deepao.engine.textures.check_dtype`)."""
-    return getattr(tex, "dtype", "f4") == "f4" and getattr(tex, "components", 1) == 1 \
-        and not getattr(tex, "depth", False)
-
-
 def texture_slots(passes, textures: dict, staged: bool) -> dict:
     """Texture sharing by lifetime: ``{tensor: slot}``, tensors with the same slot share one
     texture. ``passes``: the pack's passes in run order (``samplers``, ``images``, ``outputs``);
@@ -403,7 +395,8 @@ class NeuralAO:
         if not math.isfinite(depth_offset):
             raise InputError(f"depth_offset must be finite, got {depth_offset!r}")
         make_current(ctx)
-        self._load_host_images(_r32f(depth_tex) and (prior_tex is None or _r32f(prior_tex)))
+        self._load_host_images(textures.loads_as_r32f_image(depth_tex) and
+                                (prior_tex is None or textures.loads_as_r32f_image(prior_tex)))
         if self._size != (w, h):
             self._allocate(w, h)
         inputs = {"input:depth": depth_tex, "input:normal": normal_tex}

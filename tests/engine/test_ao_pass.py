@@ -353,3 +353,53 @@ def test_a_hosts_blend_cull_and_depth_state_do_not_reach_the_passes(egl_ctx, vie
     finally:
         clean.release()
         hosted.release()
+
+
+@pytest.mark.parametrize("method", METHODS + ("shipped",))
+def test_image_reads_give_the_bits_of_texture_reads(egl_ctx, view, frozen, method):
+    """reads='image' (what 'auto' picks on llvmpipe): the classical passes (a prior model's
+    too: "shipped") load an R32F depth and a denoise its (AO, depth) as images — the same bits
+    as reads='texture'. An R16F host depth does not load as an r32f image: its passes fetch
+    it, the same bits again."""
+    _, cam, gb = view
+    kw = {"backend": "compute"} if method in ("deepao", "shipped") else {}
+    model = None if method == "shipped" else frozen
+    method = "deepao" if method == "shipped" else method
+    fetch, load = (make(egl_ctx, method, model, reads=r, **kw) for r in ("texture", "image"))
+    try:
+        assert np.array_equal(fetch.render_arrays(gb.depth, gb.normal, cam),
+                              load.render_arrays(gb.depth, gb.normal, cam))
+        loaded = {d for (_, k) in load._programs for d, _ in k}
+        assert ("DEPTH_IMAGE" in loaded) == (model is not frozen or method != "deepao")
+        assert ("AO_IMAGE" in loaded) == any(name == "ao_denoise.glsl"
+                                             for name, _ in load._programs)
+        h, w = gb.depth.shape
+        d16 = egl_ctx.texture((w, h), 1, np.ascontiguousarray(gb.depth[::-1], "f2").tobytes(),
+                              dtype="f2")
+        nt = egl_ctx.texture((w, h), 3, np.ascontiguousarray(gb.normal[::-1], "f4").tobytes(),
+                             dtype="f4")
+        try:
+            a = np.frombuffer(fetch.render(d16, nt, cam).read(), np.float32).copy()
+            b = np.frombuffer(load.render(d16, nt, cam).read(), np.float32).copy()
+        finally:
+            d16.release()
+            nt.release()
+        assert np.array_equal(a, b) and np.isfinite(a).all()
+    finally:
+        fetch.release()
+        load.release()
+
+
+def test_auto_reads_load_images_only_on_a_cpu_rasteriser(egl_ctx, view):
+    """'auto' loads images where the context is a CPU rasteriser (llvmpipe here) and fetches
+    textures on GPUs; 'texture' never loads."""
+    from deepao.engine.context import info
+    auto, tex = (AmbientOcclusion(egl_ctx, "gtao", radius=0.5, reads=r)
+                 for r in ("auto", "texture"))
+    try:
+        assert auto._image_reads == (info(egl_ctx).cpu_rasteriser
+                                     and egl_ctx.version_code >= 420)
+        assert not tex._image_reads
+    finally:
+        auto.release()
+        tex.release()

@@ -1,6 +1,7 @@
 """A real GL 3.3 core context (Mesa capped with MESA_GL_VERSION_OVERRIDE, in a subprocess):
 compute requested → a clear error; ``auto`` → the fragment path, matching PyTorch; every
-classical method still runs."""
+classical method still runs (with texture fetches: image loads need 4.2, and asking for them
+is a clear error)."""
 
 import json
 import os
@@ -52,6 +53,11 @@ SCRIPT = textwrap.dedent("""
         r = a.render_arrays(d, n, cam)
         a.release()
         out["methods"][method] = bool(np.isfinite(r).all() and r.min() >= 0 and r.max() <= 1)
+    try:
+        AmbientOcclusion(ctx, "gtao", radius=0.5, reads="image")
+        out["image_error"] = None
+    except InputError as exc:
+        out["image_error"] = str(exc)
     out["gl_error"] = ctx.error
     print("RESULT " + json.dumps(out))
 """)
@@ -72,4 +78,6 @@ def test_real_gl33_context_falls_back_to_fragment(backend, tmp_path):
     assert r["auto_backend"] == "fragment", r
     assert r["auto_max_err"] <= 1e-4, r
     assert all(r["methods"].values()), r
+    assert r["image_error"] and "needs OpenGL >= 4.2" in r["image_error"] \
+        and "3.3" in r["image_error"], r
     assert r["gl_error"] == "GL_NO_ERROR", r
