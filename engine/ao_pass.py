@@ -397,7 +397,8 @@ class AmbientOcclusion:
         for k, cp in enumerate(passes):
             # image loads of what the pass reads most (see _classical_image_reads): a
             # denoise's (AO, depth) target, always RG32F; the depth where it is R32F
-            image = self._image_reads and (cp.denoise or textures.loads_as_r32f_image(depth))
+            image = self._image_reads and (cp.denoise or (textures.loads_as_r32f_image(depth)
+                                                          and hasattr(depth, "bind_to_image")))
             defines = dict(cp.defines, **{"AO_IMAGE" if cp.denoise else "DEPTH_IMAGE": 1}) \
                 if image else cp.defines
             prog, vao = self._program(cp.shader, defines)
