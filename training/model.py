@@ -29,7 +29,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from deepao.engine.graph import DEPTH_ENCODINGS
-from deepao.engine.inference.reference import FLT_MIN, padded_size  # one definition each
+from deepao.engine.inference.reference import (  # one definition each
+    FLT_MIN, background_depth_feature, padded_size)
 
 from .distributed import BatchNorm2d
 
@@ -126,14 +127,6 @@ def normalise_inputs(depth: torch.Tensor, normal: torch.Tensor, radius: torch.Te
         d = torch.clamp(d, 0.0, cfg.depth_clamp) * cfg.depth_scale
     n = torch.where(mask, n, torch.zeros_like(n))
     return torch.cat([d, n], dim=1), mask
-
-
-def background_depth_feature(cfg: UNetConfig) -> float:
-    """The depth feature of a background pixel (and of the padding): the clamp's far end."""
-    import math
-
-    far = math.log2(cfg.depth_clamp) if cfg.depth_encoding == "log" else cfg.depth_clamp
-    return far * cfg.depth_scale
 
 
 def normalise_prior(prior: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -233,7 +226,8 @@ class DeepAO(nn.Module):
         if ph or pw:
             bg = torch.zeros(x.shape[0], x.shape[1], h + ph, w + pw, dtype=x.dtype,
                              device=x.device)
-            bg[:, 0] = background_depth_feature(self.cfg)
+            bg[:, 0] = background_depth_feature(self.cfg.depth_clamp, self.cfg.depth_scale,
+                                                self.cfg.depth_encoding)
             bg[:, 4:] = 1.0     # the prior's background value
             bg[:, :, :h, :w] = x
             x = bg

@@ -8,6 +8,8 @@ align_corners=False and edge clamping).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from deepao.engine.prior import check_given
@@ -21,6 +23,12 @@ def padded_size(h: int, w: int, multiple: int) -> tuple[int, int]:
     """(H, W) rounded up to a multiple of ``multiple`` (2^levels): the size the network runs
     at, the image in its top-left corner."""
     return h + (-h) % multiple, w + (-w) % multiple
+
+
+def background_depth_feature(clamp: float, scale: float, encoding: str = "linear") -> float:
+    """The depth feature of background and padding (see graph.py ``input``): the clamp's
+    far end, d/R = clamp (``encoding="log"``: log2 of it), times ``scale``."""
+    return (math.log2(clamp) if encoding == "log" else clamp) * scale
 
 
 def input_features(depth, normal, radius, clamp, scale, multiple, encoding="linear"):
@@ -37,12 +45,10 @@ def input_features(depth, normal, radius, clamp, scale, multiple, encoding="line
         d = np.where(valid, depth / radius, clamp)
     if encoding == "log":
         d = np.log2(np.clip(d, 1.0 / clamp, clamp)) * scale
-        far = np.log2(clamp) * scale
     else:
         d = np.clip(d, 0.0, clamp) * scale
-        far = clamp * scale
     x = np.zeros((1, hp, wp, 4))
-    x[0, :, :, 0] = far
+    x[0, :, :, 0] = background_depth_feature(clamp, scale, encoding)
     x[0, :h, :w, 0] = d
     x[0, :h, :w, 1:] = np.where(valid[..., None], n, 0.0)
     return x, valid

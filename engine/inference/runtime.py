@@ -395,6 +395,7 @@ class NeuralAO:
         if not math.isfinite(depth_offset):
             raise InputError(f"depth_offset must be finite, got {depth_offset!r}")
         make_current(ctx)
+        ctx.disable(FIXED_FUNCTION_OFF)     # once a run: no pass of it enables them
         self._load_host_images(textures.loads_as_r32f_image(depth_tex) and
                                 (prior_tex is None or textures.loads_as_r32f_image(prior_tex)))
         if self._size != (w, h):
@@ -462,7 +463,6 @@ class NeuralAO:
                 fbo = self._fbos[k]
                 fbo.use()
                 fbo.viewport = (0, 0, ow, oh)
-                ctx.disable(FIXED_FUNCTION_OFF)
                 vao.render(moderngl.TRIANGLES, vertices=3)
         return self._out
 
