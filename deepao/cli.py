@@ -459,7 +459,8 @@ def _add_training(sub) -> None:
     e = sub.add_parser("eval", help="evaluate a model on a dataset split",
                        description="SSIM/RMSE/MAE/PSNR per scene and overall, beside the "
                                    "GT-vs-GT ceiling (and, with --visible-pairs, the "
-                                   "visible-geometry ceiling); writes OUT/eval.json and "
+                                   "visible-geometry ceiling; with --depth-buffer-pairs, "
+                                   "the depth-buffer reference); writes OUT/eval.json and "
                                    "OUT/eval.png.")
     e.add_argument("--model", default=None, help="model file (default: the shipped model)")
     e.add_argument("--data", required=True, help="dataset folder")
@@ -472,6 +473,12 @@ def _add_training(sub) -> None:
                    help="views traced again against only the triangles they show, for the "
                         "visible-geometry ceiling: what knowing every visible surface but "
                         "nothing hidden could reach (0 = skip, the default)")
+    e.add_argument("--depth-buffer-pairs", type=int, default=0,
+                   help="views traced again against only the surface their depth buffer "
+                        "holds (neighbouring pixels joined unless their depths differ by "
+                        "more than 10 %%), for the depth-buffer reference: what a "
+                        "screen-space method that read the buffer exactly, with every ray, "
+                        "would reach (0 = skip, the default)")
     e.add_argument("--assets", default=None, help="assets folder for re-rendering")
     e.add_argument("--baselines", action="store_true",
                    help="also evaluate the calibrated GTAO/HBAO/SSAO/Crytek on the same pairs")
@@ -509,7 +516,7 @@ def _cmd_eval(args):
     model = load_model(args.model or shipped_model_path())
     out = args.out or str(Path(args.data) / "eval")
     r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets,
-                 visible_pairs=args.visible_pairs)
+                 visible_pairs=args.visible_pairs, depth_buffer_pairs=args.depth_buffer_pairs)
     if args.baselines:
         from deepao.training.evaluate import evaluate_baselines
         r["baselines"] = evaluate_baselines(args.data, args.split)

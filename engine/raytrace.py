@@ -37,6 +37,9 @@ from .scene import Mesh, Scene
 N_TABLES = 16
 CHUNK_RAYS = 1 << 20
 OFFSET_REL = 2.0 ** -14
+# Neighbouring depth-buffer pixels whose depths differ by more than this ratio are not joined
+# (:func:`depth_buffer_triangles`): a jump read as a discontinuity.
+DEPTH_BREAK = 1.1
 
 
 @dataclass
@@ -90,6 +93,31 @@ def orthonormal_frames(n: np.ndarray, angle: np.ndarray) -> np.ndarray:
     t2 = c * t + s * bt
     b2 = -s * t + c * bt
     return np.stack([t2, b2, n], axis=1)
+
+
+def depth_buffer_triangles(depth: np.ndarray, break_ratio: float = DEPTH_BREAK) -> np.ndarray:
+    """The surface a depth buffer holds, as F×3 indices into its H·W pixels (row-major): every
+    2×2 block of pixels is split into two triangles (top-left, top-right, bottom-right) and
+    (top-left, bottom-right, bottom-left), and a triangle is kept where its three pixels have
+    depth > 0 and its largest depth is at most ``break_ratio`` × its smallest (a larger jump
+    is read as a discontinuity, across which the buffer says nothing)."""
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise InputError(f"depth: expected an H×W array, got shape {depth.shape}")
+    if not break_ratio >= 1.0:
+        raise InputError(f"break_ratio must be >= 1, got {break_ratio}")
+    h, w = depth.shape
+    idx = np.arange(h * w).reshape(h, w)
+    corners = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
+    flat = depth.reshape(-1).astype(np.float64)
+    out = []
+    for tri in ((0, 1, 3), (0, 3, 2)):
+        v = [corners[k].reshape(-1) for k in tri]
+        d = np.stack([flat[i] for i in v])
+        lo = d.min(axis=0)
+        keep = (lo > 0) & (d.max(axis=0) <= break_ratio * lo)
+        out.append(np.stack([i[keep] for i in v], axis=-1))
+    return np.concatenate(out).astype(np.int64)
 
 
 class AOTracer:
@@ -189,6 +217,22 @@ class AOTracer:
         faces = np.arange(3 * len(tri), dtype=np.int64).reshape(-1, 3)
         sub = Scene([Mesh("visible", tri.reshape(-1, 3), faces)],
                     name=f"{self.scene.name} (visible)")
+        return AOTracer(sub, self.threads, centre=self.centre)
+
+    def depth_buffer_only(self, hits: PrimaryHits,
+                          break_ratio: float = DEPTH_BREAK) -> "AOTracer":
+        """A tracer over the surface that the view's depth buffer holds and nothing else: a
+        vertex at every pixel's primary hit (``hits``, from :meth:`primary`), joined to its
+        neighbours by :func:`depth_buffer_triangles`, in this tracer's scene-local
+        coordinates. AO against it is what a screen-space method reaches that reads the
+        buffer exactly as a thin two-sided surface, with every ray (no slices, steps or
+        noise): less than :meth:`visible_only` knows (one sample a pixel, no back faces,
+        nothing behind a discontinuity), although a joined small step can stand in for a
+        wall that the buffer does not show, so it is not bounded by the GT."""
+        depth = np.where(hits.mask, hits.depth, 0.0)
+        faces = depth_buffer_triangles(depth, break_ratio)
+        verts = hits.position.reshape(-1, 3) + self.centre
+        sub = Scene([Mesh("depth buffer", verts, faces)], name=f"{self.scene.name} (depth buffer)")
         return AOTracer(sub, self.threads, centre=self.centre)
 
     # --------------------------------------------------------------------------- AO rays

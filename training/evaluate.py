@@ -1,7 +1,8 @@
 """``deepao eval``: SSIM, RMSE, MAE and PSNR of a model on a dataset split, per scene and
 overall, beside the GT-vs-GT ceiling (SSIM of two independent ray-traced GTs of the same view,
 re-rendered here at the dataset's ray count with another seed) and, on request, the
-visible-geometry ceiling (the GT traced again against only the triangles the view shows), to
+visible-geometry ceiling (the GT traced again against only the triangles the view shows) and
+the depth-buffer reference (traced against only the surface its depth buffer holds), to
 JSON and a side-by-side PNG (depth | normal | prediction | GT | |error|)."""
 
 from __future__ import annotations
@@ -73,14 +74,13 @@ def _ceiling_views(manifest: dict, pairs: list, n: int) -> tuple[dict, dict]:
             {sc: ps[::max(1, len(ps) // per_scene)][:per_scene] for sc, ps in by_scene.items()})
 
 
-def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
-                    supersample: int = 4, progress=False) -> dict:
-    """Per-scene mean SSIM/RMSE between the stored GT and the AO traced against only the
-    triangles that each view shows (:meth:`~deepao.engine.raytrace.AOTracer.visible_only`),
-    at the GT's rays and seed, so the two differ only by the occluders no pixel shows: the
-    most that a method could reach which knows every visible surface and guesses nothing
-    behind them. ``hidden_share``: the share of the GT's occlusion (sum of 1 − AO) that only
-    hidden geometry casts."""
+def _retraced(folder: Path, manifest: dict, pairs: list, n: int, occluders, desc: str,
+              assets=None, progress=False) -> dict:
+    """Per-scene mean SSIM/RMSE between the stored GT and the AO traced again, at the GT's
+    rays and seed, from the same primary hits but against ``occluders(tracer, camera, hits)``
+    (a tracer over some of what the view holds), so the two differ only by the occluders
+    left out. ``hidden_share``: the share of the GT's occlusion (sum of 1 − AO) that the
+    re-trace does not cast (negative where it casts more)."""
     from tqdm import tqdm
 
     from deepao.engine import exr
@@ -88,8 +88,8 @@ def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=No
 
     entries, by_scene = _ceiling_views(manifest, pairs, n)
     out = {}
-    bar = tqdm(total=sum(map(len, by_scene.values())), desc="visible-geometry ceiling",
-               unit="view", disable=not progress, leave=False)
+    bar = tqdm(total=sum(map(len, by_scene.values())), desc=desc, unit="view",
+               disable=not progress, leave=False)
     for scene_name, ps in by_scene.items():
         tracer = AOTracer(build_scene(entries[scene_name], assets))
         vals, occ, occ_seen = [], 0.0, 0.0
@@ -101,7 +101,7 @@ def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=No
             hits = tracer.primary(cam)
             m = hits.mask       # every hit, in the GT's order: the same rays per pixel
             seen = np.ones(gt.shape, np.float32)
-            seen[m] = tracer.visible_only(cam, supersample).ambient_occlusion(
+            seen[m] = occluders(tracer, cam, hits).ambient_occlusion(
                 hits.position[m], hits.normal[m], p["radius"], p["rays"], seed=p["seed"])
             seen = np.where(depth > 0, seen, 1.0)   # as the GT: 1 where the G-buffer has none
             vals.append(image_metrics(seen, gt))
@@ -110,16 +110,49 @@ def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=No
         out[scene_name] = {"ssim": float(np.mean([v["ssim"] for v in vals])),
                            "rmse": float(np.mean([v["rmse"] for v in vals])),
                            "hidden_share": 1.0 - occ_seen / occ if occ > 0 else 0.0,
-                           "views": len(vals), "rays": ps[0]["rays"],
-                           "supersample": supersample}
+                           "views": len(vals), "rays": ps[0]["rays"]}
     bar.close()
     return out
 
 
+def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
+                    supersample: int = 4, progress=False) -> dict:
+    """The AO traced against only the triangles that each view shows
+    (:meth:`~deepao.engine.raytrace.AOTracer.visible_only`), scored against the GT
+    (:func:`_retraced`): the most that a method could reach which knows every visible surface
+    and guesses nothing behind them; ``hidden_share`` is the occlusion only hidden geometry
+    casts."""
+    out = _retraced(folder, manifest, pairs, n,
+                    lambda tracer, cam, hits: tracer.visible_only(cam, supersample),
+                    "visible-geometry ceiling", assets, progress)
+    for v in out.values():
+        v["supersample"] = supersample
+    return out
+
+
+def depth_buffer_reference(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
+                           break_ratio: float | None = None, progress=False) -> dict:
+    """The AO traced against only the surface each view's depth buffer holds
+    (:meth:`~deepao.engine.raytrace.AOTracer.depth_buffer_only`), scored against the GT
+    (:func:`_retraced`): what a screen-space method reaches that reads the depth buffer
+    exactly, as a thin surface, with every ray and guesses nothing behind it."""
+    from deepao.engine.raytrace import DEPTH_BREAK
+
+    ratio = DEPTH_BREAK if break_ratio is None else break_ratio
+    out = _retraced(folder, manifest, pairs, n,
+                    lambda tracer, cam, hits: tracer.depth_buffer_only(hits, ratio),
+                    "depth-buffer reference", assets, progress)
+    for v in out.values():
+        v["break_ratio"] = ratio
+    return out
+
+
 def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int = 8,
-             assets=None, progress=True, visible_pairs: int = 0) -> dict:
+             assets=None, progress=True, visible_pairs: int = 0,
+             depth_buffer_pairs: int = 0) -> dict:
     data = Path(data)
-    for flag, v in (("--ceiling-pairs", ceiling_pairs), ("--visible-pairs", visible_pairs)):
+    for flag, v in (("--ceiling-pairs", ceiling_pairs), ("--visible-pairs", visible_pairs),
+                    ("--depth-buffer-pairs", depth_buffer_pairs)):
         if v < 0:
             raise InputError(f"{flag} {v}: expected a number of views >= 0 (0 = skip)")
     manifest = load_manifest(data)
@@ -161,14 +194,16 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
         for sc, c in ceil.items():
             per_scene[sc]["gt_vs_gt_ssim"] = c["ssim"]
         result["overall"]["gt_vs_gt_ssim"] = float(np.mean([c["ssim"] for c in ceil.values()]))
-    if visible_pairs:
-        vis = visible_ceiling(data, manifest, ps.pairs, visible_pairs, assets,
-                              progress=progress)
-        result["visible_only"] = vis
-        for sc, c in vis.items():
-            per_scene[sc]["visible_only_ssim"] = c["ssim"]
-        result["overall"]["visible_only_ssim"] = float(np.average(     # per view, as SSIM
-            [c["ssim"] for c in vis.values()], weights=[c["views"] for c in vis.values()]))
+    for count, key, fn in ((visible_pairs, "visible_only", visible_ceiling),
+                           (depth_buffer_pairs, "depth_buffer_only", depth_buffer_reference)):
+        if not count:
+            continue
+        ref = fn(data, manifest, ps.pairs, count, assets, progress=progress)
+        result[key] = ref
+        for sc, c in ref.items():
+            per_scene[sc][f"{key}_ssim"] = c["ssim"]
+        result["overall"][f"{key}_ssim"] = float(np.average(     # per view, as SSIM
+            [c["ssim"] for c in ref.values()], weights=[c["views"] for c in ref.values()]))
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -229,16 +264,22 @@ def format_table(result: dict) -> str:
         return " | ".join("" if m.get(k) is None else f"{m[k]:.4f}" for k in REGION_KEYS)
 
     lines = [f"{result['split']} split",
-             "| scene | pairs | SSIM | GT-vs-GT SSIM | visible-only SSIM | RMSE | MAE | PSNR | "
-             "halo RMSE | crease RMSE |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| scene | pairs | SSIM | GT-vs-GT SSIM | visible-only SSIM | depth-buffer-only SSIM "
+             "| RMSE | MAE | PSNR | halo RMSE | crease RMSE |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def opt(v):
+        return "" if v is None else f"{v:.4f}"
+
     for sc, m in list(result["per_scene"].items()) + [("**overall**", result["overall"])]:
-        c, v = m.get("gt_vs_gt_ssim"), m.get("visible_only_ssim")
+        refs = " | ".join(opt(m.get(k)) for k in ("gt_vs_gt_ssim", "visible_only_ssim",
+                                                  "depth_buffer_only_ssim"))
         lines.append(f"| {sc} | {m.get('pairs', result['pairs'])} | {m['ssim']:.4f} | "
-                     f"{'' if c is None else f'{c:.4f}'} | {'' if v is None else f'{v:.4f}'} | "
-                     f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} | {region(m)} |")
+                     f"{refs} | {m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} | "
+                     f"{region(m)} |")
     for name, m in result.get("baselines", {}).items():
         from deepao.engine.ao_settings import calibration
         cal = "calibrated" if name.split("-")[0] in calibration() else "not calibrated"
-        lines.append(f"| baseline {name} ({cal}) | {m['pairs']} | {m['ssim']:.4f} | | | "
+        lines.append(f"| baseline {name} ({cal}) | {m['pairs']} | {m['ssim']:.4f} | | | | "
                      f"{m['rmse']:.4f} | {m['mae']:.4f} | {m['psnr']:.2f} | {region(m)} |")
     return "\n".join(lines)

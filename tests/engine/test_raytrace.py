@@ -145,6 +145,59 @@ def test_visible_only_drops_what_no_pixel_shows():
         tr.visible_triangles(cam, 0)
 
 
+def test_depth_buffer_triangles_join_neighbours_and_break_at_jumps():
+    """Two triangles a 2×2 block of pixels; none across a depth jump above the ratio or
+    touching a pixel without depth."""
+    from deepao.engine.raytrace import depth_buffer_triangles
+    flat = np.ones((3, 4), np.float32)
+    assert len(depth_buffer_triangles(flat)) == 2 * 2 * 3
+    step = flat.copy()
+    step[:, 2:] = 1.5                                   # a 50 % jump between columns 1 and 2
+    tri = depth_buffer_triangles(step)
+    assert len(tri) == 2 * 2 * 2                        # the blocks across it are gone
+    cols = tri % 4
+    assert not np.any((cols.min(axis=1) <= 1) & (cols.max(axis=1) >= 2))
+    assert len(depth_buffer_triangles(step, break_ratio=1.6)) == 12
+    hole = flat.copy()
+    hole[0, 0] = 0.0
+    assert len(depth_buffer_triangles(hole)) == 12 - 2 and 0 not in depth_buffer_triangles(hole)
+    with pytest.raises(InputError, match="break_ratio"):
+        depth_buffer_triangles(flat, 0.9)
+    with pytest.raises(InputError, match="H×W"):
+        depth_buffer_triangles(flat[0])
+
+
+def test_depth_buffer_only_traces_the_surface_the_buffer_holds():
+    """A tilted floor alone reads open against its own depth buffer (the pixel mesh does not
+    shade itself); with a post on it the post's foot is shaded as in the full AO, and the
+    roof above the camera, which the buffer does not hold, shades nothing."""
+    floor = trimesh.creation.box((20, 0.1, 20))
+    floor.apply_translation((0, -0.05, 0))
+    cam = Camera(eye=(0, 2.5, 1.5), target=(0, 0, 0), width=32, height=32, near=0.05,
+                 far=100, fov_y=60)
+    tr = tracer_of(floor)
+    hits = tr.primary(cam)
+    m = hits.mask
+    alone = tr.depth_buffer_only(hits).ambient_occlusion(hits.position[m], hits.normal[m],
+                                                         4.0, 64, seed=1)
+    assert alone.min() > 0.99
+    roof = trimesh.creation.box((20, 0.1, 20))
+    roof.apply_translation((0, 3.0, 0))
+    post = trimesh.creation.box((0.5, 1.0, 0.5))
+    post.apply_translation((0, 0.5, 0))
+    tr = tracer_of(floor, roof, post)
+    hits, full = tr.render(cam, 4.0, 256, seed=3)
+    m = hits.mask
+    ao = np.ones_like(full)
+    ao[m] = tr.depth_buffer_only(hits).ambient_occlusion(hits.position[m], hits.normal[m],
+                                                         4.0, 256, seed=3)
+    world = hits.position + tr.centre
+    floor_px = m & (world[..., 1] < 0.01)
+    assert full[floor_px].mean() < 0.7                  # the roof shades the floor
+    assert ao[floor_px].mean() > full[floor_px].mean() + 0.2    # not in the buffer
+    assert ao[floor_px].min() < 0.97 < np.median(ao[floor_px])  # the post shades its foot
+
+
 def test_supersampled_visibility_finds_triangles_smaller_than_a_pixel():
     floor = trimesh.creation.box((20, 0.1, 20))
     floor.apply_translation((0, -0.05, 0))

@@ -231,7 +231,7 @@ def test_train_checkpoint_resume_eval(tiny_data, tmp_path):
     assert set(r["overall"]) >= {"ssim", "rmse", "mae", "psnr", "gt_vs_gt_ssim"}
     assert all(np.isfinite(v) for v in r["overall"].values())
     assert (tmp_path / "ev" / "eval.png").is_file()
-    assert "visible_only" not in r          # only when asked for
+    assert "visible_only" not in r and "depth_buffer_only" not in r    # only when asked for
 
 
 def test_eval_visible_geometry_ceiling(tiny_data):
@@ -248,6 +248,23 @@ def test_eval_visible_geometry_ceiling(tiny_data):
     assert "visible-only SSIM" in format_table(r)
     with pytest.raises(InputError, match="--visible-pairs -1"):
         evaluate(model, tiny_data, "val", None, visible_pairs=-1, progress=False)
+
+
+def test_eval_depth_buffer_reference(tiny_data):
+    """--depth-buffer-pairs traces the views again against only their depth buffer's
+    surface, with the GT's rays and seed, beside the model's scores."""
+    from deepao.training.evaluate import evaluate, format_table
+    model = DeepAO().eval()
+    r = evaluate(model, tiny_data, "val", None, ceiling_pairs=0, depth_buffer_pairs=2,
+                 progress=False)
+    ref = r["depth_buffer_only"]
+    assert ref and all(0.0 < v["ssim"] <= 1.0 and v["rays"] > 0 and v["break_ratio"] == 1.1
+                       and v["hidden_share"] <= 1.0 for v in ref.values())
+    assert 0.0 < r["overall"]["depth_buffer_only_ssim"] <= 1.0
+    assert "visible_only" not in r
+    assert "depth-buffer-only SSIM" in format_table(r)
+    with pytest.raises(InputError, match="--depth-buffer-pairs -2"):
+        evaluate(model, tiny_data, "val", None, depth_buffer_pairs=-2, progress=False)
 
 
 def test_l2_term_and_fine_tune_from_a_model(tiny_data, tmp_path):
