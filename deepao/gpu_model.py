@@ -96,7 +96,7 @@ def network_costs(frozen, width: int, height: int, fp16: bool = False) -> list[P
 
 def classical_costs(method: str, preset: str, width: int, height: int,
                     denoise: bool = True, denoise_filter: str = "5x5",
-                    steps: int | None = None) -> list[PassCost]:
+                    steps: int | None = None, denoise_normals: int = 0) -> list[PassCost]:
     n = width * height
     # the AO pass's own defines: the preset's sizes, with a prior's own step count (spec "steps")
     sizes = classical_passes(AOSettings(method=method, preset=preset, steps=steps))[0].defines
@@ -109,16 +109,20 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     worst = n * (taps * 4 + 4 + 12)           # every tap a DRAM read
     label = f"{method} {preset}" + ("" if steps is None else f", {steps} steps")
     denoised = method in DENOISED and denoise
-    # a pass that a denoise reads writes (AO, depth) as RG32F, 8 bytes (ClassicalPass.packed)
-    out = [PassCost(label, flops, best, n * (8 if denoised else 4), worst)]
+    # a pass that a denoise reads writes (AO, depth) as RG32F, 8 bytes (ClassicalPass.packed),
+    # or (AO, depth, normal) as RGBA32F, 16 bytes, for a denoise that weighs normals
+    pk = 16 if denoise_normals else 8
+    # a normal weight: an octahedral decode (~12 FLOPs) and a dot with squarings per tap
+    nw = 0 if not denoise_normals else 17 + int(denoise_normals).bit_length()
+    out = [PassCost(label, flops, best, n * (pk if denoised else 4), worst)]
     if denoised and denoise_filter == "separable":
         # two passes of 5 taps (x, then y over the x pass's (AO, depth)), from the cache
-        out += [PassCost(f"{method} denoise {axis}", n * (PIXEL_FLOPS["denoise"] + 5 * TAP_FLOPS[
-            "denoise"]), n * 8, n * (8 if axis == "x" else 4)) for axis in "xy"]
+        out += [PassCost(f"{method} denoise {axis}", n * (PIXEL_FLOPS["denoise"] + 5 * (
+            TAP_FLOPS["denoise"] + nw)), n * pk, n * (pk if axis == "x" else 4)) for axis in "xy"]
     elif denoised:
         # a 5×5 neighbourhood: its taps come from the cache (no worst-case bound)
-        out.append(PassCost(f"{method} denoise", n * (PIXEL_FLOPS["denoise"] + 25 * TAP_FLOPS[
-            "denoise"]), n * 8, n * 4))
+        out.append(PassCost(f"{method} denoise", n * (PIXEL_FLOPS["denoise"] + 25 * (
+            TAP_FLOPS["denoise"] + nw)), n * pk, n * 4))
     return out
 
 
@@ -130,7 +134,8 @@ def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
     half = spec.get("resolution", 1.0) != 1.0
     hw, hh = ((width + 1) // 2, (height + 1) // 2) if half else (width, height)
     passes = classical_costs(spec["method"], spec["preset"], hw, hh, spec.get("denoise", True),
-                             spec.get("denoise_filter", "5x5"), spec.get("steps"))
+                             spec.get("denoise_filter", "5x5"), spec.get("steps"),
+                             spec.get("denoise_normals", 0))
     if not half:
         return passes
     lo, n = hw * hh, width * height

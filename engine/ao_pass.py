@@ -48,7 +48,7 @@ from .camera import Camera
 from .context import FIXED_FUNCTION_OFF, info, make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
-                          calibration, check_step_power, check_steps, check_tap_plane,
+                          calibration, check_denoise_normals, check_step_power, check_steps, check_tap_plane,
                           classical_passes)
 from .footprint import check_exponent, network_view
 from .prior import with_defaults
@@ -153,6 +153,7 @@ class AmbientOcclusion:
         if s.denoise_filter not in DENOISE_FILTERS:
             raise InputError(f"denoise_filter={s.denoise_filter!r}: expected one of "
                              f"{', '.join(DENOISE_FILTERS)}")
+        check_denoise_normals(s.denoise_normals)
         check_exponent(s.footprint_exponent)
         if not (isinstance(s.thickness, (int, float)) and math.isfinite(s.thickness)
                 and s.thickness > 0):
@@ -405,8 +406,9 @@ class AmbientOcclusion:
             last = k == len(passes) - 1
             # the last denoise writes "ao_denoised"; a separable denoise's x pass its own target
             name = "ao_raw" if not cp.denoise else "ao_denoised" if last else f"ao_{cp.tag}"
-            # a pass that a denoise follows writes (AO, depth) into an RG target (cp.packed)
-            (tex,), fbo = self._target(key + name, (w, h), 2 if cp.packed else 1)
+            # a pass that a denoise follows writes (AO, depth) into an RG target (cp.packed),
+            # and its normal too into an RGBA one where the denoise weighs normals
+            (tex,), fbo = self._target(key + name, (w, h), cp.components)
             if cp.denoise:
                 out.use(0)         # (AO, depth) of the pass before
                 values = {"u_ao": 0, "u_size": (w, h)}

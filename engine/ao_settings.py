@@ -42,6 +42,10 @@ PRESET_STEP_POWER = 2.0
 # the denoise's filters: "5x5" (one pass, 25 taps) or "separable" (an x pass and a y pass of
 # 5 taps each: ~half the time on llvmpipe, within ~1e-4 of the 5×5 on average)
 DENOISE_FILTERS = ("5x5", "separable")
+# the denoise's normal weight: each tap's weight × max(n·n', 0)^k, n and n' the pixel's and the
+# tap's view-space normals (AOSettings.denoise_normals = k; 0: off, the depth weight alone, as
+# XeGTAO's denoise). A power of two, taken by squarings (glsl/ao_denoise.glsl)
+DENOISE_NORMAL_POWERS = (0, 1, 2, 4, 8, 16, 32, 64)
 CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
 
 
@@ -78,6 +82,7 @@ class AOSettings:
     denoise: bool = True                # gtao/vbao spatial denoise
     denoise_sharpness: float = 0.05
     denoise_filter: str = "5x5"         # gtao/vbao: "5x5" or "separable" (DENOISE_FILTERS)
+    denoise_normals: int = 0            # gtao/vbao: the denoise's normal weight power k (0: off)
     backend: str = "auto"               # deepao: auto | compute | fragment
     fp16: bool = False
     fused: bool = True                  # deepao: False runs the unfused reference chain
@@ -129,8 +134,15 @@ class ClassicalPass:
     @property
     def packed(self) -> bool:
         """Whether the pass writes (AO, depth) into an RG target (``PACK_DEPTH``: a denoise
-        reads it) rather than AO alone."""
+        reads it) rather than AO alone; with ``PACK_NORMAL`` (a denoise with a normal weight
+        reads it) (AO, depth, the octahedral view-space normal) into an RGBA target."""
         return "PACK_DEPTH" in self.defines
+
+    @property
+    def components(self) -> int:
+        """The channels of the pass's target: 4 with ``PACK_NORMAL``, 2 with ``PACK_DEPTH``,
+        else 1 (AO)."""
+        return 4 if "PACK_NORMAL" in self.defines else 2 if self.packed else 1
 
     @property
     def tag(self) -> str:
@@ -167,6 +179,14 @@ def check_step_power(method: str, power, where: str = "step_power") -> None:
             not math.isfinite(power) or not 0 < power <= MAX_STEP_POWER:
         raise InputError(f"{where} must be a number in (0, {MAX_STEP_POWER:g}] (1: uniform "
                          f"taps), got {power!r}")
+
+
+def check_denoise_normals(k, where: str = "denoise_normals") -> None:
+    """InputError unless ``k`` is one of :data:`DENOISE_NORMAL_POWERS`."""
+    if isinstance(k, bool) or k not in DENOISE_NORMAL_POWERS or int(k) != k:
+        raise InputError(f"{where} must be one of {', '.join(map(str, DENOISE_NORMAL_POWERS))} "
+                         f"(the power of the normals' cosine in the denoise's weight; 0: off), "
+                         f"got {k!r}")
 
 
 def check_tap_plane(method: str, on, where: str = "tap_plane") -> None:
@@ -213,8 +233,15 @@ def classical_passes(s: AOSettings) -> list:
     if tap_plane(s):
         defines["TAP_PLANE"] = 1
     denoised = s.method in DENOISED and s.denoise
-    if denoised:        # the denoise reads each tap's AO and depth in one fetch (PACK_DEPTH)
-        defines["PACK_DEPTH"] = 1
+    # the denoise reads each tap's AO and depth in one fetch (PACK_DEPTH), and its normal
+    # too where it weighs normals (PACK_NORMAL)
+    pack = {"PACK_DEPTH": 1}
+    dn = {}
+    if s.denoise_normals:
+        pack["PACK_NORMAL"] = 1
+        dn = {"DENOISE_NORMAL_SQUARINGS": int(s.denoise_normals).bit_length() - 1}
+    if denoised:
+        defines.update(pack)
     first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),
                           calibrated(s, "radius_scale"))
     if not denoised:
@@ -222,5 +249,5 @@ def classical_passes(s: AOSettings) -> list:
     u = {"u_sharpness": float(s.denoise_sharpness)}
     if s.denoise_filter == "separable":     # the x pass hands (AO, depth) on to the y pass
         return [first] + [ClassicalPass("ao_denoise.glsl", dict(
-            {"DENOISE_AXIS": a}, **({"PACK_DEPTH": 1} if a == 0 else {})), u) for a in (0, 1)]
-    return [first, ClassicalPass("ao_denoise.glsl", uniforms=u)]
+            {"DENOISE_AXIS": a}, **dn, **(pack if a == 0 else {})), u) for a in (0, 1)]
+    return [first, ClassicalPass("ao_denoise.glsl", dn, u)]

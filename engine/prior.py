@@ -10,7 +10,8 @@ taps instead of one of 5×5; ``steps: 4`` marches that many steps per direction 
 preset's, for GTAO, VBAO and HBAO; ``step_power: 1.5`` spreads a GTAO or VBAO prior's taps
 as ((s − 1 + jitter) / steps)^1.5 of the radius, denser near the centre, instead of
 uniformly; ``tap_plane: true`` moves them from their texels' centres back onto the slice's
-line). :func:`resolve` fills in every field — the calibrated radius scale and power of
+line; ``denoise_normals: 8`` weighs the denoise's taps by their normals' cosine to the pixel's
+to the 8th power as well as by depth, so that it does not blur across creases). :func:`resolve` fills in every field — the calibrated radius scale and power of
 that method and preset included, and then the taps they were fitted with — so a model
 records the exact prior it was trained with and later calibration or preset changes cannot
 alter it. Every path computes the
@@ -24,7 +25,8 @@ from __future__ import annotations
 
 import math
 
-from .ao_settings import (DENOISE_FILTERS, PRESETS, AOSettings, calibration,
+from .ao_settings import (DENOISE_FILTERS, DENOISE_NORMAL_POWERS, PRESETS, AOSettings,
+                          calibration,
                           check_step_power, check_steps, check_tap_plane)
 from .errors import InputError
 
@@ -33,13 +35,15 @@ CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
 SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float,
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
              "denoise_sharpness": float, "denoise_filter": str, "thickness": float,
-             "resolution": float, "steps": int, "step_power": float, "tap_plane": bool}
+             "resolution": float, "steps": int, "step_power": float, "tap_plane": bool,
+             "denoise_normals": int}
 # fields only some methods have (others' specs stay as they were before these existed)
 METHOD_KEYS = {"thickness": ("vbao",)}
 POSITIVE = ("radius_scale", "power", "thickness")
 # optional fields -> (default, allowed values): recorded only where they differ from the default,
 # so a spec written before the field existed resolves to what it was
-OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_FILTERS)}
+OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_FILTERS),
+            "denoise_normals": (0, DENOISE_NORMAL_POWERS)}
 # "steps": march steps per direction for a method that marches (ao_settings.STEPPED), recorded
 # only where it differs from its preset's (None: the preset's)
 # "step_power": the spread of a GTAO or VBAO prior's taps (ao_settings.SPREAD), recorded only
@@ -149,6 +153,8 @@ def options(spec: dict, half: str = "at half resolution") -> list:
         out.append(half)
     if spec.get("denoise_filter", "5x5") != "5x5":
         out.append("separable denoise")
+    if spec.get("denoise_normals", 0):
+        out.append(f"denoise weighing normals ^{spec['denoise_normals']}")
     return out
 
 

@@ -6,6 +6,11 @@
 // before, so each tap reads both in one fetch. PACK_DEPTH: this pass writes (AO, depth) too,
 // for the next denoise pass. AO_IMAGE: u_ao is loaded as an rg32f image (u_ao_img, the same
 // texture) instead of fetched: the same values, cheaper on llvmpipe (ao_common.glsl).
+// DENOISE_NORMAL_SQUARINGS m: each tap's weight also × max(n·n', 0)^(2^m), n and n' the pixel's
+// and the tap's view-space normals, which u_ao then carries octahedron-encoded in .ba
+// (PACK_NORMAL of the pass before): the blur stays on one surface across creases, where the
+// depth runs on and the depth weight cannot tell. PACK_NORMAL here: the x pass hands the
+// normals on to the y pass.
 #ifdef AO_IMAGE
 #extension GL_ARB_shader_image_load_store : require
 #endif
@@ -19,16 +24,24 @@ out vec4 o_ao;
 #include "geometry.glsl"
 #include "ao_packed.glsl"
 #ifdef AO_IMAGE
-layout(rg32f) readonly uniform image2D u_ao_img;
-#define AO_DEPTH(t) imageLoad(u_ao_img, t).rg
+#ifdef DENOISE_NORMAL_SQUARINGS
+layout(rgba32f) readonly uniform image2D u_ao_img;
 #else
-#define AO_DEPTH(t) texelFetch(u_ao, t, 0).rg
+layout(rg32f) readonly uniform image2D u_ao_img;
+#endif
+#define AO_TEXEL(t) imageLoad(u_ao_img, t)
+#else
+#define AO_TEXEL(t) texelFetch(u_ao, t, 0)
 #endif
 
 void main() {
     ivec2 t = ivec2(gl_FragCoord.xy);
-    float d = AO_DEPTH(t).g;
+    vec4 c = AO_TEXEL(t);
+    float d = c.g;
     if (!is_geometry(d)) { o_ao = ao_output(1.0, 0.0); return; }
+#ifdef DENOISE_NORMAL_SQUARINGS
+    vec3 n = oct_decode(c.ba);
+#endif
 #if !defined DENOISE_AXIS
     const int RX = 2, RY = 2;
 #elif DENOISE_AXIS == 0
@@ -40,14 +53,23 @@ void main() {
     for (int y = -RY; y <= RY; ++y) {
         for (int x = -RX; x <= RX; ++x) {
             ivec2 s = clamp(t + ivec2(x, y), ivec2(0), u_size - ivec2(1));
-            vec2 ad = AO_DEPTH(s);
+            vec4 ad = AO_TEXEL(s);
             if (!is_geometry(ad.y)) continue;
             float rel = abs(ad.y - d) / d / u_sharpness;
             float w = exp(-0.5 * float(x * x + y * y) / 2.25) / (1.0 + rel * rel);
+#ifdef DENOISE_NORMAL_SQUARINGS
+            float cn = max(dot(n, oct_decode(ad.ba)), 0.0);
+            for (int k = 0; k < DENOISE_NORMAL_SQUARINGS; ++k) cn *= cn;
+            w *= cn;
+#endif
             sum += w * ad.x;
             wsum += w;
         }
     }
+#ifdef PACK_NORMAL
+    o_ao = ao_output_packed(sum / max(wsum, 1e-12), d, c.ba);
+#else
     o_ao = ao_output(sum / max(wsum, 1e-12), d);
+#endif
 }
 #endif

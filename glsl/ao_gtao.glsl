@@ -61,6 +61,6 @@ void main() {
         float a1 = 0.25 * (-cos(2.0 * h1 - gamma) + cg + 2.0 * h1 * sg);
         vis += np_len * (a0 + a1);
     }
-    o_ao = ao_output(pow(clamp(vis / float(SLICES), 0.0, 1.0), u_power), d);
+    o_ao = ao_output(pow(clamp(vis / float(SLICES), 0.0, 1.0), u_power), d, n);
 }
 #endif

@@ -113,6 +113,6 @@ void main() {
         weight += np_len;
     }
     float ao = weight > 0.0 ? vis / weight : 1.0;
-    o_ao = ao_output(pow(clamp(ao, 0.0, 1.0), u_power), d);
+    o_ao = ao_output(pow(clamp(ao, 0.0, 1.0), u_power), d, n);
 }
 #endif

@@ -42,7 +42,9 @@ R32F texture ``prior`` (``textures``: ``"size": "image"``) that the network pass
 A half-resolution prior's passes also write half-size textures (``"size": "half"``, R32F, the
 downsampled normals RGBA32F; sampled NEAREST like ``prior``). Since version 6 the pass a
 denoise reads (``prior_raw``, a separable denoise's ``prior_denoise_x``) writes RG32F: (AO,
-depth), so each denoise tap is one fetch. So a host runs one list from depth and normals alone
+depth), so each denoise tap is one fetch; a prior whose denoise weighs normals (spec
+``denoise_normals``) writes RGBA32F there: (AO, depth, the octahedral view-space normal). A
+host that allocates each texture in its listed format needs nothing new. So a host runs one list from depth and normals alone
 (``host_uniforms`` in pack.json).
 """
 
@@ -181,7 +183,7 @@ def prior_passes(spec: dict) -> tuple:
                             radius_scale=radius_scale, half=on == "half")
     depth, normal = "input:depth", "input:normal"
     out = []
-    packed = set()      # targets holding (AO, depth): RG32F (prior_textures)
+    packed = {}         # targets holding (AO, depth[, normal]) -> channels (prior_textures)
     if half:
         out.append(classical("prior_downsample", "ao_downsample.glsl", {},
                              [["u_depth", depth], ["u_normal", normal]],
@@ -199,7 +201,7 @@ def prior_passes(spec: dict) -> tuple:
         out.append(classical(name, cp.shader, cp.defines, samplers, target, {"u_size": size},
                              cp.uniforms, None if cp.denoise else float(cp.radius_scale)))
         if cp.packed:
-            packed.add(target)
+            packed[target] = cp.components
         prev = target
     if half:
         out.append(classical("prior_upsample", "ao_upsample.glsl", {},
@@ -209,14 +211,17 @@ def prior_passes(spec: dict) -> tuple:
     return out, prior_textures(out, packed)
 
 
-def prior_textures(passes: list, packed=()) -> dict:
+def prior_textures(passes: list, packed=None) -> dict:
     """The whole textures ``passes`` (:func:`prior_passes`) write: pack.json ``textures``
-    entries (R32F; RG32F for those in ``packed``, (AO, depth) that a denoise reads; the
+    entries (R32F; for those in ``packed``, {target: channels}, RG32F (AO, depth) that a
+    denoise reads, or RGBA32F (AO, depth, normal) for a denoise that weighs normals; the
     half-size normals RGBA32F; ``"size"``: their size rule)."""
+    packed = packed or {}
     out = {}
     for p in passes:
         for t in p.outputs:
-            fmt = "rgba32f" if t == PRIOR_HALF_NORMAL else "rg32f" if t in packed else "r32f"
+            fmt = "rgba32f" if t == PRIOR_HALF_NORMAL or packed.get(t) == 4 else \
+                "rg32f" if t in packed else "r32f"
             out[t] = {"level": 0, "format": fmt, "size": p.dispatch}
     return out
 

@@ -15,12 +15,15 @@ ATOL = 2e-6
 
 @pytest.mark.parametrize("method", ["vbao", "gtao"])
 @pytest.mark.parametrize("filt", ["5x5", "separable"])
-def test_the_denoise_pass_is_its_reference(egl_ctx, view, method, filt):
+@pytest.mark.parametrize("normals", [0, 8])
+def test_the_denoise_pass_is_its_reference(egl_ctx, view, method, filt, normals):
+    """Also with the normal weight (``denoise_normals``: the pass before packs each pixel's
+    normal octahedron-encoded, the denoise decodes it; both within fp32 rounding)."""
     cam, gb = view
     raw = AmbientOcclusion(egl_ctx, method, radius=0.5, preset="low", denoise=False,
                            flip_y=False)
     dn = AmbientOcclusion(egl_ctx, method, radius=0.5, preset="low", denoise_filter=filt,
-                          flip_y=False)
+                          flip_y=False, denoise_normals=normals)
     try:
         a = raw.render_arrays(gb.depth, gb.normal, cam)
         got = dn.render_arrays(gb.depth, gb.normal, cam)
@@ -28,9 +31,11 @@ def test_the_denoise_pass_is_its_reference(egl_ctx, view, method, filt):
     finally:
         raw.release()
         dn.release()
-    want = denoise_reference(a, gb.depth, 0.05, filt)
+    want = denoise_reference(a, gb.depth, 0.05, filt, gb.normal, normals)
     assert np.abs(got - want).max() <= ATOL
     assert np.abs(got - a).max() > 0.05            # it filtered something
+    if normals:     # and not as the depth weight alone: the view has creases
+        assert np.abs(got - denoise_reference(a, gb.depth, 0.05, filt)).max() > 0.01
 
 
 def test_the_separable_filter_is_close_to_the_5x5_one(view):
@@ -53,3 +58,35 @@ def test_separable_is_two_passes_and_bad_filters_are_refused(egl_ctx):
         AmbientOcclusion(egl_ctx, "vbao", radius=1.0, denoise_filter="3x3")
     with pytest.raises(InputError, match="filter='3x3'"):
         denoise_reference(np.ones((4, 4)), np.ones((4, 4)), 0.05, "3x3")
+
+
+def test_the_normal_weight_packs_normals_and_bad_powers_are_refused(egl_ctx):
+    """With ``denoise_normals`` the AO pass (and a separable denoise's x pass) write RGBA
+    (AO, depth, normal); the power is a power of two (squarings in the shader), 0 = off."""
+    ps = classical_passes(AOSettings(method="vbao", preset="low", denoise_filter="separable",
+                                     denoise_normals=16))
+    assert [p.components for p in ps] == [4, 4, 1]
+    assert [p.defines.get("DENOISE_NORMAL_SQUARINGS") for p in ps] == [None, 4, 4]
+    assert [p.components for p in classical_passes(AOSettings(method="gtao"))] == [2, 1]
+    for bad in (3, -1, 128, 2.5, True):
+        with pytest.raises(InputError, match="denoise_normals must be one of 0, 1, 2, 4"):
+            AmbientOcclusion(egl_ctx, "vbao", radius=1.0, denoise_normals=bad)
+    with pytest.raises(InputError, match="normal: expected an H×W×3 array"):
+        denoise_reference(np.ones((4, 4)), np.ones((4, 4)), 0.05, "5x5", None, 8)
+
+
+def test_the_normal_weight_reads_the_same_bits_as_images(egl_ctx, view):
+    """reads='image' loads the RGBA32F (AO, depth, normal) target as an rgba32f image: the
+    same bits as fetching it."""
+    cam, gb = view
+    outs = []
+    for reads in ("texture", "image"):
+        ao = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", flip_y=False,
+                              denoise_filter="separable", denoise_normals=8, reads=reads)
+        try:
+            outs.append(ao.render_arrays(gb.depth, gb.normal, cam))
+            assert ("AO_IMAGE" in {d for (_, k) in ao._programs for d, _ in k}) == \
+                (reads == "image")
+        finally:
+            ao.release()
+    assert np.array_equal(*outs)

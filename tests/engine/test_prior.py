@@ -492,3 +492,38 @@ def test_a_spec_takes_the_taps_its_calibration_was_fitted_with(egl_ctx, view, tm
         assert np.abs(ao.render_arrays(gb.depth, gb.normal, cam) - want).max() <= ATOL
     finally:
         ao.release()
+
+
+NORMALS = {"method": "vbao", "preset": "low", "denoise_filter": "separable",
+           "denoise_normals": 8}
+
+
+def test_a_prior_whose_denoise_weighs_normals_is_that_classical_pass(egl_ctx, view, tmp_path):
+    """A spec with ``denoise_normals`` (the denoise's taps weighed by their normals' cosine
+    to the pixel's, to that power): recorded only where not 0; the prior is the classical
+    pass with it, bit for bit, in the trainer's renderer, the AO pass and a pack (whose
+    packed textures are RGBA32F: AO, depth and normal), and it is not the depth-only one."""
+    cam, gb = view
+    assert "denoise_normals" not in resolve(dict(NORMALS, denoise_normals=0))
+    assert resolve(NORMALS)["denoise_normals"] == 8
+    assert resolve(resolve(NORMALS)) == resolve(NORMALS)
+    for bad in (3, "8", True):
+        with pytest.raises(InputError, match="here: denoise_normals must be one of 0, 1, 2"):
+            resolve(dict(NORMALS, denoise_normals=bad), "here")
+    pr = PriorRenderer(NORMALS, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low",
+                                 denoise_filter="separable", flip_y=False, denoise_normals=8)
+    try:
+        assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+        classical.configure(denoise_normals=0)
+        assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    finally:
+        classical.release()
+    torch.manual_seed(3)
+    pack = build_pack(freeze(DeepAO(UNetConfig(prior=NORMALS)).eval()), "compute")
+    assert pack.textures["prior_raw"]["format"] == "rgba32f"
+    assert pack.textures["prior_denoise_x"]["format"] == "rgba32f"
+    _model_agrees_everywhere(egl_ctx, view, tmp_path, NORMALS, prior,
+                             "#define PACK_NORMAL 1\n", seed=13)
