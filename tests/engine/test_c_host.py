@@ -188,15 +188,18 @@ def test_c_host_runs_a_half_resolution_prior(egl_ctx, host, tmp_path):
     assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, "compute")).max() <= 1e-5
 
 
-def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path):
+@pytest.mark.parametrize("normals", [0, 8])
+def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path, normals):
     """A separable denoise (an x and a y pass, the x pass into its own texture) runs in the
     host as in the Python AO pass (≤ 1e-5); the passes a denoise reads write (AO, depth) into
-    RG32F textures, which the host allocates from pack.json."""
+    RG32F textures, or (AO, depth, normal) into RGBA32F ones for a denoise that weighs normals
+    (the shipped model's), which the host allocates from pack.json."""
     import json
     from deepao.training.model import UNetConfig
     torch.manual_seed(8)
     m = DeepAO(UNetConfig(prior={"method": "vbao", "preset": "low",
-                                 "denoise_filter": "separable"})).eval()
+                                 "denoise_filter": "separable",
+                                 "denoise_normals": normals})).eval()
     with torch.no_grad():
         for p in m.parameters():
             p.add_(torch.randn_like(p) * 0.1)
@@ -208,7 +211,8 @@ def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path):
     assert [p["name"] for p in doc["passes"][:3]] == \
         ["prior_vbao", "prior_denoise_x", "prior_denoise_y"]
     for t in ("prior_raw", "prior_denoise_x"):
-        assert doc["textures"][t] == {"level": 0, "format": "rg32f", "size": "image"}
+        assert doc["textures"][t] == {"level": 0, "format": "rgba32f" if normals else "rg32f",
+                                      "size": "image"}
     assert doc["textures"]["prior"]["format"] == "r32f"
     # a denoise takes the depth packed beside the AO: it samples u_ao only
     assert [s for s, _ in doc["passes"][1]["samplers"]] == ["u_ao"]
