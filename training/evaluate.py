@@ -75,12 +75,13 @@ def _ceiling_views(manifest: dict, pairs: list, n: int) -> tuple[dict, dict]:
 
 
 def _retraced(folder: Path, manifest: dict, pairs: list, n: int, occluders, desc: str,
-              assets=None, progress=False) -> dict:
+              facts: dict, assets=None, progress=False) -> dict:
     """Per-scene mean SSIM/RMSE between the stored GT and the AO traced again, at the GT's
     rays and seed, from the same primary hits but against ``occluders(tracer, camera, hits)``
     (a tracer over some of what the view holds), so the two differ only by the occluders
     left out. ``hidden_share``: the share of the GT's occlusion (sum of 1 − AO) that the
-    re-trace does not cast (negative where it casts more)."""
+    re-trace does not cast (negative where it casts more); ``facts`` are added to every
+    scene's entry (the re-trace's own settings)."""
     from tqdm import tqdm
 
     from deepao.engine import exr
@@ -110,7 +111,7 @@ def _retraced(folder: Path, manifest: dict, pairs: list, n: int, occluders, desc
         out[scene_name] = {"ssim": float(np.mean([v["ssim"] for v in vals])),
                            "rmse": float(np.mean([v["rmse"] for v in vals])),
                            "hidden_share": 1.0 - occ_seen / occ if occ > 0 else 0.0,
-                           "views": len(vals), "rays": ps[0]["rays"]}
+                           "views": len(vals), "rays": ps[0]["rays"], **facts}
     bar.close()
     return out
 
@@ -122,12 +123,9 @@ def visible_ceiling(folder: Path, manifest: dict, pairs: list, n: int, assets=No
     (:func:`_retraced`): the most that a method could reach which knows every visible surface
     and guesses nothing behind them; ``hidden_share`` is the occlusion only hidden geometry
     casts."""
-    out = _retraced(folder, manifest, pairs, n,
-                    lambda tracer, cam, hits: tracer.visible_only(cam, supersample),
-                    "visible-geometry ceiling", assets, progress)
-    for v in out.values():
-        v["supersample"] = supersample
-    return out
+    return _retraced(folder, manifest, pairs, n,
+                     lambda tracer, cam, hits: tracer.visible_only(cam, supersample),
+                     "visible-geometry ceiling", {"supersample": supersample}, assets, progress)
 
 
 def depth_buffer_reference(folder: Path, manifest: dict, pairs: list, n: int, assets=None,
@@ -139,12 +137,9 @@ def depth_buffer_reference(folder: Path, manifest: dict, pairs: list, n: int, as
     from deepao.engine.raytrace import DEPTH_BREAK
 
     ratio = DEPTH_BREAK if break_ratio is None else break_ratio
-    out = _retraced(folder, manifest, pairs, n,
-                    lambda tracer, cam, hits: tracer.depth_buffer_only(hits, ratio),
-                    "depth-buffer reference", assets, progress)
-    for v in out.values():
-        v["break_ratio"] = ratio
-    return out
+    return _retraced(folder, manifest, pairs, n,
+                     lambda tracer, cam, hits: tracer.depth_buffer_only(hits, ratio),
+                     "depth-buffer reference", {"break_ratio": ratio}, assets, progress)
 
 
 def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int = 8,
