@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from deepao.engine.ao_settings import DENOISED, PRESETS, AOSettings, classical_passes
+from deepao.engine.ao_settings import PRESETS, AOSettings, classical_passes
 from deepao.engine.inference import plan as planner
 from deepao.engine.inference.reference import padded_size
 
@@ -98,8 +98,13 @@ def classical_costs(method: str, preset: str, width: int, height: int,
                     denoise: bool = True, denoise_filter: str = "5x5",
                     steps: int | None = None, denoise_normals: int = 0) -> list[PassCost]:
     n = width * height
-    # the AO pass's own defines: the preset's sizes, with a prior's own step count (spec "steps")
-    sizes = classical_passes(AOSettings(method=method, preset=preset, steps=steps))[0].defines
+    # the method's own passes: the preset's sizes, with a prior's own step count (spec "steps"),
+    # and what each pass writes (ClassicalPass.components: AO; (AO, depth) for a denoise to
+    # read; (AO, depth, normal) for a denoise that weighs normals), 4 bytes a channel
+    passes = classical_passes(AOSettings(method=method, preset=preset, steps=steps,
+                                         denoise=denoise, denoise_filter=denoise_filter,
+                                         denoise_normals=denoise_normals))
+    sizes = passes[0].defines
     taps = {"gtao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "vbao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "hbao": lambda s: s["DIRECTIONS"] * s["STEPS"],
@@ -108,21 +113,18 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     best = n * (4 + 12)                       # each depth and normal texel once
     worst = n * (taps * 4 + 4 + 12)           # every tap a DRAM read
     label = f"{method} {preset}" + ("" if steps is None else f", {steps} steps")
-    denoised = method in DENOISED and denoise
-    # a pass that a denoise reads writes (AO, depth) as RG32F, 8 bytes (ClassicalPass.packed),
-    # or (AO, depth, normal) as RGBA32F, 16 bytes, for a denoise that weighs normals
-    pk = 16 if denoise_normals else 8
+    written = [n * 4 * cp.components for cp in passes]
     # a normal weight: an octahedral decode (~12 FLOPs) and a dot with squarings per tap
     nw = 0 if not denoise_normals else 17 + int(denoise_normals).bit_length()
-    out = [PassCost(label, flops, best, n * (pk if denoised else 4), worst)]
-    if denoised and denoise_filter == "separable":
-        # two passes of 5 taps (x, then y over the x pass's (AO, depth)), from the cache
-        out += [PassCost(f"{method} denoise {axis}", n * (PIXEL_FLOPS["denoise"] + 5 * (
-            TAP_FLOPS["denoise"] + nw)), n * pk, n * (pk if axis == "x" else 4)) for axis in "xy"]
-    elif denoised:
-        # a 5×5 neighbourhood: its taps come from the cache (no worst-case bound)
-        out.append(PassCost(f"{method} denoise", n * (PIXEL_FLOPS["denoise"] + 25 * (
-            TAP_FLOPS["denoise"] + nw)), n * pk, n * 4))
+    out = [PassCost(label, flops, best, written[0], worst)]
+    # each denoise reads the pass before it, its taps from the cache (no worst-case bound):
+    # a 5×5 neighbourhood, or two passes of 5 taps (x, then y over the x pass's output)
+    for k, cp in enumerate(passes[1:], 1):
+        name = f"{method} denoise" + ("" if cp.tag == "denoise" else f" {cp.tag[-1]}")
+        per_tap = TAP_FLOPS["denoise"] + nw
+        out.append(PassCost(name, n * (PIXEL_FLOPS["denoise"] + (25 if cp.tag == "denoise"
+                                                                 else 5) * per_tap),
+                            written[k - 1], written[k]))
     return out
 
 

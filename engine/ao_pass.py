@@ -48,8 +48,8 @@ from .camera import Camera
 from .context import FIXED_FUNCTION_OFF, info, make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
-                          calibration, check_denoise_normals, check_step_power, check_steps, check_tap_plane,
-                          classical_passes)
+                          calibration, check_denoise_normals, check_step_power, check_steps,
+                          check_tap_plane, classical_passes)
 from .footprint import check_exponent, network_view
 from .prior import with_defaults
 
@@ -397,7 +397,8 @@ class AmbientOcclusion:
         passes = classical_passes(s)
         for k, cp in enumerate(passes):
             # image loads of what the pass reads most (see _classical_image_reads): a
-            # denoise's (AO, depth) target, always RG32F; the depth where it is R32F
+            # denoise's packed target (ours: RG32F, or RGBA32F with normals); the depth where
+            # it is R32F
             image = self._image_reads and (cp.denoise or (textures.loads_as_r32f_image(depth)
                                                           and hasattr(depth, "bind_to_image")))
             defines = dict(cp.defines, **{"AO_IMAGE" if cp.denoise else "DEPTH_IMAGE": 1}) \

@@ -11,7 +11,8 @@ preset's, for GTAO, VBAO and HBAO; ``step_power: 1.5`` spreads a GTAO or VBAO pr
 as ((s − 1 + jitter) / steps)^1.5 of the radius, denser near the centre, instead of
 uniformly; ``tap_plane: true`` moves them from their texels' centres back onto the slice's
 line; ``denoise_normals: 8`` weighs the denoise's taps by their normals' cosine to the pixel's
-to the 8th power as well as by depth, so that it does not blur across creases). :func:`resolve` fills in every field — the calibrated radius scale and power of
+to the 8th power as well as by depth, so that it does not blur across creases).
+:func:`resolve` fills in every field — the calibrated radius scale and power of
 that method and preset included, and then the taps they were fitted with — so a model
 records the exact prior it was trained with and later calibration or preset changes cannot
 alter it. Every path computes the
@@ -26,8 +27,7 @@ from __future__ import annotations
 import math
 
 from .ao_settings import (DENOISE_FILTERS, DENOISE_NORMAL_POWERS, PRESETS, AOSettings,
-                          calibration,
-                          check_step_power, check_steps, check_tap_plane)
+                          calibration, check_step_power, check_steps, check_tap_plane)
 from .errors import InputError
 
 CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")

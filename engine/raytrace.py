@@ -229,8 +229,7 @@ class AOTracer:
         noise): less than :meth:`visible_only` knows (one sample a pixel, no back faces,
         nothing behind a discontinuity), although a joined small step can stand in for a
         wall that the buffer does not show, so it is not bounded by the GT."""
-        depth = np.where(hits.mask, hits.depth, 0.0)
-        faces = depth_buffer_triangles(depth, break_ratio)
+        faces = depth_buffer_triangles(hits.depth, break_ratio)    # 0 where a ray missed
         verts = hits.position.reshape(-1, 3) + self.centre
         sub = Scene([Mesh("depth buffer", verts, faces)], name=f"{self.scene.name} (depth buffer)")
         return AOTracer(sub, self.threads, centre=self.centre)

@@ -44,8 +44,8 @@ downsampled normals RGBA32F; sampled NEAREST like ``prior``). Since version 6 th
 denoise reads (``prior_raw``, a separable denoise's ``prior_denoise_x``) writes RG32F: (AO,
 depth), so each denoise tap is one fetch; a prior whose denoise weighs normals (spec
 ``denoise_normals``) writes RGBA32F there: (AO, depth, the octahedral view-space normal). A
-host that allocates each texture in its listed format needs nothing new. So a host runs one list from depth and normals alone
-(``host_uniforms`` in pack.json).
+host that allocates each texture in its listed format needs nothing new. So a host runs one
+list from depth and normals alone (``host_uniforms`` in pack.json).
 """
 
 from __future__ import annotations
@@ -67,6 +67,7 @@ from . import codegen, plan as planner
 PACK_VERSION = 6
 # whole-texture formats of classical passes (pack.json "textures" with a "size" rule) -> channels
 WHOLE_FORMATS = {"r32f": 1, "rg32f": 2, "rgba32f": 4}
+FORMAT_OF_CHANNELS = {c: f for f, c in WHOLE_FORMATS.items()}
 ALIGN = 256
 
 
@@ -183,7 +184,7 @@ def prior_passes(spec: dict) -> tuple:
                             radius_scale=radius_scale, half=on == "half")
     depth, normal = "input:depth", "input:normal"
     out = []
-    packed = {}         # targets holding (AO, depth[, normal]) -> channels (prior_textures)
+    packed = {}         # targets holding (AO, depth[, normal]) -> their format (prior_textures)
     if half:
         out.append(classical("prior_downsample", "ao_downsample.glsl", {},
                              [["u_depth", depth], ["u_normal", normal]],
@@ -201,7 +202,7 @@ def prior_passes(spec: dict) -> tuple:
         out.append(classical(name, cp.shader, cp.defines, samplers, target, {"u_size": size},
                              cp.uniforms, None if cp.denoise else float(cp.radius_scale)))
         if cp.packed:
-            packed[target] = cp.components
+            packed[target] = FORMAT_OF_CHANNELS[cp.components]
         prev = target
     if half:
         out.append(classical("prior_upsample", "ao_upsample.glsl", {},
@@ -213,15 +214,14 @@ def prior_passes(spec: dict) -> tuple:
 
 def prior_textures(passes: list, packed=None) -> dict:
     """The whole textures ``passes`` (:func:`prior_passes`) write: pack.json ``textures``
-    entries (R32F; for those in ``packed``, {target: channels}, RG32F (AO, depth) that a
-    denoise reads, or RGBA32F (AO, depth, normal) for a denoise that weighs normals; the
-    half-size normals RGBA32F; ``"size"``: their size rule)."""
+    entries (R32F; ``packed``, {target: format}, for those a denoise reads: RG32F (AO, depth),
+    or RGBA32F (AO, depth, normal) for a denoise that weighs normals; the half-size normals
+    RGBA32F; ``"size"``: their size rule)."""
     packed = packed or {}
     out = {}
     for p in passes:
         for t in p.outputs:
-            fmt = "rgba32f" if t == PRIOR_HALF_NORMAL or packed.get(t) == 4 else \
-                "rg32f" if t in packed else "r32f"
+            fmt = "rgba32f" if t == PRIOR_HALF_NORMAL else packed.get(t, "r32f")
             out[t] = {"level": 0, "format": fmt, "size": p.dispatch}
     return out
 
