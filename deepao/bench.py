@@ -1,10 +1,12 @@
-"""Benchmarks (``deepao bench gt`` and ``deepao bench inference``): they print what they
+"""Benchmarks (``deepao bench gt``, ``inference`` and ``fma``): they print what they
 measured and on which renderer; nothing here is asserted by tests.
 
 * ``gt`` — end-to-end ray-traced AO throughput (ray generation included) and peak memory.
 * ``inference`` — per backend and resolution: GL-timer ms after warm-up, wall ms with
   ``finish()``, dispatch/draw count, intermediate bytes, torch CPU time in the same run, and the
   achieved GFLOP/s.
+* ``fma`` — the GL implementation's fp32 FMA ceiling (a shader of FMAs alone), beside the
+  CPU's peak: what any generated kernel can reach at best on this renderer.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 
 from deepao.engine.atomic import atomic_write_text
 from deepao.engine.context import create_context, info, make_current
+from deepao.engine.errors import InputError
 
 
 def gl_timer_ms(gl_ms: float | None, wall_ms: float) -> float | None:
@@ -96,6 +99,67 @@ def cpu_peak_gflops() -> tuple[float, str]:
     per, arch = fp32_flop_per_cycle(vendor, family, model, flags)
     return cores * ghz * per, (f"{cores} cores × {ghz:.2f} GHz × {per} FLOP/cycle "
                                f"({field('model name') or 'unknown CPU'}; {arch})")
+
+
+FMA_CHAINS = 8          # glsl/bench_fma.glsl: independent vec4 fma chains an invocation
+FMA_MULTIPLIER = 0.999  # its u_m: each chain's a ← a·m + 0.5 stays finite at any depth
+
+
+def bench_fma(invocations: int = 65536, iterations: int = 4096, repeats: int = 5) -> dict:
+    """The GL implementation's fp32 FMA ceiling: ``glsl/bench_fma.glsl`` (8 vec4 fma chains
+    an invocation, ``iterations`` deep, one store) dispatched over ``invocations``; the best
+    of ``repeats`` timed dispatches (each with finish()), beside the CPU's peak. What a kernel
+    of multiply-adds can reach at best on this renderer (on llvmpipe: its vector width and
+    threads)."""
+    from deepao.engine.shader_source import compute
+
+    for name, v in (("invocations", invocations), ("iterations", iterations),
+                    ("repeats", repeats)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise InputError(f"--{name} must be an integer >= 1, got {v!r}")
+    groups = -(-invocations // 64)
+    ctx = create_context(require=430)
+    try:
+        prog = compute(ctx, "bench_fma.glsl", {"ITERATIONS": int(iterations)})
+        prog["u_m"] = FMA_MULTIPLIER
+        buf = ctx.buffer(reserve=groups * 64 * 16)
+        buf.bind_to_storage_buffer(0)
+        prog.run(groups)                    # warm-up: JIT and first dispatch
+        ctx.finish()
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            prog.run(groups)
+            ctx.finish()
+            times.append(time.perf_counter() - t0)
+        out = np.frombuffer(buf.read(), np.float32)
+        buf.release()
+        gl = info(ctx)
+    finally:
+        ctx.release()
+    if not np.all(np.isfinite(out)):
+        raise RuntimeError("bench_fma.glsl wrote non-finite values: the renderer's result is wrong")
+    flop = groups * 64 * iterations * FMA_CHAINS * 4 * 2
+    peak, how = cpu_peak_gflops()
+    best = min(times)
+    return {"renderer": str(gl), "rasteriser_threads": gl.rasteriser_threads,
+            "invocations": groups * 64, "iterations": int(iterations), "repeats": repeats,
+            "gflop": flop / 1e9, "best_s": best, "seconds": times,
+            "gflops": flop / best / 1e9, "cpu_peak_gflops": peak, "cpu_peak_estimate": how,
+            "first_output": [float(x) for x in out[:4]]}
+
+
+def format_fma(r: dict) -> str:
+    lines = [f"renderer: {r['renderer']}"]
+    if r.get("rasteriser_threads"):
+        lines.append(f"llvmpipe threads: {r['rasteriser_threads']}")
+    lines += [f"fp32 FMA ceiling: {r['gflops']:.1f} GFLOP/s (glsl/bench_fma.glsl: "
+              f"{r['invocations']} invocations × {r['iterations']} iterations × "
+              f"{FMA_CHAINS} vec4 FMAs = {r['gflop']:.1f} GFLOP, best of {r['repeats']} "
+              f"dispatches, {r['best_s'] * 1e3:.1f} ms)",
+              f"CPU fp32 peak: {r['cpu_peak_gflops']:.0f} GFLOP/s ({r['cpu_peak_estimate']}); "
+              f"the ceiling is {100 * r['gflops'] / r['cpu_peak_gflops']:.1f} % of it"]
+    return "\n".join(lines)
 
 
 def bench_gt(scene_path=None, size=512, rays=256, repeats=1) -> dict:

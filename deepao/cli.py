@@ -261,6 +261,15 @@ def _add_bench(sub):
                         "intensity, roofline ms on stated GPUs; at the first --res, default "
                         "1920x1080); runs nothing")
     i.set_defaults(func=_cmd_bench_inference)
+    f = bsub.add_parser("fma", help="the GL renderer's fp32 FMA ceiling beside the CPU's peak",
+                        description="Time a compute shader of FMAs alone (glsl/bench_fma.glsl: "
+                                    "8 vec4 fma chains an invocation, one store): the most "
+                                    "GFLOP/s any kernel can reach on this renderer; on "
+                                    "llvmpipe set LP_NUM_THREADS as for the other benches.")
+    f.add_argument("--invocations", type=int, default=65536)
+    f.add_argument("--iterations", type=int, default=4096)
+    f.add_argument("--repeats", type=int, default=5)
+    f.set_defaults(func=_cmd_bench_fma)
     a = bsub.add_parser("accuracy", help="accuracy vs time of every method (needs torch)",
                         description="Every AO method at several settings on the same G-buffers "
                                     "against the ray-traced GT; writes report.md, pareto.png, "
@@ -328,6 +337,11 @@ def _cmd_bench_gt(args):
     print(f"{r['rays_per_second'] / 1e6:.1f} M rays/s end to end ({r['size']}², {r['rays']} "
           f"rays, {r['threads']} threads, {r['seconds']:.2f} s, peak RSS "
           f"{r['peak_rss_mib']:.0f} MiB)")
+
+
+def _cmd_bench_fma(args):
+    from deepao.bench import bench_fma, format_fma
+    print(format_fma(bench_fma(args.invocations, args.iterations, args.repeats)))
 
 
 def _cmd_bench_inference(args):

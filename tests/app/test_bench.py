@@ -3,6 +3,7 @@
 import os
 
 import numpy as np
+import pytest
 
 from deepao.bench import cpu_peak_gflops, fp32_flop_per_cycle
 
@@ -140,3 +141,21 @@ def test_frame_ratios_pair_the_shipped_frame_with_each_yardstick_per_repeat():
     assert got[("8x8", "gtao high")]["median"] == 0.5
     # the ratio of the medians would say 12 / 20 = 0.6 here: the pairing is what differs
     assert frame_ratios([r for r in rows if "high" not in r["backend"]])[0]["median"] == 1.0
+
+
+def test_fma_ceiling_runs_the_shader_it_times():
+    """`deepao bench fma`: the FMA shader's first invocation matches its NumPy reference (8
+    chains a_j ← a_j·m + 0.5 from a_j = j, summed), and the report names the ceiling and the
+    CPU peak it is compared with; bad sizes are one-line errors."""
+    from deepao.bench import FMA_CHAINS, FMA_MULTIPLIER, bench_fma, format_fma
+    from deepao.engine.errors import InputError
+    r = bench_fma(invocations=256, iterations=16, repeats=1)
+    a = np.arange(FMA_CHAINS, dtype=np.float64)
+    for _ in range(16):
+        a = a * np.float32(FMA_MULTIPLIER) + 0.5
+    np.testing.assert_allclose(r["first_output"], np.full(4, a.sum()), rtol=1e-5)
+    assert r["gflops"] > 0 and r["gflop"] == pytest.approx(256 * 16 * FMA_CHAINS * 8 / 1e9)
+    text = format_fma(r)
+    assert "fp32 FMA ceiling" in text and "CPU fp32 peak" in text and "% of it" in text
+    with pytest.raises(InputError, match="--iterations must be an integer >= 1"):
+        bench_fma(iterations=0)
