@@ -111,7 +111,7 @@ def bench_fma(invocations: int = 65536, iterations: int = 4096, repeats: int = 5
     of ``repeats`` timed dispatches (each with finish()), beside the CPU's peak. What a kernel
     of multiply-adds can reach at best on this renderer (on llvmpipe: its vector width and
     threads)."""
-    from deepao.engine.shader_source import compute
+    from deepao.engine.shader_source import compute, forget
 
     for name, v in (("invocations", invocations), ("iterations", iterations),
                     ("repeats", repeats)):
@@ -136,6 +136,7 @@ def bench_fma(invocations: int = 65536, iterations: int = 4096, repeats: int = 5
         buf.release()
         gl = info(ctx)
     finally:
+        forget(ctx)
         ctx.release()
     if not np.all(np.isfinite(out)):
         raise RuntimeError("bench_fma.glsl wrote non-finite values: the renderer's result is wrong")
@@ -156,9 +157,11 @@ def format_fma(r: dict) -> str:
     lines += [f"fp32 FMA ceiling: {r['gflops']:.1f} GFLOP/s (glsl/bench_fma.glsl: "
               f"{r['invocations']} invocations × {r['iterations']} iterations × "
               f"{FMA_CHAINS} vec4 FMAs = {r['gflop']:.1f} GFLOP, best of {r['repeats']} "
-              f"dispatches, {r['best_s'] * 1e3:.1f} ms)",
-              f"CPU fp32 peak: {r['cpu_peak_gflops']:.0f} GFLOP/s ({r['cpu_peak_estimate']}); "
-              f"the ceiling is {100 * r['gflops'] / r['cpu_peak_gflops']:.1f} % of it"]
+              f"dispatches, {r['best_s'] * 1e3:.1f} ms)"]
+    if r.get("rasteriser_threads"):     # a CPU rasteriser: the CPU's peak is its yardstick
+        lines.append(f"CPU fp32 peak: {r['cpu_peak_gflops']:.0f} GFLOP/s "
+                     f"({r['cpu_peak_estimate']}); the ceiling is "
+                     f"{100 * r['gflops'] / r['cpu_peak_gflops']:.1f} % of it")
     return "\n".join(lines)
 
 

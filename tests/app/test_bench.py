@@ -145,8 +145,8 @@ def test_frame_ratios_pair_the_shipped_frame_with_each_yardstick_per_repeat():
 
 def test_fma_ceiling_runs_the_shader_it_times():
     """`deepao bench fma`: the FMA shader's first invocation matches its NumPy reference (8
-    chains a_j ← a_j·m + 0.5 from a_j = j, summed), and the report names the ceiling and the
-    CPU peak it is compared with; bad sizes are one-line errors."""
+    chains a_j ← a_j·m + 0.5 from a_j = j, summed), and the report names the ceiling (and, on
+    a CPU rasteriser, the CPU peak it is compared with); bad sizes are one-line errors."""
     from deepao.bench import FMA_CHAINS, FMA_MULTIPLIER, bench_fma, format_fma
     from deepao.engine.errors import InputError
     r = bench_fma(invocations=256, iterations=16, repeats=1)
@@ -156,6 +156,9 @@ def test_fma_ceiling_runs_the_shader_it_times():
     np.testing.assert_allclose(r["first_output"], np.full(4, a.sum()), rtol=1e-5)
     assert r["gflops"] > 0 and r["gflop"] == pytest.approx(256 * 16 * FMA_CHAINS * 8 / 1e9)
     text = format_fma(r)
-    assert "fp32 FMA ceiling" in text and "CPU fp32 peak" in text and "% of it" in text
+    assert "fp32 FMA ceiling" in text
+    # the CPU's peak is the yardstick on a CPU rasteriser only (llvmpipe here), not on a GPU
+    assert ("% of it" in text) == bool(r["rasteriser_threads"])
+    assert "CPU fp32 peak" not in format_fma(dict(r, rasteriser_threads=None))
     with pytest.raises(InputError, match="--iterations must be an integer >= 1"):
         bench_fma(iterations=0)
