@@ -150,10 +150,15 @@ def bench_fma(invocations: int = 65536, iterations: int = 4096, repeats: int = 5
             "first_output": [float(x) for x in out[:4]]}
 
 
+def renderer_lines(result: dict) -> list[str]:
+    """A bench report's first lines: the renderer, and llvmpipe's threads where it is one."""
+    threads = result.get("rasteriser_threads")
+    return [f"renderer: {result['renderer']}"] + ([f"llvmpipe threads: {threads}"]
+                                                  if threads else [])
+
+
 def format_fma(r: dict) -> str:
-    lines = [f"renderer: {r['renderer']}"]
-    if r.get("rasteriser_threads"):
-        lines.append(f"llvmpipe threads: {r['rasteriser_threads']}")
+    lines = renderer_lines(r)
     lines += [f"fp32 FMA ceiling: {r['gflops']:.1f} GFLOP/s (glsl/bench_fma.glsl: "
               f"{r['invocations']} invocations × {r['iterations']} iterations × "
               f"{FMA_CHAINS} vec4 FMAs = {r['gflop']:.1f} GFLOP, best of {r['repeats']} "
@@ -515,10 +520,7 @@ def frame_ratios(rows: list) -> list:
 
 
 def format_inference(result: dict) -> str:
-    threads = result.get("rasteriser_threads")
-    lines = [f"renderer: {result['renderer']}"]
-    if threads:
-        lines.append(f"llvmpipe threads: {threads}")
+    lines = renderer_lines(result)
     lines += [f"CPU fp32 peak: {result['cpu_peak_gflops']:.0f} GFLOP/s "
               f"({result['cpu_peak_estimate']})", "",
               "| backend | fused | fp16 | store | reads | kernel | size | GL ms | "

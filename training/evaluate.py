@@ -255,17 +255,16 @@ def write_report(result: dict, out_dir) -> None:
 
 
 def format_table(result: dict) -> str:
+    def opt(v):
+        return "" if v is None else f"{v:.4f}"
+
     def region(m):
-        return " | ".join("" if m.get(k) is None else f"{m[k]:.4f}" for k in REGION_KEYS)
+        return " | ".join(opt(m.get(k)) for k in REGION_KEYS)
 
     lines = [f"{result['split']} split",
              "| scene | pairs | SSIM | GT-vs-GT SSIM | visible-only SSIM | depth-buffer-only SSIM "
              "| RMSE | MAE | PSNR | halo RMSE | crease RMSE |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-
-    def opt(v):
-        return "" if v is None else f"{v:.4f}"
-
     for sc, m in list(result["per_scene"].items()) + [("**overall**", result["overall"])]:
         refs = " | ".join(opt(m.get(k)) for k in ("gt_vs_gt_ssim", "visible_only_ssim",
                                                   "depth_buffer_only_ssim"))
