@@ -96,14 +96,16 @@ def network_costs(frozen, width: int, height: int, fp16: bool = False) -> list[P
 
 def classical_costs(method: str, preset: str, width: int, height: int,
                     denoise: bool = True, denoise_filter: str = "5x5",
-                    steps: int | None = None, denoise_normals: int = 0) -> list[PassCost]:
+                    steps: int | None = None, denoise_normals: int = 0,
+                    denoise_radius: int = 2) -> list[PassCost]:
     n = width * height
     # the method's own passes: the preset's sizes, with a prior's own step count (spec "steps"),
     # and what each pass writes (ClassicalPass.components: AO; (AO, depth) for a denoise to
     # read; (AO, depth, normal) for a denoise that weighs normals), 4 bytes a channel
     passes = classical_passes(AOSettings(method=method, preset=preset, steps=steps,
                                          denoise=denoise, denoise_filter=denoise_filter,
-                                         denoise_normals=denoise_normals))
+                                         denoise_normals=denoise_normals,
+                                         denoise_radius=denoise_radius))
     sizes = passes[0].defines
     taps = {"gtao": lambda s: s["SLICES"] * 2 * s["STEPS"],
             "vbao": lambda s: s["SLICES"] * 2 * s["STEPS"],
@@ -118,12 +120,13 @@ def classical_costs(method: str, preset: str, width: int, height: int,
     nw = 0 if not denoise_normals else 17 + int(denoise_normals).bit_length()
     out = [PassCost(label, flops, best, written[0], worst)]
     # each denoise reads the pass before it, its taps from the cache (no worst-case bound):
-    # a 5×5 neighbourhood, or two passes of 5 taps (x, then y over the x pass's output)
+    # a 5×5 neighbourhood, or two passes of 2r + 1 taps (x, then y over the x pass's output)
     for k, cp in enumerate(passes[1:], 1):
         name = f"{method} denoise" + ("" if cp.tag == "denoise" else f" {cp.tag[-1]}")
         per_tap = TAP_FLOPS["denoise"] + nw
+        line = 2 * denoise_radius + 1
         out.append(PassCost(name, n * (PIXEL_FLOPS["denoise"] + (25 if cp.tag == "denoise"
-                                                                 else 5) * per_tap),
+                                                                 else line) * per_tap),
                             written[k - 1], written[k]))
     return out
 
@@ -137,7 +140,7 @@ def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
     hw, hh = ((width + 1) // 2, (height + 1) // 2) if half else (width, height)
     passes = classical_costs(spec["method"], spec["preset"], hw, hh, spec.get("denoise", True),
                              spec.get("denoise_filter", "5x5"), spec.get("steps"),
-                             spec.get("denoise_normals", 0))
+                             spec.get("denoise_normals", 0), spec.get("denoise_radius", 2))
     if not half:
         return passes
     lo, n = hw * hh, width * height

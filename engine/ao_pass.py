@@ -48,8 +48,8 @@ from .camera import Camera
 from .context import FIXED_FUNCTION_OFF, info, make_current, release_framebuffers
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
-                          calibration, check_denoise_normals, check_step_power, check_steps,
-                          check_tap_plane, classical_passes)
+                          calibration, check_denoise_normals, check_denoise_radius,
+                          check_step_power, check_steps, check_tap_plane, classical_passes)
 from .footprint import check_exponent, network_view
 from .prior import with_defaults
 
@@ -154,6 +154,7 @@ class AmbientOcclusion:
             raise InputError(f"denoise_filter={s.denoise_filter!r}: expected one of "
                              f"{', '.join(DENOISE_FILTERS)}")
         check_denoise_normals(s.denoise_normals)
+        check_denoise_radius(s.denoise_radius, s.denoise_filter)
         check_exponent(s.footprint_exponent)
         if not (isinstance(s.thickness, (int, float)) and math.isfinite(s.thickness)
                 and s.thickness > 0):

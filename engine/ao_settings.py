@@ -46,6 +46,10 @@ DENOISE_FILTERS = ("5x5", "separable")
 # tap's view-space normals (AOSettings.denoise_normals = k; 0: off, the depth weight alone, as
 # XeGTAO's denoise). A power of two, taken by squarings (glsl/ao_denoise.glsl)
 DENOISE_NORMAL_POWERS = (0, 1, 2, 4, 8, 16, 32, 64)
+# the separable denoise's reach: 2r + 1 taps an axis, the Gaussian's σ = (r + 1) / 2 px
+# (AOSettings.denoise_radius = r; 2: 5 taps and σ 1.5, XeGTAO's). A wider one averages more of
+# a cheap method's noise; with the normal weight it still keeps to one surface
+DENOISE_RADII = (2, 3, 4, 5)
 CALIBRATION_FILE = Path(__file__).resolve().parent / "calibration.json"
 
 
@@ -83,6 +87,7 @@ class AOSettings:
     denoise_sharpness: float = 0.05
     denoise_filter: str = "5x5"         # gtao/vbao: "5x5" or "separable" (DENOISE_FILTERS)
     denoise_normals: int = 0            # gtao/vbao: the denoise's normal weight power k (0: off)
+    denoise_radius: int = 2             # gtao/vbao separable denoise: 2r + 1 taps an axis
     backend: str = "auto"               # deepao: auto | compute | fragment
     fp16: bool = False
     fused: bool = True                  # deepao: False runs the unfused reference chain
@@ -189,6 +194,18 @@ def check_denoise_normals(k, where: str = "denoise_normals") -> None:
                          f"got {k!r}")
 
 
+def check_denoise_radius(r, denoise_filter: str = "separable",
+                         where: str = "denoise_radius") -> None:
+    """InputError unless ``r`` is one of :data:`DENOISE_RADII`, and 2 unless the denoise is
+    the separable one (the 5×5 filter is what its name says)."""
+    if isinstance(r, bool) or r not in DENOISE_RADII or int(r) != r:
+        raise InputError(f"{where} must be one of {', '.join(map(str, DENOISE_RADII))} (2r + 1 "
+                         f"taps an axis of the separable denoise), got {r!r}")
+    if r != 2 and denoise_filter != "separable":
+        raise InputError(f"{where}={r}: needs denoise_filter \"separable\" (the "
+                         f"{denoise_filter!r} filter has radius 2)")
+
+
 def check_tap_plane(method: str, on, where: str = "tap_plane") -> None:
     """InputError unless ``on`` is None or a bool, and False (or None) for a method that does
     not march its taps through ``march_point`` (:data:`SPREAD`)."""
@@ -240,6 +257,8 @@ def classical_passes(s: AOSettings) -> list:
     if s.denoise_normals:
         pack["PACK_NORMAL"] = 1
         dn = {"DENOISE_NORMAL_SQUARINGS": int(s.denoise_normals).bit_length() - 1}
+    if s.denoise_radius != 2:
+        dn["DENOISE_RADIUS"] = int(s.denoise_radius)
     if denoised:
         defines.update(pack)
     first = ClassicalPass(f"ao_{s.method}.glsl", defines, classical_uniforms(s),

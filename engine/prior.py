@@ -11,7 +11,8 @@ preset's, for GTAO, VBAO and HBAO; ``step_power: 1.5`` spreads a GTAO or VBAO pr
 as ((s − 1 + jitter) / steps)^1.5 of the radius, denser near the centre, instead of
 uniformly; ``tap_plane: true`` moves them from their texels' centres back onto the slice's
 line; ``denoise_normals: 8`` weighs the denoise's taps by their normals' cosine to the pixel's
-to the 8th power as well as by depth, so that it does not blur across creases).
+to the 8th power as well as by depth, so that it does not blur across creases;
+``denoise_radius: 3`` widens the separable denoise to 7 taps an axis, σ 2 px, from 5 and 1.5).
 :func:`resolve` fills in every field — the calibrated radius scale and power of
 that method and preset included, and then the taps they were fitted with — so a model
 records the exact prior it was trained with and later calibration or preset changes cannot
@@ -26,8 +27,9 @@ from __future__ import annotations
 
 import math
 
-from .ao_settings import (DENOISE_FILTERS, DENOISE_NORMAL_POWERS, PRESETS, AOSettings,
-                          calibration, check_step_power, check_steps, check_tap_plane)
+from .ao_settings import (DENOISE_FILTERS, DENOISE_NORMAL_POWERS, DENOISE_RADII, PRESETS,
+                          AOSettings, calibration, check_denoise_radius, check_step_power,
+                          check_steps, check_tap_plane)
 from .errors import InputError
 
 CLASSICAL = ("gtao", "hbao", "ssao", "crytek", "vbao")
@@ -36,14 +38,14 @@ SPEC_KEYS = {"method": str, "preset": str, "radius_scale": float, "power": float
              "bias": float, "angle_bias": float, "falloff": float, "denoise": bool,
              "denoise_sharpness": float, "denoise_filter": str, "thickness": float,
              "resolution": float, "steps": int, "step_power": float, "tap_plane": bool,
-             "denoise_normals": int}
+             "denoise_normals": int, "denoise_radius": int}
 # fields only some methods have (others' specs stay as they were before these existed)
 METHOD_KEYS = {"thickness": ("vbao",)}
 POSITIVE = ("radius_scale", "power", "thickness")
 # optional fields -> (default, allowed values): recorded only where they differ from the default,
 # so a spec written before the field existed resolves to what it was
 OPTIONAL = {"resolution": (1.0, (1.0, 0.5)), "denoise_filter": ("5x5", DENOISE_FILTERS),
-            "denoise_normals": (0, DENOISE_NORMAL_POWERS)}
+            "denoise_normals": (0, DENOISE_NORMAL_POWERS), "denoise_radius": (2, DENOISE_RADII)}
 # "steps": march steps per direction for a method that marches (ao_settings.STEPPED), recorded
 # only where it differs from its preset's (None: the preset's)
 # "step_power": the spread of a GTAO or VBAO prior's taps (ao_settings.SPREAD), recorded only
@@ -136,6 +138,8 @@ def resolve(spec, where: str = "prior") -> dict:
             raise InputError(f"{where}: {key} must be a finite number "
                              f"{'> 0' if key in POSITIVE else '>= 0'}, got {v!r}")
         out[key] = kind(v)
+    check_denoise_radius(out.get("denoise_radius", 2), out.get("denoise_filter", "5x5"),
+                         f"{where}: denoise_radius")
     return out
 
 
@@ -155,6 +159,8 @@ def options(spec: dict, half: str = "at half resolution") -> list:
         out.append("separable denoise")
     if spec.get("denoise_normals", 0):
         out.append(f"denoise weighing normals ^{spec['denoise_normals']}")
+    if spec.get("denoise_radius", 2) != 2:
+        out.append(f"denoise radius {spec['denoise_radius']}")
     return out
 
 

@@ -11,6 +11,8 @@
 // (PACK_NORMAL of the pass before): the blur stays on one surface across creases, where the
 // depth runs on and the depth weight cannot tell. PACK_NORMAL here: the x pass hands the
 // normals on to the y pass.
+// DENOISE_RADIUS r (separable passes only; 2 unless defined): 2r + 1 taps, the Gaussian's
+// σ = (r + 1) / 2 px (σ 1.5 at r = 2).
 #ifdef AO_IMAGE
 #extension GL_ARB_shader_image_load_store : require
 #endif
@@ -42,12 +44,16 @@ void main() {
 #ifdef DENOISE_NORMAL_SQUARINGS
     vec3 n = oct_decode(c.ba);
 #endif
+#ifndef DENOISE_RADIUS
+#define DENOISE_RADIUS 2
+#endif
+    const float SIGMA2 = 0.25 * float((DENOISE_RADIUS + 1) * (DENOISE_RADIUS + 1));
 #if !defined DENOISE_AXIS
-    const int RX = 2, RY = 2;
+    const int RX = DENOISE_RADIUS, RY = DENOISE_RADIUS;
 #elif DENOISE_AXIS == 0
-    const int RX = 2, RY = 0;
+    const int RX = DENOISE_RADIUS, RY = 0;
 #else
-    const int RX = 0, RY = 2;
+    const int RX = 0, RY = DENOISE_RADIUS;
 #endif
     float sum = 0.0, wsum = 0.0;
     for (int y = -RY; y <= RY; ++y) {
@@ -56,7 +62,7 @@ void main() {
             vec4 ad = AO_TEXEL(s);
             if (!is_geometry(ad.y)) continue;
             float rel = abs(ad.y - d) / d / u_sharpness;
-            float w = exp(-0.5 * float(x * x + y * y) / 2.25) / (1.0 + rel * rel);
+            float w = exp(-0.5 * float(x * x + y * y) / SIGMA2) / (1.0 + rel * rel);
 #ifdef DENOISE_NORMAL_SQUARINGS
             float cn = max(dot(n, oct_decode(ad.ba)), 0.0);
             for (int k = 0; k < DENOISE_NORMAL_SQUARINGS; ++k) cn *= cn;

@@ -71,6 +71,12 @@ def test_gpu_cost_model(capsys):
     four = prior_costs({"method": "vbao", "preset": "low", "steps": 4}, 1920, 1080)
     assert four[0].name == "vbao low, 4 steps" and four[1:] == full[1:]
     assert four[0].flops < full[0].flops
+    # a wider separable denoise: 2r + 1 taps an axis, the same AO pass
+    sep = {"method": "vbao", "preset": "low", "denoise_filter": "separable"}
+    r2, r3 = (prior_costs(dict(sep, denoise_radius=r), 1920, 1080) for r in (2, 3))
+    assert r3[0] == r2[0] and all(b.flops > a.flops for a, b in zip(r2[1:], r3[1:]))
+    tap = {r: prior_costs(dict(sep, denoise_radius=r), 64, 64)[1].flops for r in (2, 3, 4)}
+    assert tap[4] - tap[3] == pytest.approx(tap[3] - tap[2])     # linear in the taps
     assert main(["bench", "inference", "--gpu-model", "--res", "640x360"]) == 0
     out = capsys.readouterr().out
     assert "t = Σ_passes max(FLOPs / peak, bytes / bandwidth)" in out and "640x360" in out

@@ -188,18 +188,20 @@ def test_c_host_runs_a_half_resolution_prior(egl_ctx, host, tmp_path):
     assert np.abs(c - _python_frame(egl_ctx, fz, gb, cam, 0.5, "compute")).max() <= 1e-5
 
 
-@pytest.mark.parametrize("normals", [0, 8])
-def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path, normals):
+@pytest.mark.parametrize("normals,radius", [(0, 2), (8, 2), (32, 3)])
+def test_c_host_runs_a_separable_denoise_prior(egl_ctx, host, tmp_path, normals, radius):
     """A separable denoise (an x and a y pass, the x pass into its own texture) runs in the
     host as in the Python AO pass (≤ 1e-5); the passes a denoise reads write (AO, depth) into
     RG32F textures, or (AO, depth, normal) into RGBA32F ones for a denoise that weighs normals
-    (the shipped model's), which the host allocates from pack.json."""
+    (the shipped model's), which the host allocates from pack.json; a wider denoise
+    (``denoise_radius``) as well."""
     import json
     from deepao.training.model import UNetConfig
     torch.manual_seed(8)
     m = DeepAO(UNetConfig(prior={"method": "vbao", "preset": "low",
                                  "denoise_filter": "separable",
-                                 "denoise_normals": normals})).eval()
+                                 "denoise_normals": normals,
+                                 "denoise_radius": radius})).eval()
     with torch.no_grad():
         for p in m.parameters():
             p.add_(torch.randn_like(p) * 0.1)

@@ -38,6 +38,43 @@ def test_the_denoise_pass_is_its_reference(egl_ctx, view, method, filt, normals)
         assert np.abs(got - denoise_reference(a, gb.depth, 0.05, filt)).max() > 0.01
 
 
+@pytest.mark.parametrize("radius", [3, 5])
+def test_a_wider_separable_denoise_is_its_reference(egl_ctx, view, radius):
+    """``denoise_radius`` r: 2r + 1 taps an axis and σ = (r + 1) / 2 in both passes (the
+    define reaches the x and the y pass only), the same weights as the reference's; a wider
+    filter than the default's, so not the radius-2 output."""
+    cam, gb = view
+    kw = dict(radius=0.5, preset="low", flip_y=False, denoise_filter="separable",
+              denoise_normals=32)
+    ps = classical_passes(AOSettings(method="vbao", preset="low", denoise_filter="separable",
+                                     denoise_radius=radius))
+    assert [p.defines.get("DENOISE_RADIUS") for p in ps] == [None, radius, radius]
+    raw = AmbientOcclusion(egl_ctx, "vbao", denoise=False, **kw)
+    dn = AmbientOcclusion(egl_ctx, "vbao", denoise_radius=radius, **kw)
+    try:
+        a = raw.render_arrays(gb.depth, gb.normal, cam)
+        got = dn.render_arrays(gb.depth, gb.normal, cam)
+    finally:
+        raw.release()
+        dn.release()
+    want = denoise_reference(a, gb.depth, 0.05, "separable", gb.normal, 32, radius)
+    assert np.abs(got - want).max() <= ATOL
+    narrow = denoise_reference(a, gb.depth, 0.05, "separable", gb.normal, 32)
+    assert np.abs(got - narrow).max() > 0.01
+
+
+def test_bad_denoise_radii_are_refused(egl_ctx):
+    """One of 2 … 5, and 2 (the default) with the 5×5 filter, whose name is its size."""
+    for bad in (1, 6, 2.5, True, "3"):
+        with pytest.raises(InputError, match="denoise_radius must be one of 2, 3, 4, 5"):
+            AmbientOcclusion(egl_ctx, "vbao", radius=1.0, denoise_filter="separable",
+                             denoise_radius=bad)
+    with pytest.raises(InputError, match='denoise_radius=3: needs denoise_filter "separable"'):
+        AmbientOcclusion(egl_ctx, "vbao", radius=1.0, denoise_radius=3)
+    with pytest.raises(InputError, match="radius=4: needs denoise_filter"):
+        denoise_reference(np.ones((4, 4)), np.ones((4, 4)), 0.05, "5x5", radius=4)
+
+
 def test_the_separable_filter_is_close_to_the_5x5_one(view):
     """Two 5-tap passes instead of 25 taps: the same Gaussian, the depth weight taken per pass;
     on the test view the mean difference is small, the largest at depth edges."""

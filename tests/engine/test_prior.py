@@ -17,7 +17,7 @@ from deepao.engine.inference import plan as planner
 from deepao.engine.inference import reference
 from deepao.engine.inference.pack import build_pack, load_pack, save_pack
 from deepao.engine.inference.runtime import NeuralAO
-from deepao.engine.prior import resolve
+from deepao.engine.prior import describe, resolve
 from deepao.engine.prior_pass import PriorRenderer
 from deepao.model_export.freeze import freeze
 from deepao.training.infer import run_torch
@@ -527,3 +527,36 @@ def test_a_prior_whose_denoise_weighs_normals_is_that_classical_pass(egl_ctx, vi
     assert pack.textures["prior_denoise_x"]["format"] == "rgba32f"
     _model_agrees_everywhere(egl_ctx, view, tmp_path, NORMALS, prior,
                              "#define PACK_NORMAL 1\n", seed=13)
+
+
+def test_a_prior_with_a_wider_denoise_is_that_classical_pass(egl_ctx, view, tmp_path):
+    """``denoise_radius`` (7 taps an axis at 3): recorded only where not 2, named in the
+    prior's description, refused with the 5×5 filter; the prior is the classical pass with it,
+    bit for bit, and the model with it agrees with torch on every path."""
+    cam, gb = view
+    wide = dict(NORMALS, denoise_radius=3)
+    assert "denoise_radius" not in resolve(dict(NORMALS, denoise_radius=2))
+    assert resolve(wide)["denoise_radius"] == 3
+    assert resolve(resolve(wide)) == resolve(wide)
+    assert "denoise radius 3" in describe(resolve(wide))
+    with pytest.raises(InputError, match="here: denoise_radius must be one of 2, 3, 4, 5"):
+        resolve(dict(wide, denoise_radius=7), "here")
+    with pytest.raises(InputError, match='here: denoise_radius=3: needs denoise_filter'):
+        resolve(dict(wide, denoise_filter="5x5"), "here")
+    pr = PriorRenderer(wide, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", flip_y=False,
+                                 denoise_filter="separable", denoise_normals=8,
+                                 denoise_radius=3)
+    try:
+        assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+        classical.configure(denoise_radius=2)
+        assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    finally:
+        classical.release()
+    pack = build_pack(freeze(DeepAO(UNetConfig(prior=wide)).eval()), "compute")
+    assert ["#define DENOISE_RADIUS 3\n" in p.shaders["fragment"]
+            for p in pack.passes if p.classical] == [False, True, True]
+    _model_agrees_everywhere(egl_ctx, view, tmp_path, wide, prior, "#define PACK_NORMAL 1\n",
+                             seed=17)
