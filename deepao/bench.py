@@ -244,7 +244,10 @@ def _torch_runner(model_path, depth, normal, prior=None):
     return run
 
 
-FRAME_METHODS = [("deepao", None), ("gtao", "low"), ("gtao", "medium"), ("gtao", "high"),
+# ("deepao", None): the model under test (the shipped medium one unless --model); ("deepao",
+# "high"): the shipped high preset's, where it is installed
+FRAME_METHODS = [("deepao", None), ("deepao", "high"), ("gtao", "low"), ("gtao", "medium"),
+                 ("gtao", "high"),
                  ("hbao", "low"), ("hbao", "medium"), ("hbao", "high"), ("ssao", "medium"),
                  ("crytek", "medium"), ("vbao", "low"), ("vbao", "medium"), ("vbao", "high")]
 
@@ -256,9 +259,12 @@ class _Frame:
 
     def __init__(self, ctx, frozen, method, preset, gbuffer, camera, radius):
         from deepao.engine.ao_pass import AmbientOcclusion
-        kw = {"model": frozen} if method == "deepao" else {"preset": preset}
-        self.name = "deepao (shipped: prior + network)" if method == "deepao" else \
-            f"{method} {preset}"
+        if method == "deepao" and preset is None:
+            kw, self.name = {"model": frozen}, "deepao (shipped: prior + network)"
+        else:
+            kw, self.name = {"preset": preset}, f"{method} {preset}"
+            if method == "deepao":
+                self.name += " (shipped: prior + network)"
         self.ao = AmbientOcclusion(ctx, method, radius=radius, **kw)
         self.depth, self.normal, self.camera = gbuffer + (camera,)
 
@@ -279,7 +285,9 @@ def _frame_passes(ctx, frozen, w, h) -> list:
     gbr = GBufferRenderer(ctx, scene)
     textures = gbr.draw(cam)             # GL-layout textures, as a host hands them over
     radius = default_radius(scene, 0.1)
-    return [_Frame(ctx, frozen, m, p, textures, cam, radius) for m, p in FRAME_METHODS]
+    from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
+    return [_Frame(ctx, frozen, m, p, textures, cam, radius) for m, p in FRAME_METHODS
+            if m != "deepao" or p is None or (SHIPPED_DIR / SHIPPED[p]).is_file()]
 
 
 def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=5,
@@ -498,10 +506,10 @@ FRAME_YARDSTICKS = ("gtao medium", "gtao high")
 
 
 def frame_ratios(rows: list) -> list:
-    """Per size, the shipped frame's time over each :data:`FRAME_YARDSTICKS` frame's, paired
-    by repeat (the two ran seconds apart in the same repeat, so a machine that speeds up or
-    slows down between repeats moves both): median, min and max over the repeats. Steadier
-    than the ratio of the two medians on a noisy CPU."""
+    """Per size, the shipped frame's (and the shipped high preset's) time over each
+    :data:`FRAME_YARDSTICKS` frame's, paired by repeat (the two ran seconds apart in the same
+    repeat, so a machine that speeds up or slows down between repeats moves both): median,
+    min and max over the repeats. Steadier than the ratio of the two medians on a noisy CPU."""
     out = []
     frames = [r for r in rows if r.get("frame") and r.get("wall_ms_runs")]
     for r in frames:
@@ -513,7 +521,9 @@ def frame_ratios(rows: list) -> list:
             if not other:
                 continue
             q = np.array(r["wall_ms_runs"]) / np.array(other[0]["wall_ms_runs"])
+            high = r["backend"].startswith("frame: deepao high")
             out.append({"size": f"{r['width']}x{r['height']}", "over": name,
+                        "of": "shipped high" if high else "shipped",
                         "median": float(np.median(q)), "min": float(q.min()),
                         "max": float(q.max()), "repeats": int(q.size)})
     return out
@@ -574,7 +584,8 @@ def format_inference(result: dict) -> str:
             lines.append(f"| {r['backend'][7:]} | {r['width']}x{r['height']} | {r['passes']} | "
                          f"{r['wall_ms']:.1f} | {r['wall_ms_min']:.1f} |")
         for q in result.get("frame_ratios", []):
-            lines.append(f"\nshipped frame / {q['over']} frame at {q['size']}, paired per "
+            lines.append(f"\n{q.get('of', 'shipped')} frame / {q['over']} frame at "
+                         f"{q['size']}, paired per "
                          f"repeat: median {q['median']:.2f} (min {q['min']:.2f}, max "
                          f"{q['max']:.2f}, {q['repeats']} repeats)")
     return "\n".join(lines)

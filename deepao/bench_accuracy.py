@@ -36,12 +36,16 @@ from deepao.training.recipes import Recipe
 
 def _points(quick: bool, model=None, variants=()):
     """(method, AmbientOcclusion arguments, setting, network facts or None) per point."""
+    from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
     shipped = _network(model)
     pts = [("deepao", {"backend": "compute"}, "compute fp32", shipped),
            ("deepao", {"backend": "compute", "fp16": True}, "compute fp16", None),
            ("deepao", {"backend": "compute", "fused": False}, "compute fp32 unfused", None),
            ("deepao", {"backend": "fragment"}, "fragment fp32", None),
            ("deepao", {"backend": "compute", "resolution": 0.5}, "compute fp32 half-res", None)]
+    if model is None and (SHIPPED_DIR / SHIPPED["high"]).is_file():     # the high preset's
+        pts.insert(1, ("deepao", {"backend": "compute", "preset": "high"},
+                       "compute fp32 high preset", _network(None, "high")))
     for path in variants:       # width variants: other trained configs, same settings
         net = _network(path)
         setting = f"compute fp32 {net['label']}"
@@ -57,15 +61,16 @@ def _points(quick: bool, model=None, variants=()):
     return pts
 
 
-def _network(path):
-    """A network's frozen model (loaded once; ``None``: the shipped one) and its facts: the
+def _network(path, preset: str = "medium"):
+    """A network's frozen model (loaded once; ``None``: the shipped one of deepao quality
+    ``preset``) and its facts: the
     file, parameters, MAC/pixel, and a label such as '[mirror: widths 4-8-16-32 up 32-16-8-4, no
     prior, 33,941 params]' (the model's folder first)."""
     from deepao.commands import load_frozen
     from deepao.training.infer import shipped_model_path
     from deepao.engine.prior import options
     from deepao.training.model import DeepAO, UNetConfig
-    frozen = load_frozen(path)
+    frozen = load_frozen(path, preset)
     cfg = UNetConfig.from_dict(frozen.meta["config"])
     name = "widths " + "-".join(str(w) for w in cfg.widths)
     if cfg.up_widths:
@@ -81,7 +86,8 @@ def _network(path):
     where = f"{Path(path).parent.name}: " if path else ""
     return {"frozen": frozen, "label": f"[{where}{name}, {params:,} params]",
             "architecture": name,
-            "file": str(path) if path else f"shipped ({shipped_model_path().parent.name})",
+            "file": str(path) if path else f"shipped ({shipped_model_path().parent.name})"
+            if preset == "medium" else f"shipped ({preset} preset)",
             "params": params,
             "macs_per_pixel": frozen.graph.macs_per_pixel()}
 
@@ -159,7 +165,9 @@ def bench_accuracy(data, out_dir, split="val", quick=False, model=None, rays=Non
     for name, kw, setting, network in points:
         kw = dict(kw)
         try:
-            extra = {"model": kw.pop("model", frozen_model)} if name == "deepao" else {}
+            # deepao runs the model under test, a variant's, or a shipped preset's
+            extra = {"model": kw.pop("model", frozen_model)} \
+                if name == "deepao" and "preset" not in kw else {}
             ao = AmbientOcclusion(ctx, name, radius=1.0, flip_y=False, **extra, **kw)
         except InputError as exc:
             print(f"skipping {name} {setting}: {exc}")

@@ -10,6 +10,7 @@ import sys
 
 from deepao.engine.ao_settings import METHODS, PRESETS
 from deepao.engine.errors import DeepAOError, InputError
+from deepao.engine.inference.model_file import SHIPPED
 from deepao.engine.optional import missing_extra
 from deepao.training.recipes import BUILTIN, SPLITS   # plain data, no torch
 
@@ -88,7 +89,9 @@ def _add_ao(sub):
     p.add_argument("--radius", required=True, type=float, help="world-space AO radius R")
     p.add_argument("--method", default="deepao", choices=METHODS + ("raytrace",))
     p.add_argument("--preset", default="medium", choices=PRESET_NAMES,
-                   help="classical methods' quality preset")
+                   help="quality preset: low, medium (default) or high for a classical "
+                        "method; medium or high (a richer prior, about twice the cost) for "
+                        "deepao")
     p.add_argument("--rays", type=int, default=256, help="rays per pixel for raytrace")
     p.add_argument("--backend", default="auto", choices=("auto", "compute", "fragment"),
                    help="deepao: compute (GL 4.3), fragment (GL 3.1) or auto (default)")
@@ -155,6 +158,21 @@ def _add_channels(p):
                         "the file has)")
 
 
+def _add_deepao_preset(p):
+    p.add_argument("--preset", default="medium", choices=tuple(SHIPPED),
+                   help="which shipped model without --model: medium (default) or high (a "
+                        "richer classical prior, about twice the frame)")
+
+
+def _shipped_or(args):
+    """--model, or the shipped model of --preset (not both)."""
+    from deepao.commands import load_frozen
+    if args.model is not None and args.preset != "medium":
+        raise InputError(f"--preset {args.preset} picks a shipped model; with --model, leave "
+                         "it out")
+    return load_frozen(args.model, args.preset)
+
+
 def _add_pack(sub):
     p = sub.add_parser("pack", help="write a self-contained shader pack for any GL host",
                        description="Write DIR/pack.json, one GLSL file per pass and "
@@ -162,6 +180,7 @@ def _add_pack(sub):
                                    "(a prior model's classical prior passes included: the host "
                                    "gives depth, normals, R and the camera's field of view).")
     p.add_argument("--model", default=None, help=".deepao or .pt model (default: shipped)")
+    _add_deepao_preset(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--target", default="compute", choices=("compute", "fragment"))
     p.add_argument("--fp16", action="store_true", help="RGBA16F intermediates")
@@ -188,7 +207,6 @@ def _add_pack(sub):
 
 def _cmd_pack(args):
     from deepao.engine.inference.pack import build_pack, save_pack
-    from deepao.commands import load_frozen
     if args.store == "buffer" and args.target != "compute":
         raise InputError("--store buffer needs --target compute (fragment passes write "
                          "render targets)")
@@ -196,7 +214,7 @@ def _cmd_pack(args):
     check_kernel(args.kernel, args.target, args.weights, arg="--kernel")
     check_reads(args.reads, args.target, arg="--reads",
                 needs="--target compute (fragment passes sample)")
-    pack = build_pack(load_frozen(args.model), args.target, not args.unfused, args.fp16,
+    pack = build_pack(_shipped_or(args), args.target, not args.unfused, args.fp16,
                       weights=args.weights, store=args.store, kernel=args.kernel,
                       reads=args.reads)
     f = save_pack(pack, args.out)

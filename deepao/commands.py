@@ -192,11 +192,12 @@ def window_command(scene_path, size, frames=None, screenshot=None) -> None:
           + (f"; screenshot {screenshot}" if screenshot else ""))
 
 
-def load_frozen(model_path):
-    """A FrozenModel from a .deepao file (None: the shipped one), or frozen on the fly from a
-    PyTorch model (this layer may import the exporter; the engine reads .deepao only)."""
+def load_frozen(model_path, preset: str = "medium"):
+    """A FrozenModel from a .deepao file (None: the shipped one of deepao quality ``preset``),
+    or frozen on the fly from a PyTorch model (this layer may import the exporter; the engine
+    reads .deepao only)."""
     if model_path is None or Path(model_path).suffix == ".deepao":
-        return engine_load_frozen(model_path)
+        return engine_load_frozen(model_path, preset)
     p = Path(model_path)
     try:
         from deepao.model_export.export import frozen_from_torch
@@ -309,8 +310,8 @@ def ao_command(scene_path, camera_path, radius, method, out, preset="medium", ra
                              f"match the G-buffer's {depth.shape[1]}x{depth.shape[0]}")
         out = _out_dir(out)
         ctx = create_context()
-        kw = {"backend": backend} if method == "deepao" else {"preset": preset}
-        pas = AmbientOcclusion(ctx, method, radius=radius, **kw)
+        kw = {"backend": backend} if method == "deepao" else {}
+        pas = AmbientOcclusion(ctx, method, radius=radius, preset=preset, **kw)
         ao = pas.render_arrays(depth, normal, camera)
         pas.release()
         exr.write_ao(out / "ao.exr", ao)
@@ -332,8 +333,8 @@ def ao_command(scene_path, camera_path, radius, method, out, preset="medium", ra
     else:
         gb = render_gbuffer(ctx, scene, camera)
         depth, normal = gb.depth, gb.normal
-        kw = {"backend": backend} if method == "deepao" else {"preset": preset}
-        pas = AmbientOcclusion(ctx, method, radius=radius, **kw)
+        kw = {"backend": backend} if method == "deepao" else {}
+        pas = AmbientOcclusion(ctx, method, radius=radius, preset=preset, **kw)
         ao = pas.render_arrays(depth, normal, camera)
         pas.release()
     write_gbuffer(out, depth, normal)

@@ -4,7 +4,9 @@
 Methods: ``deepao`` (the network, generated GLSL; compute where GL ≥ 4.3, else fragment),
 ``gtao`` (with a depth-aware spatial denoise), ``hbao``, ``ssao`` (hemisphere), ``crytek``;
 each classical one with ``low``/``medium``/``high`` presets and radius/power defaults
-calibrated against the ray-traced ground truth (``calibration.json``).
+calibrated against the ray-traced ground truth (``calibration.json``). deepao's presets pick
+its shipped model: ``medium`` (the default; about a GTAO medium frame) or ``high`` (a richer
+classical prior; about half a GTAO high frame); ``model=`` runs another.
 
 Inputs: ``depth`` is linear view depth (R32F, 0 = background) or, with
 ``depth_mode="hardware"``, the depth buffer (needs the camera's near/far; ``reversed_z``);
@@ -121,10 +123,13 @@ class AmbientOcclusion:
         s = dataclasses.replace(self.settings, **changes)
         self._validate(s)
         image_reads = self._classical_image_reads(s)
+        if s.method == "deepao" and self._model_arg is not None and s.preset != "medium":
+            raise InputError(f"preset={s.preset!r} picks one of the shipped models; with "
+                             f"model= given, leave the preset at 'medium'")
         if s.method == "deepao" and ("backend" in changes or "fp16" in changes
                                      or "fused" in changes or "method" in changes
                                      or "kernel" in changes or "reads" in changes
-                                     or self._neural is None):
+                                     or "preset" in changes or self._neural is None):
             self._build_neural(s)       # may raise (e.g. compute on GL < 4.3): nothing applied
         self.settings = s
         self._image_reads = image_reads
@@ -142,7 +147,10 @@ class AmbientOcclusion:
             raise InputError(f"method={s.method!r}: expected one of {', '.join(METHODS)}")
         if not (isinstance(s.radius, (int, float)) and math.isfinite(s.radius) and s.radius > 0):
             raise InputError(f"radius must be a finite number > 0, got {s.radius!r}")
-        if s.method != "deepao" and s.preset not in PRESETS[s.method]:
+        if s.method == "deepao":
+            from .inference.model_file import check_preset
+            check_preset(s.preset)
+        elif s.preset not in PRESETS[s.method]:
             raise InputError(f"preset={s.preset!r}: expected one of "
                              f"{', '.join(PRESETS[s.method])}")
         check_steps(s.method, s.steps)
@@ -187,7 +195,7 @@ class AmbientOcclusion:
         from .inference.model_file import load_frozen, pick_backend
         from .inference.runtime import NeuralAO
 
-        frozen = load_frozen(self._model_arg)
+        frozen = load_frozen(self._model_arg, s.preset)
         backend = pick_backend(self.ctx, s.backend)
         neural = NeuralAO(self.ctx, frozen, backend, fused=s.fused, fp16=s.fp16, kernel=s.kernel,
                           reads=s.reads)

@@ -1,5 +1,6 @@
-"""Which frozen network the runtime runs: the shipped ``.deepao``, a ``.deepao`` file, or a
-:class:`~deepao.engine.format.FrozenModel` already in memory; and which GLSL backend.
+"""Which frozen network the runtime runs: a shipped ``.deepao`` (one per deepao quality
+preset, :data:`SHIPPED`), a ``.deepao`` file, or a :class:`~deepao.engine.format.FrozenModel`
+already in memory; and which GLSL backend.
 
 The engine reads frozen models only. A PyTorch model file is frozen by the layer that owns
 torch (:func:`deepao.model_export.export.frozen_from_torch`; the CLI does it for you).
@@ -15,22 +16,36 @@ from deepao.engine.errors import InputError
 # package data of deepao.model_export, found by path (no import of the layer above): the same
 # relative place in the source tree (engine/ beside model_export/) and in an installed wheel
 # (deepao/engine/ beside deepao/model_export/)
-SHIPPED_FROZEN = Path(__file__).resolve().parents[2] / "model_export" / "models" / \
-    "default.deepao"
+SHIPPED_DIR = Path(__file__).resolve().parents[2] / "model_export" / "models"
+# deepao's quality presets (AOSettings.preset with method "deepao") -> their shipped model:
+# medium, the default, costs about a GTAO medium frame; high reads a richer classical prior
+# (VBAO with more slices and steps) for about half a GTAO high frame
+SHIPPED = {"medium": "default.deepao", "high": "high.deepao"}
+SHIPPED_FROZEN = SHIPPED_DIR / SHIPPED["medium"]
 
 
-def shipped_frozen_path() -> Path:
-    if not SHIPPED_FROZEN.is_file():
-        raise InputError(f"the shipped model is missing ({SHIPPED_FROZEN}); pass --model")
-    return SHIPPED_FROZEN
+def check_preset(preset, where: str = "preset") -> None:
+    """InputError unless ``preset`` names one of deepao's shipped models (:data:`SHIPPED`)."""
+    if not isinstance(preset, str) or preset not in SHIPPED:
+        raise InputError(f"{where}={preset!r}: deepao's presets are "
+                         f"{' and '.join(SHIPPED)} (medium: the default)")
 
 
-def load_frozen(model) -> fmt.FrozenModel:
-    """A FrozenModel from None (the shipped model), a ``.deepao`` path or a FrozenModel."""
+def shipped_frozen_path(preset: str = "medium") -> Path:
+    check_preset(preset)
+    path = SHIPPED_DIR / SHIPPED[preset]
+    if not path.is_file():
+        raise InputError(f"the shipped {preset} model is missing ({path}); pass --model")
+    return path
+
+
+def load_frozen(model, preset: str = "medium") -> fmt.FrozenModel:
+    """A FrozenModel from None (the shipped model of deepao quality ``preset``), a
+    ``.deepao`` path or a FrozenModel."""
     if isinstance(model, fmt.FrozenModel):
         return model
     if model is None:
-        return fmt.load(shipped_frozen_path())
+        return fmt.load(shipped_frozen_path(preset))
     p = Path(model)
     if p.suffix == ".deepao":
         return fmt.load(p)

@@ -126,13 +126,18 @@ def test_bench_inference_small(tmp_path, capsys):
     frames = {x["backend"][7:]: x for x in rows if x.get("frame")}
     assert {"gtao low", "gtao medium", "gtao high", "hbao medium", "ssao medium",
             "crytek medium", "vbao low", "vbao high"} <= set(frames)
-    shipped = next(v for k, v in frames.items() if k.startswith("deepao"))
+    shipped = frames["deepao (shipped: prior + network)"]
     assert shipped["passes"] > frames["gtao low"]["passes"] == 2
     assert "What a frame costs" in text
-    # the shipped frame over GTAO medium's and high's, paired per repeat, printed
-    assert {(q["size"], q["over"]) for q in r["frame_ratios"]} == \
-        {("40x24", "gtao medium"), ("40x24", "gtao high")}
-    q = next(q for q in r["frame_ratios"] if q["over"] == "gtao medium")
+    # and the shipped high preset's frame, the same passes with a richer prior
+    high = frames["deepao high (shipped: prior + network)"]
+    assert high["passes"] == shipped["passes"] and high is not shipped
+    # the shipped frames over GTAO medium's and high's, paired per repeat, printed
+    assert sorted((q["of"], q["size"], q["over"]) for q in r["frame_ratios"]) == \
+        sorted((o, "40x24", y) for o in ("shipped", "shipped high")
+               for y in ("gtao medium", "gtao high"))
+    assert "shipped high frame / gtao high frame at 40x24, paired per repeat" in text
+    q = next(q for q in r["frame_ratios"] if q["over"] == "gtao medium" and q["of"] == "shipped")
     assert q["median"] == pytest.approx(shipped["wall_ms_runs"][0] /
                                         frames["gtao medium"]["wall_ms_runs"][0])
     assert "shipped frame / gtao medium frame at 40x24, paired per repeat" in text
@@ -277,6 +282,27 @@ def test_pack_reads_option(tmp_path, capsys):
                  "--reads", "image"]) == 2
     assert "--reads image needs --target compute" in capsys.readouterr().err
     assert not (tmp_path / "f").exists()
+
+
+def test_pack_preset_option(tmp_path, capsys):
+    """``deepao pack --preset high`` packs the shipped high model, whose prior pass marches
+    its own VBAO preset; beside --model it is one line, exit 2, writing nothing."""
+    import json
+    from deepao.engine import format as fmt
+    from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
+    for preset in SHIPPED:
+        assert main(["pack", "--out", str(tmp_path / preset), "--preset", preset]) == 0
+        doc = json.loads((tmp_path / preset / "pack.json").read_text())
+        want = fmt.load(SHIPPED_DIR / SHIPPED[preset]).meta["config"]["prior"]["preset"]
+        assert doc["prior"]["preset"] == want
+    assert json.loads((tmp_path / "high" / "pack.json").read_text())["prior"] != \
+        json.loads((tmp_path / "medium" / "pack.json").read_text())["prior"]
+    capsys.readouterr()
+    assert main(["pack", "--out", str(tmp_path / "both"), "--preset", "high", "--model",
+                 str(SHIPPED_DIR / SHIPPED["medium"])]) == 2
+    assert "--preset high picks a shipped model; with --model, leave it out" in \
+        capsys.readouterr().err
+    assert not (tmp_path / "both").exists()
 
 
 def test_pack_kernel_option(tmp_path, capsys):

@@ -33,6 +33,8 @@ RUN = textwrap.dedent("""
         ao = AmbientOcclusion(ctx, m, radius=0.5).render_arrays(d, n, cam)
         assert ao.shape == (40, 48) and np.isfinite(ao).all() and (ao <= 1).all(), m
         print(m, round(float(ao.min()), 4))
+    ao = AmbientOcclusion(ctx, "deepao", radius=0.5, preset="high").render_arrays(d, n, cam)
+    assert ao.shape == (40, 48) and np.isfinite(ao).all() and (ao <= 1).all(), "deepao high"
     print("ok")
     """)
 

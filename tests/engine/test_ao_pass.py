@@ -59,6 +59,35 @@ def test_presets_compile_and_differ(egl_ctx, view, method):
     assert not np.array_equal(outs[0], outs[-1])
 
 
+def test_deepao_presets_pick_the_shipped_models(egl_ctx, view, frozen):
+    """deepao's presets are its shipped models: medium (the default) and high, whose prior
+    marches more VBAO slices and steps; configure(preset=) switches between them; a preset
+    it does not have, or a preset beside model=, is a one-line error."""
+    from deepao.engine import format as fmt
+    from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
+    from deepao.engine.prior import resolve
+    spec = {k: resolve(fmt.load(SHIPPED_DIR / f).meta["config"]["prior"])
+            for k, f in SHIPPED.items()}
+    assert spec["high"] != spec["medium"]
+    _, cam, gb = view
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5)
+    try:
+        medium = ao.render_arrays(gb.depth, gb.normal, cam)
+        assert ao._neural.prior == spec["medium"]
+        ao.configure(preset="high")
+        assert ao._neural.prior == spec["high"]
+        high = ao.render_arrays(gb.depth, gb.normal, cam)
+        assert np.isfinite(high).all() and np.abs(high - medium).max() > 0.01
+        for bad in ("low", "ultra", 2):
+            with pytest.raises(InputError, match="deepao's presets are medium and high"):
+                ao.configure(preset=bad)
+        assert ao.settings.preset == "high"          # a rejected change leaves it as it was
+    finally:
+        ao.release()
+    with pytest.raises(InputError, match="preset='high' picks one of the shipped models"):
+        AmbientOcclusion(egl_ctx, "deepao", radius=0.5, model=frozen, preset="high")
+
+
 def test_gtao_tracks_ground_truth(egl_ctx, view):
     from deepao.training.metrics import image_metrics
     scene, cam, gb = view
@@ -178,6 +207,13 @@ def test_ao_cli(tmp_path, scene_and_camera):
                      "--rays", "16", "--out", str(tmp_path / method)]) == 0
         a = exr.read_ao(tmp_path / method / "ao.exr", shape=(20, 24))
         assert a.min() < 1 and (tmp_path / method / "depth.exr").is_file()
+    # deepao's --preset picks its shipped model
+    outs = []
+    for preset in ("medium", "high"):
+        assert main(["ao", str(p), "--camera", str(cam), "--radius", "0.5", "--preset", preset,
+                     "--out", str(tmp_path / preset)]) == 0
+        outs.append(exr.read_ao(tmp_path / preset / "ao.exr", shape=(20, 24)))
+    assert not np.array_equal(*outs)
 
 
 @pytest.mark.parametrize("method", METHODS)
