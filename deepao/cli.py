@@ -56,7 +56,8 @@ def _add_demo(sub):
     p = sub.add_parser("demo", help="the main job on a built-in default",
                        description=(
                            "Render the built-in procedural room (or --scene): its G-buffer, "
-                           f"ray-traced AO and the AO of every method ({', '.join(METHODS)}) side "
+                           f"ray-traced AO and the AO of every method ({', '.join(METHODS)}; "
+                           "deepao's high preset too) side "
                            "by side in OUT/demo.png, shaded_*.png, EXRs and demo.json (times, "
                            "SSIM/RMSE vs the ray tracer); --window flies through it instead."))
     p.add_argument("--scene", default=None, help="scene file; default: built-in procedural room")

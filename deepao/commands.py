@@ -80,11 +80,19 @@ def gt_command(scene_path, camera_path, radius, rays, seed, out, face_normals=Fa
           f"{st.rays / max(dt, 1e-9) / 1e6:.1f} M rays/s end to end)")
 
 
+def demo_methods() -> tuple:
+    """What the demo compares: every method at its default settings, and deepao's high preset
+    beside its default ("deepao high")."""
+    from deepao.engine.ao_pass import METHODS
+    return METHODS[:1] + ("deepao high",) + METHODS[1:]
+
+
 def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
                     methods=None, quiet=False) -> dict:
-    """Every AO method and the ray tracer on one view; writes ``{prefix}demo.png``
-    (ray traced | methods...), ``{prefix}shaded_*.png`` and EXRs; returns times and metrics."""
-    from deepao.engine.ao_pass import METHODS, AmbientOcclusion
+    """Every AO method (:func:`demo_methods`; ``"method preset"`` names a preset) and the ray
+    tracer on one view; writes ``{prefix}demo.png`` (ray traced | methods...),
+    ``{prefix}shaded_*.png`` and EXRs; returns times and metrics."""
+    from deepao.engine.ao_pass import AmbientOcclusion
     from deepao.engine.composite import Composite
     from deepao.engine.metrics import image_metrics
 
@@ -100,9 +108,11 @@ def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
     tiles = [("raytrace", gt.ao, [f"ray traced ({rays} rays)", f"{t_gt * 1e3:.0f} ms (CPU)"])]
     depth_tex, normal_tex = gtr.gbuffer.draw(camera)    # host-style GL-layout textures
     shade = Composite(ctx)
-    for method in methods or METHODS:
+    for method in methods or demo_methods():
+        name, _, preset = method.partition(" ")
         try:
-            pas = AmbientOcclusion(ctx, method, radius=radius)
+            pas = AmbientOcclusion(ctx, name, radius=radius, **({"preset": preset} if preset
+                                                                 else {}))
         except InputError as exc:  # e.g. the shipped model missing in a source checkout
             print(f"  {method}: skipped ({exc})")
             continue
@@ -114,8 +124,9 @@ def compare_methods(ctx, gtr, camera, radius, rays, out: Path, prefix: str = "",
         ms = (time.perf_counter() - t0) * 1e3
         ao = np.frombuffer(tex.read(), np.float32).reshape(size[1], size[0])[::-1].copy()
         shade.render(tex, depth_tex, normal_tex)
-        images.write_png(out / f"{prefix}shaded_{method}.png", shade.read())
-        exr.write_ao(out / f"{prefix}ao_{method}.exr", ao)
+        stem = method.replace(" ", "_")
+        images.write_png(out / f"{prefix}shaded_{stem}.png", shade.read())
+        exr.write_ao(out / f"{prefix}ao_{stem}.exr", ao)
         m = image_metrics(ao, gt.ao)
         results[method] = {"ms": ms, "passes": pas.passes_last_frame, **m}
         tiles.append((method, ao, [method, f"SSIM {m['ssim']:.3f}", f"{ms:.1f} ms (GL)"]))

@@ -56,11 +56,11 @@ def test_bad_input_exit_code_and_message(tmp_path, scene_and_camera, capsys):
 def test_demo_small(tmp_path):
     assert main(["demo", "--out", str(tmp_path / "demo"), "--size", "32", "--rays", "8"]) == 0
     for f in ("depth.exr", "normal.exr", "ao_raytrace.exr", "ao.png", "demo.png", "camera.json",
-              "demo.json", "shaded_gtao.png", "ao_gtao.exr"):
+              "demo.json", "shaded_gtao.png", "ao_gtao.exr", "ao_deepao_high.exr"):
         assert (tmp_path / "demo" / f).is_file(), f
     import json
     res = json.load(open(tmp_path / "demo" / "demo.json"))["results"]
-    assert {"raytrace", "gtao", "hbao", "ssao", "crytek"} <= set(res)
+    assert {"raytrace", "deepao", "deepao high", "gtao", "hbao", "ssao", "crytek"} <= set(res)
     assert all(0 <= r["ssim"] <= 1 for k, r in res.items() if k not in ("raytrace", "_columns"))
     # the figure is labelled: one tile per column, scaled up so its name, SSIM and ms read
     from PIL import Image
