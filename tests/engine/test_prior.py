@@ -498,29 +498,38 @@ NORMALS = {"method": "vbao", "preset": "low", "denoise_filter": "separable",
            "denoise_normals": 8}
 
 
+def _is_the_vbao_low_pass(egl_ctx, view, spec, off, **settings):
+    """The trainer's prior of ``spec`` (a separable-denoised VBAO ``low`` one) is the AO
+    pass's VBAO ``low`` with ``settings``, bit for bit, and not with ``off`` changed; returns
+    it."""
+    cam, gb = view
+    pr = PriorRenderer(spec, egl_ctx)
+    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
+    pr.release()
+    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", flip_y=False,
+                                 denoise_filter="separable", **settings)
+    try:
+        assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
+        classical.configure(**off)
+        assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
+    finally:
+        classical.release()
+    return prior
+
+
 def test_a_prior_whose_denoise_weighs_normals_is_that_classical_pass(egl_ctx, view, tmp_path):
     """A spec with ``denoise_normals`` (the denoise's taps weighed by their normals' cosine
     to the pixel's, to that power): recorded only where not 0; the prior is the classical
     pass with it, bit for bit, in the trainer's renderer, the AO pass and a pack (whose
     packed textures are RGBA32F: AO, depth and normal), and it is not the depth-only one."""
-    cam, gb = view
     assert "denoise_normals" not in resolve(dict(NORMALS, denoise_normals=0))
     assert resolve(NORMALS)["denoise_normals"] == 8
     assert resolve(resolve(NORMALS)) == resolve(NORMALS)
     for bad in (3, "8", True):
         with pytest.raises(InputError, match="here: denoise_normals must be one of 0, 1, 2"):
             resolve(dict(NORMALS, denoise_normals=bad), "here")
-    pr = PriorRenderer(NORMALS, egl_ctx)
-    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
-    pr.release()
-    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low",
-                                 denoise_filter="separable", flip_y=False, denoise_normals=8)
-    try:
-        assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
-        classical.configure(denoise_normals=0)
-        assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
-    finally:
-        classical.release()
+    prior = _is_the_vbao_low_pass(egl_ctx, view, NORMALS, {"denoise_normals": 0},
+                                  denoise_normals=8)
     torch.manual_seed(3)
     pack = build_pack(freeze(DeepAO(UNetConfig(prior=NORMALS)).eval()), "compute")
     assert pack.textures["prior_raw"]["format"] == "rgba32f"
@@ -533,7 +542,6 @@ def test_a_prior_with_a_wider_denoise_is_that_classical_pass(egl_ctx, view, tmp_
     """``denoise_radius`` (7 taps an axis at 3): recorded only where not 2, named in the
     prior's description, refused with the 5×5 filter; the prior is the classical pass with it,
     bit for bit, and the model with it agrees with torch on every path."""
-    cam, gb = view
     wide = dict(NORMALS, denoise_radius=3)
     assert "denoise_radius" not in resolve(dict(NORMALS, denoise_radius=2))
     assert resolve(wide)["denoise_radius"] == 3
@@ -543,18 +551,8 @@ def test_a_prior_with_a_wider_denoise_is_that_classical_pass(egl_ctx, view, tmp_
         resolve(dict(wide, denoise_radius=7), "here")
     with pytest.raises(InputError, match='here: denoise_radius=3: needs denoise_filter'):
         resolve(dict(wide, denoise_filter="5x5"), "here")
-    pr = PriorRenderer(wide, egl_ctx)
-    prior = pr.render(gb.depth, gb.normal, cam, 0.5)
-    pr.release()
-    classical = AmbientOcclusion(egl_ctx, "vbao", radius=0.5, preset="low", flip_y=False,
-                                 denoise_filter="separable", denoise_normals=8,
-                                 denoise_radius=3)
-    try:
-        assert np.array_equal(classical.render_arrays(gb.depth, gb.normal, cam), prior)
-        classical.configure(denoise_radius=2)
-        assert np.abs(classical.render_arrays(gb.depth, gb.normal, cam) - prior).max() > 0.01
-    finally:
-        classical.release()
+    prior = _is_the_vbao_low_pass(egl_ctx, view, wide, {"denoise_radius": 2},
+                                  denoise_normals=8, denoise_radius=3)
     pack = build_pack(freeze(DeepAO(UNetConfig(prior=wide)).eval()), "compute")
     assert ["#define DENOISE_RADIUS 3\n" in p.shaders["fragment"]
             for p in pack.passes if p.classical] == [False, True, True]
