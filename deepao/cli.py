@@ -91,7 +91,7 @@ def _add_ao(sub):
     p.add_argument("--method", default="deepao", choices=METHODS + ("raytrace",))
     p.add_argument("--preset", default="medium", choices=PRESET_NAMES,
                    help="quality preset: low, medium (default) or high for a classical "
-                        "method; medium or high (a richer prior, about twice the cost) for "
+                        "method; medium or high (a richer prior, about 1.6x the frame) for "
                         "deepao")
     p.add_argument("--rays", type=int, default=256, help="rays per pixel for raytrace")
     p.add_argument("--backend", default="auto", choices=("auto", "compute", "fragment"),
@@ -162,7 +162,7 @@ def _add_channels(p):
 def _add_deepao_preset(p):
     p.add_argument("--preset", default="medium", choices=tuple(SHIPPED),
                    help="which shipped model without --model: medium (default) or high (a "
-                        "richer classical prior, about twice the frame)")
+                        "richer classical prior, about 1.6x the frame)")
 
 
 def _shipped_or(args):

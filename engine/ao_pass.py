@@ -6,7 +6,7 @@ Methods: ``deepao`` (the network, generated GLSL; compute where GL ≥ 4.3, else
 each classical one with ``low``/``medium``/``high`` presets and radius/power defaults
 calibrated against the ray-traced ground truth (``calibration.json``). deepao's presets pick
 its shipped model: ``medium`` (the default; about a GTAO medium frame) or ``high`` (a richer
-classical prior; about half a GTAO high frame); ``model=`` runs another.
+classical prior; about 0.6× a GTAO high frame); ``model=`` runs another.
 
 Inputs: ``depth`` is linear view depth (R32F, 0 = background) or, with
 ``depth_mode="hardware"``, the depth buffer (needs the camera's near/far; ``reversed_z``);

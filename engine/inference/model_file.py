@@ -19,7 +19,7 @@ from deepao.engine.errors import InputError
 SHIPPED_DIR = Path(__file__).resolve().parents[2] / "model_export" / "models"
 # deepao's quality presets (AOSettings.preset with method "deepao") -> their shipped model:
 # medium, the default, costs about a GTAO medium frame; high reads a richer classical prior
-# (VBAO with more slices and steps) for about half a GTAO high frame
+# (VBAO with more slices and steps) for about 0.6× a GTAO high frame
 SHIPPED = {"medium": "default.deepao", "high": "high.deepao"}
 SHIPPED_FROZEN = SHIPPED_DIR / SHIPPED["medium"]
 
