@@ -366,10 +366,18 @@ def _cmd_bench_fma(args):
 def _cmd_bench_inference(args):
     from deepao.bench import RESOLUTIONS, bench_inference, format_inference
     if args.gpu_model:
+        from pathlib import Path
         from deepao.commands import load_frozen
+        from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
         from deepao.gpu_model import format_gpu_model
         w, h = _parse_res(args.res)[0] if args.res else (1920, 1080)
-        print(format_gpu_model(load_frozen(args.model), w, h))
+        if args.model is None:        # the shipped model, and the high preset's beside it
+            name = "deepao (shipped)"
+            more = (("deepao high (shipped)", load_frozen(None, "high")),) \
+                if (SHIPPED_DIR / SHIPPED["high"]).is_file() else ()
+        else:                         # another model is named by its file, not "shipped"
+            name, more = f"deepao ({Path(args.model).name})", ()
+        print(format_gpu_model(load_frozen(args.model), w, h, name, more))
         return
     res = _parse_res(args.res) if args.res else RESOLUTIONS
     r = bench_inference(args.model, res, repeats=args.repeats, out=args.out)

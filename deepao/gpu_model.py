@@ -149,23 +149,27 @@ def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
         [PassCost("prior upsample", n * 40, n * 4 + lo * 8, n * 4)]
 
 
-def frame_costs(frozen, width: int, height: int) -> dict:
-    """Every method's frame: the shipped model (its prior's passes + the network) and each
+def frame_costs(frozen, width: int, height: int, name: str = "deepao (shipped)",
+                more: tuple = ()) -> dict:
+    """Every method's frame: the model ``frozen`` (its prior's passes + the network) under
+    ``name``, each of ``more`` ((name, frozen) pairs: e.g. the other shipped preset) and each
     classical method and preset."""
     frames = {}
-    prior = frozen.graph.prior_spec
-    net = network_costs(frozen, width, height)
-    if prior is not None:
-        net = prior_costs(prior, width, height) + net
-    frames["deepao (shipped)"] = net
+    for label, model in ((name, frozen),) + tuple(more):
+        prior = model.graph.prior_spec
+        net = network_costs(model, width, height)
+        if prior is not None:
+            net = prior_costs(prior, width, height) + net
+        frames[label] = net
     for method, presets in PRESETS.items():
         for preset in presets:
             frames[f"{method} {preset}"] = classical_costs(method, preset, width, height)
     return frames
 
 
-def format_gpu_model(frozen, width: int = 1920, height: int = 1080) -> str:
-    frames = frame_costs(frozen, width, height)
+def format_gpu_model(frozen, width: int = 1920, height: int = 1080,
+                     name: str = "deepao (shipped)", more: tuple = ()) -> str:
+    frames = frame_costs(frozen, width, height, name, more)
     gpus = list(GPUS)
     lines = [f"GPU cost model at {width}x{height} (a roofline, not a measurement): "
              "t = Σ_passes max(FLOPs / peak, bytes / bandwidth)",

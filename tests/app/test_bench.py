@@ -80,6 +80,15 @@ def test_gpu_cost_model(capsys):
     assert main(["bench", "inference", "--gpu-model", "--res", "640x360"]) == 0
     out = capsys.readouterr().out
     assert "t = Σ_passes max(FLOPs / peak, bytes / bandwidth)" in out and "640x360" in out
+    # both shipped presets' frames; the high one marches its own prior
+    assert "| **deepao (shipped)** |" in out and "| **deepao high (shipped)** |" in out
+    assert "| deepao high (shipped) | vbao medium, 12 steps |" in out
+    # another model is named by its file, not called the shipped one
+    from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
+    assert main(["bench", "inference", "--gpu-model", "--model",
+                 str(SHIPPED_DIR / SHIPPED["high"])]) == 0
+    out = capsys.readouterr().out
+    assert "| **deepao (high.deepao)** |" in out and "shipped" not in out.split("\n| ssao")[0]
 
 
 def test_a_variant_label_names_its_prior_settings(tmp_path):
