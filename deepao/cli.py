@@ -134,6 +134,7 @@ def _add_infer(sub):
     p.add_argument("--model", default=None,
                    help="model: .deepao (any backend) or a PyTorch .pt/run folder (torch, or "
                         "frozen on the fly); default: the shipped model")
+    _add_deepao_preset(p)
     p.add_argument("--gbuffer", required=True, help="folder with depth.exr and normal.exr")
     p.add_argument("--radius", required=True, type=float, help="world-space AO radius R (> 0)")
     p.add_argument("--camera", default=None,
@@ -165,12 +166,17 @@ def _add_deepao_preset(p):
                         "richer classical prior, about 1.6x the frame)")
 
 
-def _shipped_or(args):
-    """--model, or the shipped model of --preset (not both)."""
-    from deepao.commands import load_frozen
+def _no_preset_beside_model(args):
+    """--model, or the shipped model of --preset: not both."""
     if args.model is not None and args.preset != "medium":
         raise InputError(f"--preset {args.preset} picks a shipped model; with --model, leave "
                          "it out")
+
+
+def _shipped_or(args):
+    """--model, or the shipped model of --preset (not both)."""
+    from deepao.commands import load_frozen
+    _no_preset_beside_model(args)
     return load_frozen(args.model, args.preset)
 
 
@@ -411,8 +417,10 @@ def _cmd_bench_footprint(args):
 
 def _cmd_infer(args):
     from deepao import commands
+    _no_preset_beside_model(args)
     commands.infer_command(args.model, args.gbuffer, args.radius, args.camera, args.backend,
-                           args.fp16, args.out, args.depth_channel, args.normal_channels)
+                           args.fp16, args.out, args.depth_channel, args.normal_channels,
+                           args.preset)
 
 
 def _cmd_export(args):
@@ -504,6 +512,7 @@ def _add_training(sub) -> None:
                                    "the depth-buffer reference); writes OUT/eval.json and "
                                    "OUT/eval.png.")
     e.add_argument("--model", default=None, help="model file (default: the shipped model)")
+    _add_deepao_preset(e)
     e.add_argument("--data", required=True, help="dataset folder")
     e.add_argument("--split", default="val", choices=SPLITS,
                    help="val: validation scenes; test: a generalisation set (recipe sponza)")
@@ -554,7 +563,8 @@ def _cmd_eval(args):
     from deepao.training.infer import shipped_model_path
     from deepao.training.model import load_model
 
-    model = load_model(args.model or shipped_model_path())
+    _no_preset_beside_model(args)
+    model = load_model(args.model or shipped_model_path(args.preset))
     out = args.out or str(Path(args.data) / "eval")
     r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets,
                  visible_pairs=args.visible_pairs, depth_buffer_pairs=args.depth_buffer_pairs)

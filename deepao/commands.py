@@ -219,7 +219,7 @@ def load_frozen(model_path, preset: str = "medium"):
 
 
 def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
-                  depth_channel=None, normal_channels=None) -> None:
+                  depth_channel=None, normal_channels=None, preset="medium") -> None:
     depth, normal = exr.read_gbuffer(gbuffer, depth_channel, normal_channels)
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
@@ -255,7 +255,7 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
             raise InputError("--backend torch needs torch installed (the train extra)") from exc
         from deepao.model_export.export import resolve_model_file
         model = load_model(resolve_model_file(model_path) if model_path else
-                           shipped_model_path())
+                           shipped_model_path(preset))
         trained = model.train_focal_px
         focal, offset = network_view(cam, depth, trained)
         ao = run_torch(model, depth, normal, radius, focal, prior=prior_of(model.cfg.prior),
@@ -264,7 +264,7 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
     else:
         from deepao.engine.inference.runtime import NeuralAO
 
-        frozen = load_frozen(model_path)
+        frozen = load_frozen(model_path, preset)
         ctx = create_context(require=430 if backend == "compute" else 330)
         chosen = pick_backend(ctx, backend)
         prior = prior_of(frozen.graph.prior_spec, ctx)

@@ -12,13 +12,20 @@ from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius, shift_depth
 
 from .model import DeepAO
 
-SHIPPED = Path(__file__).resolve().parent / "models" / "default" / "model.pt"
+MODELS = Path(__file__).resolve().parent / "models"
+# deepao's quality presets -> the folder of the trained model each one's .deepao is frozen from
+SHIPPED_MODELS = {"medium": "default", "high": "high"}
+SHIPPED = MODELS / SHIPPED_MODELS["medium"] / "model.pt"
 
 
-def shipped_model_path() -> Path:
-    if not SHIPPED.is_file():
-        raise InputError(f"the shipped model is missing ({SHIPPED}); pass --model")
-    return SHIPPED
+def shipped_model_path(preset: str = "medium") -> Path:
+    """The trained (PyTorch) model of deepao quality ``preset``."""
+    from deepao.engine.inference.model_file import check_preset
+    check_preset(preset)
+    path = MODELS / SHIPPED_MODELS[preset] / "model.pt"
+    if not path.is_file():
+        raise InputError(f"the shipped {preset} model is missing ({path}); pass --model")
+    return path
 
 
 def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: float,

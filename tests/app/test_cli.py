@@ -43,6 +43,29 @@ def test_gbuffer_and_gt_commands(tmp_path, scene_and_camera):
     assert np.all(ao[d == 0] == 1) and ao.min() < 1
 
 
+def test_infer_and_eval_take_deepao_presets(tmp_path, scene_and_camera, capsys):
+    """``deepao infer --preset high`` runs the shipped high model (torch and GLSL agree on it,
+    within the model tolerance, and it is not the default's AO); beside --model, --preset is
+    one line, exit 2, in infer and eval alike."""
+    scene, cam = scene_and_camera
+    g = tmp_path / "g"
+    assert main(["gbuffer", str(scene), "--camera", str(cam), "--out", str(g)]) == 0
+    outs = {}
+    for preset, backend in (("medium", "compute"), ("high", "compute"), ("high", "torch")):
+        out = tmp_path / f"{preset}_{backend}.exr"
+        assert main(["infer", "--preset", preset, "--gbuffer", str(g), "--radius", "0.5",
+                     "--camera", str(cam), "--backend", backend, "--out", str(out)]) == 0
+        outs[preset, backend] = exr.read_ao(out, shape=(20, 24))
+    assert np.abs(outs["high", "compute"] - outs["high", "torch"]).max() <= 1e-4
+    assert np.abs(outs["high", "compute"] - outs["medium", "compute"]).max() > 1e-3
+    capsys.readouterr()
+    for cmd in (["infer", "--gbuffer", str(g), "--radius", "0.5", "--out", "x.exr"],
+                ["eval", "--data", str(tmp_path)]):
+        assert main(cmd + ["--preset", "high", "--model", "m.pt"]) == 2
+        assert "--preset high picks a shipped model; with --model, leave it out" in \
+            capsys.readouterr().err
+
+
 def test_bad_input_exit_code_and_message(tmp_path, scene_and_camera, capsys):
     scene, cam = scene_and_camera
     assert main(["gt", str(scene), "--camera", str(cam), "--radius", "-1",

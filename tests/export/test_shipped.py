@@ -9,19 +9,16 @@ import torch
 from deepao.engine import format as fmt
 from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
 from deepao.model_export.freeze import freeze
-from deepao.training.infer import SHIPPED as SHIPPED_PT
+from deepao.training.infer import shipped_model_path
 from deepao.training.model import load_model
-
-# the torch model each preset's .deepao is frozen from
-TORCH = {"medium": SHIPPED_PT, "high": SHIPPED_PT.parents[1] / "high" / "model.pt"}
 
 
 @pytest.mark.parametrize("preset", sorted(SHIPPED))
 def test_each_shipped_model_is_the_export_of_its_trained_model(preset):
     shipped = fmt.load(SHIPPED_DIR / SHIPPED[preset])
-    fresh = freeze(load_model(TORCH[preset]))
+    fresh = freeze(load_model(shipped_model_path(preset)))
     assert shipped.graph.to_dict() == fresh.graph.to_dict()
     assert np.array_equal(shipped.weights, fresh.weights)
     assert shipped.meta["config"] == fresh.meta["config"]
     # and the metrics it records are its checkpoint's
-    assert shipped.meta["val"] == torch.load(TORCH[preset], weights_only=True)["extra"]["val"]
+    assert shipped.meta["val"] == torch.load(shipped_model_path(preset), weights_only=True)["extra"]["val"]
