@@ -259,12 +259,10 @@ class _Frame:
 
     def __init__(self, ctx, frozen, method, preset, gbuffer, camera, radius):
         from deepao.engine.ao_pass import AmbientOcclusion
-        if method == "deepao" and preset is None:
-            kw, self.name = {"model": frozen}, "deepao (shipped: prior + network)"
-        else:
-            kw, self.name = {"preset": preset}, f"{method} {preset}"
-            if method == "deepao":
-                self.name += " (shipped: prior + network)"
+        # deepao without a preset: the model under test; with one, that shipped preset's
+        kw = {"model": frozen} if preset is None else {"preset": preset}
+        self.name = " ".join(x for x in (method, preset) if x) + \
+            (" (shipped: prior + network)" if method == "deepao" else "")
         self.ao = AmbientOcclusion(ctx, method, radius=radius, **kw)
         self.depth, self.normal, self.camera = gbuffer + (camera,)
 
@@ -285,9 +283,9 @@ def _frame_passes(ctx, frozen, w, h) -> list:
     gbr = GBufferRenderer(ctx, scene)
     textures = gbr.draw(cam)             # GL-layout textures, as a host hands them over
     radius = default_radius(scene, 0.1)
-    from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
+    from deepao.engine.inference.model_file import installed
     return [_Frame(ctx, frozen, m, p, textures, cam, radius) for m, p in FRAME_METHODS
-            if m != "deepao" or p is None or (SHIPPED_DIR / SHIPPED[p]).is_file()]
+            if m != "deepao" or p is None or installed(p)]
 
 
 def bench_inference(model_path=None, resolutions=RESOLUTIONS, warmup=2, repeats=5,

@@ -36,14 +36,14 @@ from deepao.training.recipes import Recipe
 
 def _points(quick: bool, model=None, variants=()):
     """(method, AmbientOcclusion arguments, setting, network facts or None) per point."""
-    from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
+    from deepao.engine.inference.model_file import installed
     shipped = _network(model)
     pts = [("deepao", {"backend": "compute"}, "compute fp32", shipped),
            ("deepao", {"backend": "compute", "fp16": True}, "compute fp16", None),
            ("deepao", {"backend": "compute", "fused": False}, "compute fp32 unfused", None),
            ("deepao", {"backend": "fragment"}, "fragment fp32", None),
            ("deepao", {"backend": "compute", "resolution": 0.5}, "compute fp32 half-res", None)]
-    if model is None and (SHIPPED_DIR / SHIPPED["high"]).is_file():     # the high preset's
+    if model is None and installed("high"):     # the high preset's
         pts.insert(1, ("deepao", {"backend": "compute", "preset": "high"},
                        "compute fp32 high preset", _network(None, "high")))
     for path in variants:       # width variants: other trained configs, same settings

@@ -374,13 +374,13 @@ def _cmd_bench_inference(args):
     if args.gpu_model:
         from pathlib import Path
         from deepao.commands import load_frozen
-        from deepao.engine.inference.model_file import SHIPPED, SHIPPED_DIR
+        from deepao.engine.inference.model_file import installed
         from deepao.gpu_model import format_gpu_model
         w, h = _parse_res(args.res)[0] if args.res else (1920, 1080)
         if args.model is None:        # the shipped model, and the high preset's beside it
             name = "deepao (shipped)"
             more = (("deepao high (shipped)", load_frozen(None, "high")),) \
-                if (SHIPPED_DIR / SHIPPED["high"]).is_file() else ()
+                if installed("high") else ()
         else:                         # another model is named by its file, not "shipped"
             name, more = f"deepao ({Path(args.model).name})", ()
         print(format_gpu_model(load_frozen(args.model), w, h, name, more))

@@ -22,8 +22,7 @@ def _geometry(d: np.ndarray) -> np.ndarray:
 
 
 def _filter(ao: np.ndarray, depth: np.ndarray, sharpness: float, rx: int, ry: int,
-            normal: np.ndarray | None = None, power: int = 0,
-            sigma2: float = 2.25) -> np.ndarray:
+            normal: np.ndarray | None, power: int, sigma2: float) -> np.ndarray:
     h, w = depth.shape
     geo = _geometry(depth)
     d = np.where(geo, depth, 1.0).astype(np.float64)
@@ -64,10 +63,10 @@ def denoise_reference(ao, depth, sharpness: float = 0.05, filter: str = "5x5",
                              f"normal_power={normal_power}, got "
                              f"{None if normal is None else np.shape(normal)}")
         n = np.asarray(normal, np.float64)
+    s2 = 0.25 * (radius + 1) ** 2          # σ = (r + 1) / 2: 1.5 px at the 5×5's r = 2
     if filter == "5x5":
-        out = _filter(ao, depth, sharpness, 2, 2, n, normal_power)
+        out = _filter(ao, depth, sharpness, 2, 2, n, normal_power, s2)
     else:
-        s2 = 0.25 * (radius + 1) ** 2
         out = _filter(_filter(ao, depth, sharpness, radius, 0, n, normal_power, s2), depth,
                       sharpness, 0, radius, n, normal_power, s2)
     return out.astype(np.float32)

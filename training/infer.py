@@ -13,16 +13,21 @@ from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius, shift_depth
 from .model import DeepAO
 
 MODELS = Path(__file__).resolve().parent / "models"
-# deepao's quality presets -> the folder of the trained model each one's .deepao is frozen from
-SHIPPED_MODELS = {"medium": "default", "high": "high"}
-SHIPPED = MODELS / SHIPPED_MODELS["medium"] / "model.pt"
+
+
+def _trained(preset: str) -> Path:
+    """The trained model a preset's shipped ``.deepao`` is frozen from: models/<its stem>/."""
+    from deepao.engine.inference.model_file import SHIPPED, check_preset
+    check_preset(preset)
+    return MODELS / Path(SHIPPED[preset]).stem / "model.pt"
+
+
+SHIPPED = _trained("medium")
 
 
 def shipped_model_path(preset: str = "medium") -> Path:
     """The trained (PyTorch) model of deepao quality ``preset``."""
-    from deepao.engine.inference.model_file import check_preset
-    check_preset(preset)
-    path = MODELS / SHIPPED_MODELS[preset] / "model.pt"
+    path = _trained(preset)
     if not path.is_file():
         raise InputError(f"the shipped {preset} model is missing ({path}); pass --model")
     return path

@@ -31,12 +31,18 @@ def check_preset(preset, where: str = "preset") -> None:
                          f"{' and '.join(SHIPPED)} (medium: the default)")
 
 
-def shipped_frozen_path(preset: str = "medium") -> Path:
+def installed(preset: str) -> bool:
+    """Whether the shipped model of deepao quality ``preset`` is here (a source checkout or
+    a wheel without it runs the presets it has)."""
     check_preset(preset)
-    path = SHIPPED_DIR / SHIPPED[preset]
-    if not path.is_file():
-        raise InputError(f"the shipped {preset} model is missing ({path}); pass --model")
-    return path
+    return (SHIPPED_DIR / SHIPPED[preset]).is_file()
+
+
+def shipped_frozen_path(preset: str = "medium") -> Path:
+    if not installed(preset):
+        raise InputError(f"the shipped {preset} model is missing "
+                         f"({SHIPPED_DIR / SHIPPED[preset]}); pass --model")
+    return SHIPPED_DIR / SHIPPED[preset]
 
 
 def load_frozen(model, preset: str = "medium") -> fmt.FrozenModel:
