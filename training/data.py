@@ -29,6 +29,36 @@ def flip(depth, normal, ao, horizontal: bool):
     return np.flip(depth, axis).copy(), n, np.flip(ao, axis).copy()
 
 
+def turn(depth, normal, other, t: int):
+    """Torch (N,C,H,W) tensors through symmetry ``t`` of the square (0–7: a horizontal flip
+    where ``t`` ≥ 4, then ``t`` mod 4 quarter turns counter-clockwise), the normals turned
+    with the image as :func:`flip` and :func:`rot90` turn arrays; ``other`` (AO, a prior;
+    may be None) moves with the image. :func:`unturn` takes an image back."""
+    if not 0 <= t < 8:
+        raise ValueError(f"t must be 0..7, got {t}")
+    out = [depth, normal, other]
+    if t >= 4:
+        out = [None if x is None else x.flip(-1) for x in out]
+        out[1] = out[1] * torch.tensor([-1.0, 1.0, 1.0], dtype=normal.dtype,
+                                       device=normal.device).view(1, 3, 1, 1)
+    k = t % 4
+    if k:
+        out = [None if x is None else torch.rot90(x, k, (-2, -1)) for x in out]
+        x, y = out[1][:, 0], out[1][:, 1]
+        for _ in range(k):
+            x, y = -y, x
+        out[1] = torch.stack([x, y, out[1][:, 2]], dim=1)
+    return tuple(None if x is None else x.contiguous() for x in out)
+
+
+def unturn(image, t: int):
+    """An (N,C,H,W) image tensor turned by :func:`turn`'s symmetry ``t``, taken back."""
+    k = t % 4
+    if k:
+        image = torch.rot90(image, -k, (-2, -1))
+    return image.flip(-1) if t >= 4 else image
+
+
 class PairSet:
     """All pairs of one split in memory: depth (N,1,H,W), normal (N,3,H,W), ao (N,1,H,W), R.
 

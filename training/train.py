@@ -29,7 +29,7 @@ from deepao.engine.atomic import atomic_target, atomic_write_text
 from deepao.engine.errors import InputError
 
 from . import distributed
-from .data import PairSet
+from .data import PairSet, turn, unturn
 from .dataset import load_manifest
 from .metrics import image_metrics, ssim_loss
 from .model import (DeepAO, UNetConfig, deepened_state, load_model, save_model,
@@ -51,6 +51,12 @@ class TrainConfig:
     # the training GT's per-pixel noise variance as gt_noise × AO(1 − AO): the SSIM loss takes
     # it out of the target's local variance (metrics.ssim_loss); 0: the target taken as exact
     gt_noise: float = 0.0
+    # > 0: each step also runs the batch turned by one of the square's 7 other symmetries
+    # (flips, quarter turns; data.turn) and takes the prediction back; the loss is both
+    # predictions' mean loss + this × their mean squared difference, so the network learns
+    # to give one answer whichever way a view is turned (training/configs/README.md:
+    # "Turning consistency"). A step then costs two. 0: one prediction, as before
+    consistency_weight: float = 0.0
     init: str | None = None            # start from this model file's weights (a fine-tune)
     # for mixed-FOV data: scale each pair's R by (f / this)^FOOTPRINT_EXPONENT in training and
     # validation, and record this as the model's training focal length (engine.footprint)
@@ -85,11 +91,11 @@ class TrainConfig:
         if self.l1_weight < 0 or self.l2_weight < 0:
             raise InputError(f"{where}: l1_weight and l2_weight must be >= 0 "
                              f"(got {self.l1_weight}, {self.l2_weight})")
-        g = self.gt_noise
-        if isinstance(g, bool) or not (isinstance(g, (int, float)) and math.isfinite(g)
-                                       and g >= 0):
-            raise InputError(f"{where}: gt_noise must be a finite number >= 0, got "
-                             f"{self.gt_noise!r}")
+        for key in ("gt_noise", "consistency_weight"):
+            g = getattr(self, key)
+            if isinstance(g, bool) or not (isinstance(g, (int, float)) and math.isfinite(g)
+                                           and g >= 0):
+                raise InputError(f"{where}: {key} must be a finite number >= 0, got {g!r}")
         try:
             # every field explicit, a prior's calibrated settings included: the run's
             # config.json records what it trains (a later calibration cannot change a resume)
@@ -332,6 +338,16 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             pred = model(d.contiguous(memory_format=cl), n.contiguous(memory_format=cl), r,
                          None if pr is None else pr.contiguous(memory_format=cl))
             loss = ssim_loss(pred, a, config.l1_weight, config.l2_weight, config.gt_noise)
+            if config.consistency_weight:
+                t = int(rng.integers(1, 8))     # one of the 7 symmetries besides the identity
+                dt, nt, pt = turn(d, n, pr, t)
+                pred_t = unturn(model(dt.contiguous(memory_format=cl),
+                                      nt.contiguous(memory_format=cl), r,
+                                      None if pt is None else pt.contiguous(memory_format=cl)),
+                                t)
+                loss = 0.5 * (loss + ssim_loss(pred_t, a, config.l1_weight, config.l2_weight,
+                                               config.gt_noise)) \
+                    + config.consistency_weight * (pred - pred_t).square().mean()
             opt.zero_grad()
             loss.backward()
             if world.size > 1:

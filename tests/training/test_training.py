@@ -746,3 +746,41 @@ def test_cli_resume_with_only_a_time_limit(tiny_data, tmp_path, capsys):
     rows = list(csv.DictReader(open(run / "metrics.csv")))
     assert [r["epoch"] for r in rows] == ["1", "2"]
     assert _json.loads((run / "config.json").read_text())["max_minutes"] == 30
+
+
+def test_turn_is_the_augmentation_and_unturn_takes_it_back():
+    """data.turn moves tensors as the arrays' flip and rot90 do (normals turned with them) for
+    each of the square's 8 symmetries, and unturn brings an image back."""
+    from deepao.training.data import turn, unturn
+    rng = np.random.default_rng(0)
+    d, n, a = rng.random((2, 1, 5, 7)), rng.standard_normal((2, 3, 5, 7)), rng.random((2, 1, 5, 7))
+    seen = set()
+    for t in range(8):
+        dn, nn_, an = (d, n, a) if t < 4 else flip(d, n, a, horizontal=True)
+        dn, nn_, an = rot90(dn, nn_, an, t % 4)
+        dt, nt, at = turn(*(torch.from_numpy(x) for x in (d, n, a)), t)
+        for want, got in ((dn, dt), (nn_, nt), (an, at)):
+            np.testing.assert_array_equal(got.numpy(), want)
+        np.testing.assert_array_equal(unturn(at, t).numpy(), a)
+        seen.add(at.numpy().tobytes())
+        assert turn(torch.from_numpy(d), torch.from_numpy(n), None, t)[2] is None
+    assert len(seen) == 8
+    with pytest.raises(ValueError, match="0..7"):
+        turn(torch.from_numpy(d), torch.from_numpy(n), None, 8)
+
+
+def test_consistency_weight_trains_and_is_checked(tiny_data, tmp_path):
+    """consistency_weight > 0 trains (each step two predictions, one of a turned batch) and
+    moves the weights otherwise than the same run without it; bad values are refused."""
+    for bad in (-1.0, float("nan"), True):
+        with pytest.raises(InputError, match="consistency_weight"):
+            TrainConfig(consistency_weight=bad).checked()
+    runs = {}
+    for w in (0.0, 5.0):
+        cfg = TrainConfig(epochs=1, batch=4, crop=None, seed=3, consistency_weight=w)
+        res = train(tiny_data, tmp_path / f"w{w:g}", cfg, progress=False)
+        assert np.isfinite(res["last"]["train_loss"])
+        runs[w] = torch.load(tmp_path / f"w{w:g}" / "checkpoint.pt", weights_only=True)["model"]
+    assert json.loads((tmp_path / "w5" / "config.json").read_text())["consistency_weight"] == 5.0
+    assert any(not torch.equal(runs[0.0][k], runs[5.0][k]) for k in runs[0.0]
+               if runs[0.0][k].is_floating_point())
