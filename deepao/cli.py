@@ -96,6 +96,10 @@ def _add_ao(sub):
     p.add_argument("--rays", type=int, default=256, help="rays per pixel for raytrace")
     p.add_argument("--backend", default="auto", choices=("auto", "compute", "fragment"),
                    help="deepao: compute (GL 4.3), fragment (GL 3.1) or auto (default)")
+    p.add_argument("--turns", type=int, default=1, choices=(1, 2),
+                   help="deepao: 2 also runs the network on the view mirrored left to right "
+                        "and writes the mean of both (more accurate, the network's cost "
+                        "twice); 1 (default): once")
     _add_channels(p)
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_cmd_ao)
@@ -106,7 +110,7 @@ def _cmd_ao(args):
     commands.ao_command(args.scene, args.camera, args.radius, args.method, args.out,
                         args.preset, args.rays, args.backend, gbuffer=args.gbuffer,
                         depth_channel=args.depth_channel,
-                        normal_channels=args.normal_channels)
+                        normal_channels=args.normal_channels, turns=args.turns)
 
 
 def _add_render(sub):

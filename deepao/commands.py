@@ -294,10 +294,15 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
 
 
 def ao_command(scene_path, camera_path, radius, method, out, preset="medium", rays=256,
-               backend="auto", gbuffer=None, depth_channel=None, normal_channels=None) -> None:
+               backend="auto", gbuffer=None, depth_channel=None, normal_channels=None,
+               turns=1) -> None:
     """``deepao ao``: AO by one method (or ray traced) into OUT, of SCENE (its G-buffer
-    rendered from the camera) or of a user's G-buffer folder."""
+    rendered from the camera) or of a user's G-buffer folder. ``turns`` (deepao): 2 also
+    runs the network on the mirror image, the mean of both."""
     from deepao.engine.ao_pass import METHODS, AmbientOcclusion
+
+    if turns != 1 and method != "deepao":
+        raise InputError(f"--turns {turns}: applies to --method deepao only, not {method}")
 
     if method not in METHODS + ("raytrace",):
         raise InputError(f"--method {method!r}: expected one of "
@@ -321,7 +326,7 @@ def ao_command(scene_path, camera_path, radius, method, out, preset="medium", ra
                              f"match the G-buffer's {depth.shape[1]}x{depth.shape[0]}")
         out = _out_dir(out)
         ctx = create_context()
-        kw = {"backend": backend} if method == "deepao" else {}
+        kw = {"backend": backend, "turns": turns} if method == "deepao" else {}
         pas = AmbientOcclusion(ctx, method, radius=radius, preset=preset, **kw)
         ao = pas.render_arrays(depth, normal, camera)
         pas.release()
@@ -344,7 +349,7 @@ def ao_command(scene_path, camera_path, radius, method, out, preset="medium", ra
     else:
         gb = render_gbuffer(ctx, scene, camera)
         depth, normal = gb.depth, gb.normal
-        kw = {"backend": backend} if method == "deepao" else {}
+        kw = {"backend": backend, "turns": turns} if method == "deepao" else {}
         pas = AmbientOcclusion(ctx, method, radius=radius, preset=preset, **kw)
         ao = pas.render_arrays(depth, normal, camera)
         pas.release()

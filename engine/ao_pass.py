@@ -6,7 +6,10 @@ Methods: ``deepao`` (the network, generated GLSL; compute where GL ≥ 4.3, else
 each classical one with ``low``/``medium``/``high`` presets and radius/power defaults
 calibrated against the ray-traced ground truth (``calibration.json``). deepao's presets pick
 its shipped model: ``medium`` (the default; about a GTAO medium frame) or ``high`` (a richer
-classical prior; about 0.6× a GTAO high frame); ``model=`` runs another.
+classical prior; about 0.6× a GTAO high frame); ``model=`` runs another. ``turns=2`` runs
+deepao's network a second time on the view mirrored left to right and returns the mean of the
+two AOs (the network's answer depends a little on how a view is turned; the mean is more
+accurate on every metric measured, for the network's cost twice; its prior is rendered once).
 
 Inputs: ``depth`` is linear view depth (R32F, 0 = background) or, with
 ``depth_mode="hardware"``, the depth buffer (needs the camera's near/far; ``reversed_z``);
@@ -51,7 +54,8 @@ from .context import FIXED_FUNCTION_OFF, info, make_current, release_framebuffer
 from .errors import InputError
 from .ao_settings import (CALIBRATION_FILE, DENOISE_FILTERS, METHODS, PRESETS, AOSettings,
                           calibration, check_denoise_normals, check_denoise_radius,
-                          check_step_power, check_steps, check_tap_plane, classical_passes)
+                          check_step_power, check_steps, check_tap_plane, check_turns,
+                          classical_passes)
 from .footprint import check_exponent, network_view
 from .prior import with_defaults
 
@@ -164,6 +168,10 @@ class AmbientOcclusion:
         check_denoise_normals(s.denoise_normals)
         check_denoise_radius(s.denoise_radius, s.denoise_filter)
         check_exponent(s.footprint_exponent)
+        check_turns(s.turns)
+        if s.turns != 1 and s.method != "deepao":
+            raise InputError(f"turns={s.turns}: applies to deepao (the network) only, not "
+                             f"{s.method}")
         if not (isinstance(s.thickness, (int, float)) and math.isfinite(s.thickness)
                 and s.thickness > 0):
             raise InputError(f"thickness must be a finite number > 0 (a fraction of R), got "
@@ -347,7 +355,7 @@ class AmbientOcclusion:
                                      self._neural.pack.train_focal_px, depth.size[1])
         out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y, focal_px=focal,
                                footprint_exponent=s.footprint_exponent, prior_tex=prior,
-                               depth_offset=offset)
+                               depth_offset=offset, turns=s.turns)
         return out, passes + self._neural.n_passes
 
     def _prior(self, depth, normal, camera, common):

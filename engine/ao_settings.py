@@ -98,6 +98,9 @@ class AOSettings:
     reads: str = "auto"
     resolution: float = 1.0             # 1.0, or 0.5: AO at half size, depth-aware upsampled
     footprint_exponent: float = FOOTPRINT_EXPONENT  # deepao: R·(f/f_train)^this (0: off)
+    # deepao: 2 also runs the network on the view mirrored left to right and returns the mean
+    # of the two AOs (more accurate on every metric, the network's cost twice); 1: once
+    turns: int = 1
     depth_mode: str = "linear"          # linear | hardware
     reversed_z: bool = False
     flip_y: bool = True                 # host textures in GL layout (row 0 at the bottom)
@@ -192,6 +195,17 @@ def check_denoise_normals(k, where: str = "denoise_normals") -> None:
         raise InputError(f"{where} must be one of {', '.join(map(str, DENOISE_NORMAL_POWERS))} "
                          f"(the power of the normals' cosine in the denoise's weight; 0: off), "
                          f"got {k!r}")
+
+
+TURNS = (1, 2)
+
+
+def check_turns(turns, where: str = "turns") -> None:
+    """InputError unless ``turns`` is one of :data:`TURNS` (how many ways the network sees a
+    view: as it is, and 2: also mirrored left to right, the mean of both)."""
+    if isinstance(turns, bool) or turns not in TURNS or int(turns) != turns:
+        raise InputError(f"{where} must be 1 or 2 (2: the network also on the mirror image, "
+                         f"the mean of both), got {turns!r}")
 
 
 def check_denoise_radius(r, denoise_filter: str = "separable",

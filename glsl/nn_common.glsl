@@ -87,6 +87,7 @@ uniform sampler2D u_normal;     // view-space normal in .xyz
 uniform ivec2 u_image_size;     // the real (unpadded) image size
 uniform float u_radius;         // world-space AO radius R
 uniform int u_flip_y;           // 1: host textures have row 0 at the bottom (GL convention)
+uniform int u_mirror_x;         // 1: run on the mirror image (x -> W - 1 - x, normals' x negated)
 uniform float u_depth_offset;   // added to geometry's depth: 0, or the orthographic footprint
 #ifdef HOST_DEPTH_IMAGE
 // reads="image" with an R32F depth texture: depth loaded from a read-only image at this
@@ -97,8 +98,12 @@ layout(r32f, binding = HOST_DEPTH_IMAGE) readonly uniform image2D u_depth_image;
 #define HOST_DEPTH(h) texelFetch(u_depth, h, 0).r
 #endif
 
+// The host texel of network position q, and (both flips are their own inverses) the network
+// position of host texel q. With u_mirror_x the network sees the view mirrored left to right
+// and writes its AO back in the host's layout: the second of two turns (AOSettings.turns).
 ivec2 host_texel(ivec2 q) {
-    return u_flip_y != 0 ? ivec2(q.x, u_image_size.y - 1 - q.y) : q;
+    return ivec2(u_mirror_x != 0 ? u_image_size.x - 1 - q.x : q.x,
+                 u_flip_y != 0 ? u_image_size.y - 1 - q.y : q.y);
 }
 
 #include "geometry.glsl"
@@ -118,6 +123,7 @@ const vec4 INPUT_BACKGROUND = vec4(DEPTH_CLAMP * DEPTH_SCALE, 0.0, 0.0, 0.0);
 // (0 where the normal is not finite or has no length).
 vec4 input_features(ivec2 h, float d) {
     vec3 n = texelFetch(u_normal, h, 0).xyz;
+    if (u_mirror_x != 0) n.x = -n.x;    // a mirrored view's normals point the other way in x
     if (!(finite1(n.x) && finite1(n.y) && finite1(n.z))) n = vec3(0.0);
     float len = sqrt(dot(n, n));
     n = len > 1e-12 ? n / len : vec3(0.0);

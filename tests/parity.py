@@ -48,9 +48,9 @@ def random_model(cfg: UNetConfig | None = None, seed: int = 0) -> DeepAO:
     return m.eval()
 
 
-def torch_ao(m: DeepAO, depth, normal, radius: float, prior=None) -> np.ndarray:
+def torch_ao(m: DeepAO, depth, normal, radius: float, prior=None, turns: int = 1) -> np.ndarray:
     """The PyTorch network's H×W AO of an H×W depth and H×W×3 normal (and a prior model's
-    H×W prior)."""
+    H×W prior), over ``turns`` (2: the mean with the mirror image's, DeepAO.forward)."""
     args = [torch.from_numpy(np.ascontiguousarray(depth, np.float32))[None, None],
             torch.from_numpy(np.ascontiguousarray(np.asarray(normal, np.float32)
                                                   .transpose(2, 0, 1)))[None],
@@ -58,7 +58,7 @@ def torch_ao(m: DeepAO, depth, normal, radius: float, prior=None) -> np.ndarray:
     if prior is not None:
         args.append(torch.from_numpy(np.ascontiguousarray(prior, np.float32))[None, None])
     with torch.no_grad():
-        return m(*args)[0, 0].numpy()
+        return m(*args, turns=turns)[0, 0].numpy()
 
 
 def gbuffer_like(rng, h: int, w: int):

@@ -197,11 +197,22 @@ class DeepAO(nn.Module):
         y = conv1x1(x, self.head)
         return torch.sigmoid(y) if self.cfg.output == "sigmoid" else torch.clamp(y, 0.0, 1.0)
 
-    def forward(self, depth, normal, radius, prior=None):
+    def forward(self, depth, normal, radius, prior=None, turns: int = 1):
         """AO for (N,1,H,W) depth, (N,3,H,W) normal and (N,) radius; (N,1,H,W) in [0, 1].
 
         ``prior``: (N,1,H,W) classical AO of the model's ``cfg.prior`` spec (required by a
-        prior model, rejected by others)."""
+        prior model, rejected by others). ``turns=2``: the mean of this AO and the AO of the
+        view mirrored left to right (normals' x negated, the prior mirrored), mirrored back —
+        what the GLSL runtime runs for ``AOSettings.turns = 2``."""
+        from deepao.engine.ao_settings import check_turns
+
+        check_turns(turns)
+        if turns == 2:
+            m = torch.tensor([-1.0, 1.0, 1.0], dtype=normal.dtype,
+                             device=normal.device).view(1, 3, 1, 1)
+            second = self.forward(depth.flip(-1), normal.flip(-1) * m, radius,
+                                  None if prior is None else prior.flip(-1)).flip(-1)
+            return 0.5 * (self.forward(depth, normal, radius, prior) + second)
         x, mask = self.features(depth, normal, radius, prior)
         h, w = depth.shape[-2:]
         y = self.forward_features(x)[..., :h, :w]

@@ -232,6 +232,8 @@ HOST_UNIFORMS = {
     "u_radius": "classical passes (with radius_scale): R * radius_scale, R as given; network "
                 "passes: the footprint rule",
     "u_flip_y": "1 when row 0 of the inputs is the bottom, else 0",
+    "u_mirror_x": "network passes: 0 (GL's default). Two turns (AOSettings.turns = 2): run the "
+                  "network passes again with 1, not the classical ones, and average the two AOs",
     "u_tan_half_fov": "tan(fov_y / 2) of the camera (classical passes); 0 when orthographic",
     "u_ortho_half_height": "orthographic camera: half its view height in world units; 0 for a "
                            "perspective camera (classical passes)",

@@ -27,6 +27,7 @@ import numpy as np
 import moderngl
 
 from deepao.engine import textures
+from deepao.engine.ao_settings import check_turns
 from deepao.engine.context import FIXED_FUNCTION_OFF, info, make_current, release_framebuffers
 from deepao.engine.errors import InputError
 from deepao.engine.footprint import FOOTPRINT_EXPONENT, net_radius
@@ -213,6 +214,7 @@ class NeuralAO:
         self._fbos = []
         self._staging = []
         self._out = None
+        self._turns = None                # two turns' textures and mean pass (first need)
 
     @property
     def passes(self) -> list:
@@ -346,7 +348,7 @@ class NeuralAO:
     def run(self, depth_tex, normal_tex, radius: float, flip_y: bool = False,
             focal_px: float | None = None, footprint_exponent: float = FOOTPRINT_EXPONENT,
             prior_tex=None, fov_y: float | None = None, ortho_height: float | None = None,
-            depth_offset: float = 0.0):
+            depth_offset: float = 0.0, turns: int = 1):
         """Run on host textures (R32F-like depth, RGB(A) normal); returns the R32F AO texture.
 
         A model with a classical prior (:attr:`prior`) renders it with the pack's own prior
@@ -360,12 +362,18 @@ class NeuralAO:
         (:func:`~deepao.engine.footprint.net_radius`), without it R as given.
         ``depth_offset`` is added to every geometry depth the network reads (0 for a
         perspective view; an orthographic one's from
-        :func:`~deepao.engine.footprint.ortho_depth_offset`). The result is owned by this
-        object and overwritten by the next call.
+        :func:`~deepao.engine.footprint.ortho_depth_offset`). ``turns=2`` runs the network a
+        second time on the view mirrored left to right (its normals' x negated, the same prior
+        mirrored; ``u_mirror_x``) and returns the mean of the two AOs, the second mirrored back:
+        the network's answer depends a little on how a view is turned, and the mean is more
+        accurate than either (:meth:`deepao.training.model.DeepAO.forward`'s ``turns``, the
+        reference; the network's cost twice). The result is owned by this object and
+        overwritten by the next call.
         """
         ctx = self.ctx
         if not radius > 0 or not np.isfinite(radius):
             raise InputError(f"radius must be a finite number > 0, got {radius}")
+        check_turns(turns)
         world_radius = float(radius)
         radius = net_radius(radius, focal_px, self.pack.train_focal_px, footprint_exponent)
         w, h = depth_tex.size
@@ -408,10 +416,48 @@ class NeuralAO:
         else:
             tan_half = math.tan(math.radians(fov_y) / 2) if fov_y else None
             ortho_half = 0.0
+        view = (w, h, world_radius, radius, flip_y, tan_half, ortho_half, depth_offset)
+        self._run_passes(inputs, view, skip_classical=prior_tex is not None, mirror=False)
+        if turns == 1:
+            return self._out
+        # the second turn: the network on the mirror image (the prior as rendered above)
+        t = self._turn_targets(w, h)
+        # a framebuffer blit: exact for R32F (a copy into the texture itself is not, here)
+        ctx.copy_framebuffer(t["first_fbo"], t["out_fbo"])
+        self._run_passes(inputs, view, skip_classical=True, mirror=True)
+        t["first"].use(0)
+        self._out.use(1)
+        t["fbo"].use()
+        t["fbo"].viewport = (0, 0, w, h)
+        t["vao"].render(moderngl.TRIANGLES, vertices=3)
+        return t["mean"]
+
+    def _turn_targets(self, w, h) -> dict:
+        """The second turn's textures at this size (made on first need): a copy of the first
+        turn's AO, the mean, and the mean pass (``glsl/nn_turns.glsl``)."""
+        if self._turns is None:
+            from deepao.engine.shader_source import program
+            ctx = self.ctx
+            first = ctx.texture((w, h), 1, dtype="f4")
+            mean = ctx.texture((w, h), 1, dtype="f4")
+            for tex in (first, mean):
+                tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            prog = program(ctx, "nn_turns.glsl")
+            prog["u_first"].value, prog["u_second"].value = 0, 1
+            self._turns = {"first": first, "mean": mean, "out_fbo": ctx.framebuffer([self._out]),
+                           "first_fbo": ctx.framebuffer([first]), "fbo": ctx.framebuffer([mean]),
+                           "vao": ctx.vertex_array(prog, [])}
+        return self._turns
+
+    def _run_passes(self, inputs: dict, view: tuple, skip_classical: bool, mirror: bool):
+        """Every pass of the pack once (a prior model's classical passes unless
+        ``skip_classical``), the network on the mirror image where ``mirror``."""
+        ctx = self.ctx
+        w, h, world_radius, radius, flip_y, tan_half, ortho_half, depth_offset = view
         n = len(self.pack.passes)
         for k, p in enumerate(self.pack.passes):
-            if p.classical and prior_tex is not None:
-                continue            # the host gave the prior
+            if p.classical and skip_classical:
+                continue            # the host gave the prior, or the first turn rendered it
             if self._programs[k] is None:
                 self._compile(k)
             shader, vao, ubo = self._programs[k], self._vaos[k], self._ubos[k]
@@ -426,7 +472,8 @@ class NeuralAO:
             if p.has_input:
                 r = world_radius * p.radius_scale if p.radius_scale is not None else radius
                 for uname, val in (("u_image_size", (w, h)), ("u_radius", float(r)),
-                                   ("u_flip_y", int(flip_y)), ("u_tan_half_fov", tan_half),
+                                   ("u_flip_y", int(flip_y)), ("u_mirror_x", int(mirror)),
+                                   ("u_tan_half_fov", tan_half),
                                    ("u_ortho_half_height", ortho_half), ("u_aspect", w / h),
                                    ("u_depth_offset", float(depth_offset))):
                     if uname in shader and val is not None:
@@ -464,7 +511,6 @@ class NeuralAO:
                 fbo.use()
                 fbo.viewport = (0, 0, ow, oh)
                 vao.render(moderngl.TRIANGLES, vertices=3)
-        return self._out
 
     def read_tensor(self, tensor: str, group: int) -> np.ndarray:
         """An intermediate tensor group as H×W×4 float32 (debugging and parity tests)."""
@@ -485,7 +531,8 @@ class NeuralAO:
                    focal_px: float | None = None,
                    footprint_exponent: float = FOOTPRINT_EXPONENT,
                    prior: np.ndarray | None = None, fov_y: float | None = None,
-                   ortho_height: float | None = None, depth_offset: float = 0.0) -> np.ndarray:
+                   ortho_height: float | None = None, depth_offset: float = 0.0,
+                   turns: int = 1) -> np.ndarray:
         """Convenience for tests and the CLI: upload H×W depth and H×W×3 normal (row 0 at the
         top), read AO. A prior model takes its H×W ``prior``, or renders it (``fov_y`` or
         ``ortho_height``)."""
@@ -507,7 +554,7 @@ class NeuralAO:
         try:
             out = self.run(dt, nt, radius, focal_px=focal_px,
                            footprint_exponent=footprint_exponent, prior_tex=pt, fov_y=fov_y,
-                           ortho_height=ortho_height, depth_offset=depth_offset)
+                           ortho_height=ortho_height, depth_offset=depth_offset, turns=turns)
             ao = np.frombuffer(out.read(), np.float32).reshape(h, w).copy()
         finally:
             dt.release()
@@ -524,6 +571,12 @@ class NeuralAO:
         for t in self._textures:
             t.release()
         self._tensors, self._textures = {}, []
+        if self._turns is not None:
+            t = self._turns
+            release_framebuffers(self.ctx, t["out_fbo"], t["first_fbo"], t["fbo"])
+            for o in (t["vao"], t["first"], t["mean"]):
+                o.release()
+            self._turns = None
         if self._out is not None:
             self._out.release()
             self._out = None

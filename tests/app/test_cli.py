@@ -259,6 +259,20 @@ def test_ao_gbuffer_errors(tmp_path, scene_and_camera, capsys):
     assert "needs the scene's geometry" in capsys.readouterr().err
     assert main(["ao", "--radius", "1", "--out", str(tmp_path / "o")]) == 2
     assert "either SCENE or --gbuffer" in capsys.readouterr().err
+    assert main(["ao", "--gbuffer", str(g), "--camera", str(cam), "--radius", "1",
+                 "--method", "gtao", "--turns", "2", "--out", str(tmp_path / "o")]) == 2
+    assert "--turns 2: applies to --method deepao only" in capsys.readouterr().err
+
+
+def test_ao_two_turns(tmp_path, scene_and_camera):
+    """deepao ao --turns 2: the network also on the mirror image, another AO than one turn."""
+    scene, cam = scene_and_camera
+    out = {}
+    for t in ("1", "2"):
+        assert main(["ao", str(scene), "--camera", str(cam), "--radius", "1", "--turns", t,
+                     "--out", str(tmp_path / t)]) == 0
+        out[t] = exr.read_ao(tmp_path / t / "ao.exr")
+    assert np.isfinite(out["2"]).all() and not np.array_equal(out["1"], out["2"])
 
 
 @pytest.mark.parametrize("name,ran,files", [

@@ -439,3 +439,26 @@ def test_auto_reads_load_images_only_on_a_cpu_rasteriser(egl_ctx, view):
     finally:
         auto.release()
         tex.release()
+
+
+def test_deepao_two_turns(egl_ctx, view):
+    """turns=2 runs the shipped network also on the mirror image and returns the mean (its
+    parity with torch: tests/export, test_two_turns_match_torch), different from one turn, in
+    [0, 1]; configure(turns=) switches it; 3, or turns beside a classical method, is a one-line
+    error that leaves the settings as they were."""
+    _, cam, gb = view
+    ao = AmbientOcclusion(egl_ctx, "deepao", radius=0.5)
+    try:
+        one = ao.render_arrays(gb.depth, gb.normal, cam)
+        ao.configure(turns=2)
+        two = ao.render_arrays(gb.depth, gb.normal, cam)
+        assert ((two >= 0) & (two <= 1)).all() and np.abs(two - one).max() > 0.01
+        with pytest.raises(InputError, match="turns must be 1 or 2"):
+            ao.configure(turns=3)
+        assert ao.settings.turns == 2
+        ao.configure(turns=1)
+        assert np.array_equal(ao.render_arrays(gb.depth, gb.normal, cam), one)
+    finally:
+        ao.release()
+    with pytest.raises(InputError, match="applies to deepao"):
+        AmbientOcclusion(egl_ctx, "gtao", radius=0.5, turns=2)

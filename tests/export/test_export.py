@@ -669,3 +669,45 @@ def test_pack_round_trip_runs_the_same(egl_ctx, default_model, tmp_path, target,
     (tmp_path / "p" / "weights.bin").write_bytes(b"1234")
     with pytest.raises(InputError, match="weights.bin: 4 bytes"):
         load_pack(tmp_path / "p")
+
+
+def test_two_turns_match_torch(egl_ctx, rng):
+    """turns=2 (the network a second time on the view mirrored left to right, the mean of
+    both) gives torch's forward(turns=2) at odd sizes on both backends, with the host's rows
+    either way up (flip_y), and differs from one turn, which stays torch's one turn after it."""
+    import torch
+    m = random_model(UNetConfig(prior={"method": "gtao", "preset": "low"}), seed=7)
+    with torch.no_grad():       # a head that reads the network, not only the prior (its init)
+        m.head.weight.normal_(0.0, 0.5)
+    fm = freeze(m)
+    for backend in ("compute", "fragment"):
+        nao = NeuralAO(egl_ctx, fm, backend)
+        try:
+            for size in ((17, 9), (61, 38)):
+                d, n = gbuffer_like(rng, *size)
+                prior = rng.uniform(0.2, 1.0, d.shape).astype(np.float32)
+                want = torch_ao(m, d, n, 0.7, prior=prior, turns=2)
+                what = f"{backend} {size} two turns"
+                assert_close(nao.run_arrays(d, n, 0.7, prior=prior, turns=2), want, ATOL_MODEL,
+                             what=what)
+                one = nao.run_arrays(d, n, 0.7, prior=prior)
+                assert_close(one, torch_ao(m, d, n, 0.7, prior=prior), ATOL_MODEL, what=what)
+                assert np.abs(one - want).max() > 10 * ATOL_MODEL, what
+                # GL layout: row 0 at the bottom
+                h, w = d.shape
+                tex = [egl_ctx.texture((w, h), c, np.ascontiguousarray(a[::-1]).tobytes(),
+                                       dtype="f4") for a, c in ((d, 1), (n, 3), (prior, 1))]
+                try:
+                    out = nao.run(tex[0], tex[1], 0.7, flip_y=True, prior_tex=tex[2], turns=2)
+                    got = np.frombuffer(out.read(), np.float32).reshape(h, w)[::-1]
+                    assert_close(got, want, ATOL_MODEL, what=what + " flip_y")
+                finally:
+                    for t in tex:
+                        t.release()
+            with pytest.raises(InputError, match="turns must be 1 or 2"):
+                nao.run_arrays(d, n, 0.7, prior=prior, turns=3)
+        finally:
+            nao.release()
+    with pytest.raises(InputError, match="turns must be 1 or 2"):
+        m(torch.ones(1, 1, 4, 4), torch.zeros(1, 3, 4, 4), torch.ones(1),
+          torch.ones(1, 1, 4, 4), turns=True)
