@@ -47,7 +47,7 @@ def _points(quick: bool, model=None, variants=()):
         pts.insert(1, ("deepao", {"backend": "compute", "preset": "high"},
                        "compute fp32 high preset", _network(None, "high")))
     if not quick:           # each network also on the mirror image, the mean of both
-        for k, (_, kw, setting, _) in enumerate(list(pts[:2])):
+        for _, kw, setting, _ in pts[:2]:
             if setting in ("compute fp32", "compute fp32 high preset"):
                 pts.append(("deepao", dict(kw, turns=2), f"{setting}, 2 turns", None))
     for path in variants:       # width variants: other trained configs, same settings

@@ -208,10 +208,10 @@ class DeepAO(nn.Module):
 
         check_turns(turns)
         if turns == 2:
-            m = torch.tensor([-1.0, 1.0, 1.0], dtype=normal.dtype,
-                             device=normal.device).view(1, 3, 1, 1)
-            second = self.forward(depth.flip(-1), normal.flip(-1) * m, radius,
-                                  None if prior is None else prior.flip(-1)).flip(-1)
+            from .data import turn, unturn
+            mirror = 4      # the square's horizontal flip (data.turn's symmetry 4)
+            d, n, p = turn(depth, normal, prior, mirror)
+            second = unturn(self.forward(d, n, radius, p), mirror)
             return 0.5 * (self.forward(depth, normal, radius, prior) + second)
         x, mask = self.features(depth, normal, radius, prior)
         h, w = depth.shape[-2:]
