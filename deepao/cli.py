@@ -96,13 +96,17 @@ def _add_ao(sub):
     p.add_argument("--rays", type=int, default=256, help="rays per pixel for raytrace")
     p.add_argument("--backend", default="auto", choices=("auto", "compute", "fragment"),
                    help="deepao: compute (GL 4.3), fragment (GL 3.1) or auto (default)")
-    p.add_argument("--turns", type=int, default=1, choices=(1, 2),
-                   help="deepao: 2 also runs the network on the view mirrored left to right "
-                        "and writes the mean of both (more accurate, the network's cost "
-                        "twice); 1 (default): once")
+    _add_turns(p, "deepao: ")
     _add_channels(p)
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_cmd_ao)
+
+
+def _add_turns(p, prefix=""):
+    p.add_argument("--turns", type=int, default=1, choices=(1, 2),
+                   help=f"{prefix}2 also runs the network on the view mirrored left to right "
+                        "and takes the mean of both (more accurate, the network's cost "
+                        "twice); 1 (default): once")
 
 
 def _cmd_ao(args):
@@ -150,6 +154,7 @@ def _add_infer(sub):
                    help="torch (CPU reference), compute (GL 4.3), fragment (GL 3.1) or auto: "
                         "compute where GL >= 4.3, else fragment (default)")
     p.add_argument("--fp16", action="store_true", help="store GLSL intermediates as RGBA16F")
+    _add_turns(p)
     _add_channels(p)
     p.add_argument("--out", required=True, help="output ao.exr")
     p.set_defaults(func=_cmd_infer)
@@ -424,7 +429,7 @@ def _cmd_infer(args):
     _no_preset_beside_model(args)
     commands.infer_command(args.model, args.gbuffer, args.radius, args.camera, args.backend,
                            args.fp16, args.out, args.depth_channel, args.normal_channels,
-                           args.preset)
+                           args.preset, turns=args.turns)
 
 
 def _cmd_export(args):
@@ -521,6 +526,7 @@ def _add_training(sub) -> None:
     e.add_argument("--split", default="val", choices=SPLITS,
                    help="val: validation scenes; test: a generalisation set (recipe sponza)")
     e.add_argument("--out", default=None, help="report folder (default: DATA/eval)")
+    _add_turns(e)
     e.add_argument("--ceiling-pairs", type=int, default=8,
                    help="views re-rendered for the GT-vs-GT ceiling (0 = skip)")
     e.add_argument("--visible-pairs", type=int, default=0,
@@ -571,7 +577,8 @@ def _cmd_eval(args):
     model = load_model(args.model or shipped_model_path(args.preset))
     out = args.out or str(Path(args.data) / "eval")
     r = evaluate(model, args.data, args.split, out, args.ceiling_pairs, args.assets,
-                 visible_pairs=args.visible_pairs, depth_buffer_pairs=args.depth_buffer_pairs)
+                 visible_pairs=args.visible_pairs, depth_buffer_pairs=args.depth_buffer_pairs,
+                 turns=args.turns)
     if args.baselines:
         from deepao.training.evaluate import evaluate_baselines
         r["baselines"] = evaluate_baselines(args.data, args.split)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deepao.engine.ao_settings import check_turns
 from deepao.engine.atomic import atomic_write_text
 from deepao.engine import exr, images
 from deepao.engine.camera import Camera, demo_camera
@@ -219,7 +220,12 @@ def load_frozen(model_path, preset: str = "medium"):
 
 
 def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
-                  depth_channel=None, normal_channels=None, preset="medium") -> None:
+                  depth_channel=None, normal_channels=None, preset="medium",
+                  turns=1) -> None:
+    """``deepao infer``: the network's AO of a G-buffer folder into OUT (EXR and PNG), on
+    torch or a GLSL backend; ``turns`` 2 also runs it on the view mirrored left to right and
+    writes the mean of both (``AOSettings.turns``)."""
+    check_turns(turns)
     depth, normal = exr.read_gbuffer(gbuffer, depth_channel, normal_channels)
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
@@ -259,7 +265,7 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
         trained = model.train_focal_px
         focal, offset = network_view(cam, depth, trained)
         ao = run_torch(model, depth, normal, radius, focal, prior=prior_of(model.cfg.prior),
-                       depth_offset=offset)
+                       depth_offset=offset, turns=turns)
         used = "torch (CPU)"
     else:
         from deepao.engine.inference.runtime import NeuralAO
@@ -271,7 +277,8 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
         nao = NeuralAO(ctx, frozen, chosen, fused=True, fp16=fp16)
         trained = frozen.train_focal_px
         focal, offset = network_view(cam, depth, trained)
-        ao = nao.run_arrays(depth, normal, radius, focal, prior=prior, depth_offset=offset)
+        ao = nao.run_arrays(depth, normal, radius, focal, prior=prior, depth_offset=offset,
+                            turns=turns)
         nao.release()
         used = f"{chosen}{' fp16' if fp16 else ''} on {info(ctx)}"
     out = Path(out)
@@ -280,7 +287,7 @@ def infer_command(model_path, gbuffer, radius, camera, backend, fp16, out,
     exr.write_ao(out, ao)
     images.write_png(out.with_suffix(".png"), ao)
     print(f"wrote {out} and {out.with_suffix('.png')} ({depth.shape[1]}x{depth.shape[0]}, "
-          f"backend {used})")
+          f"backend {used}{', 2 turns' if turns == 2 else ''})")
     if cam is not None and cam.orthographic:
         print(f"orthographic camera: the network got R as given and its depths shifted by "
               f"{offset:.6g} (see deepao.engine.footprint)")

@@ -144,7 +144,13 @@ def depth_buffer_reference(folder: Path, manifest: dict, pairs: list, n: int, as
 
 def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int = 8,
              assets=None, progress=True, visible_pairs: int = 0,
-             depth_buffer_pairs: int = 0) -> dict:
+             depth_buffer_pairs: int = 0, turns: int = 1) -> dict:
+    """Metrics of ``model`` (run with ``turns``: 2 for the mean of each view's AO and its
+    mirror's) on ``split`` of dataset ``data``, per scene and overall, with the references
+    asked for; with ``out_dir``, also written there as eval.json and eval.png."""
+    from deepao.engine.ao_settings import check_turns
+
+    check_turns(turns, "--turns")
     data = Path(data)
     for flag, v in (("--ceiling-pairs", ceiling_pairs), ("--visible-pairs", visible_pairs),
                     ("--depth-buffer-pairs", depth_buffer_pairs)):
@@ -164,7 +170,7 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
         for s in range(0, len(ps), 8):
             idx = np.arange(s, min(s + 8, len(ps)))
             d, n, a, r, pr = ps.batch(idx)
-            p = model(d, n, r, pr).numpy()
+            p = model(d, n, r, pr, turns=turns).numpy()
             for j, i in enumerate(idx):
                 m = image_metrics(p[j, 0], ps.ao[i, 0], ps.depth[i, 0])
                 m["scene"] = ps.scene[i]
@@ -176,7 +182,8 @@ def evaluate(model, data, split: str = "val", out_dir=None, ceiling_pairs: int =
     for sc in scenes:
         per_scene[sc]["pairs"] = sum(r["scene"] == sc for r in rows)
     overall = mean_metrics(rows)
-    result = {"split": split, "pairs": len(rows), "overall": overall, "per_scene": per_scene,
+    result = {"split": split, "pairs": len(rows), "turns": turns, "overall": overall,
+              "per_scene": per_scene,
               "metric_definitions": "SSIM: Gaussian window 11, sigma 1.5, data range 1, "
                                     "c1=1e-4, c2=9e-4, valid; RMSE = sqrt(mean squared error); "
                                     "MAE = mean absolute error; PSNR = 10 log10(1/MSE); "
@@ -261,7 +268,8 @@ def format_table(result: dict) -> str:
     def region(m):
         return " | ".join(opt(m.get(k)) for k in REGION_KEYS)
 
-    lines = [f"{result['split']} split",
+    turns = result.get("turns", 1)
+    lines = [f"{result['split']} split" + (", the network in 2 turns" if turns == 2 else ""),
              "| scene | pairs | SSIM | GT-vs-GT SSIM | visible-only SSIM | depth-buffer-only SSIM "
              "| RMSE | MAE | PSNR | halo RMSE | crease RMSE |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

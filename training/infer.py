@@ -36,13 +36,15 @@ def shipped_model_path(preset: str = "medium") -> Path:
 def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: float,
               focal_px: float | None = None,
               footprint_exponent: float = FOOTPRINT_EXPONENT,
-              prior: np.ndarray | None = None, depth_offset: float = 0.0) -> np.ndarray:
+              prior: np.ndarray | None = None, depth_offset: float = 0.0,
+              turns: int = 1) -> np.ndarray:
     """H×W AO from H×W depth and H×W×3 normal; with ``focal_px`` (the image's focal length in
     pixels) the radius is scaled for the model's training focal length, as on the GLSL
     backends (:mod:`deepao.engine.footprint`). ``prior``: the H×W classical AO a prior model
     takes (``deepao.engine.prior.PriorRenderer`` renders it from R as given).
     ``depth_offset``: added to geometry depths, as the GLSL passes' ``u_depth_offset`` (an
-    orthographic view's, :func:`~deepao.engine.footprint.network_view`)."""
+    orthographic view's, :func:`~deepao.engine.footprint.network_view`). ``turns``: 2 for
+    the mean of the AO and the mirrored view's (``DeepAO.forward``)."""
     if not radius > 0:
         raise InputError(f"--radius must be > 0, got {radius}")
     radius = net_radius(radius, focal_px, getattr(model, "train_focal_px", None),
@@ -52,4 +54,4 @@ def run_torch(model: DeepAO, depth: np.ndarray, normal: np.ndarray, radius: floa
     p = None if prior is None else \
         torch.from_numpy(np.ascontiguousarray(prior, np.float32))[None, None]
     with torch.no_grad():     # the model checks the prior against its config
-        return model(d, n, torch.tensor([float(radius)]), p)[0, 0].numpy()
+        return model(d, n, torch.tensor([float(radius)]), p, turns=turns)[0, 0].numpy()

@@ -57,6 +57,10 @@ class TrainConfig:
     # to give one answer whichever way a view is turned (training/configs/README.md:
     # "Turning consistency"). A step then costs two. 0: one prediction, as before
     consistency_weight: float = 0.0
+    # 2: train and validate the network as it runs with AOSettings.turns = 2 (the mean of the
+    # view's AO and its mirror's, DeepAO.forward(turns=2)), so the loss sees the averaged AO
+    # the runtime shows. A step then costs two. 1: one prediction, as before
+    turns: int = 1
     init: str | None = None            # start from this model file's weights (a fine-tune)
     # for mixed-FOV data: scale each pair's R by (f / this)^FOOTPRINT_EXPONENT in training and
     # validation, and record this as the model's training focal length (engine.footprint)
@@ -96,6 +100,11 @@ class TrainConfig:
             if isinstance(g, bool) or not (isinstance(g, (int, float)) and math.isfinite(g)
                                            and g >= 0):
                 raise InputError(f"{where}: {key} must be a finite number >= 0, got {g!r}")
+        if isinstance(self.turns, bool) or self.turns not in (1, 2):
+            raise InputError(f"{where}: turns must be 1 or 2, got {self.turns!r}")
+        if self.turns == 2 and self.consistency_weight:
+            raise InputError(f"{where}: turns 2 and consistency_weight > 0 cannot be combined "
+                             "(choose one)")
         try:
             # every field explicit, a prior's calibrated settings included: the run's
             # config.json records what it trains (a later calibration cannot change a resume)
@@ -127,7 +136,8 @@ def _atomic_torch_save(obj, path: Path):
 
 
 @torch.no_grad()
-def validate(model: DeepAO, val: PairSet, batch: int = 8, device=None) -> dict:
+def validate(model: DeepAO, val: PairSet, batch: int = 8, device=None, turns: int = 1) -> dict:
+    """Mean image metrics of ``model`` (run with ``turns``) over the pairs of ``val``."""
     model.eval()
     rows = []
     for s in range(0, len(val), batch):
@@ -135,7 +145,7 @@ def validate(model: DeepAO, val: PairSet, batch: int = 8, device=None) -> dict:
         d, n, a, r, pr = val.batch(idx)
         if device is not None:
             d, n, r, pr = _to(device, d, n, r, pr)
-        p = model(d, n, r, pr).cpu().numpy()
+        p = model(d, n, r, pr, turns=turns).cpu().numpy()
         for j, i in enumerate(idx):
             rows.append(image_metrics(p[j, 0], a.numpy()[j, 0]))
     return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
@@ -336,7 +346,8 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             d, n, a, r, pr = _to(dev, d, n, a, r, pr)
             cl = torch.channels_last
             pred = model(d.contiguous(memory_format=cl), n.contiguous(memory_format=cl), r,
-                         None if pr is None else pr.contiguous(memory_format=cl))
+                         None if pr is None else pr.contiguous(memory_format=cl),
+                         turns=config.turns)
             loss = ssim_loss(pred, a, config.l1_weight, config.l2_weight, config.gt_noise)
             if config.consistency_weight:
                 t = int(rng.integers(1, 8))     # one of the 7 symmetries besides the identity
@@ -357,7 +368,7 @@ def train(data, run, config: TrainConfig | None = None, resume: bool = False,
             steps += 1
             bar.set_postfix(loss=f"{np.mean(losses[-50:]):.4f}")
         dt = time.perf_counter() - t0
-        v = validate(model, val_set, device=dev)
+        v = validate(model, val_set, device=dev, turns=config.turns)
         last = {"epoch": epoch + 1, "steps": steps, "train_loss": float(np.mean(losses)),
                 "val_ssim": v["ssim"], "val_rmse": v["rmse"], "val_mae": v["mae"],
                 "val_psnr": v["psnr"], "samples_per_s": n_steps * batch / dt,

@@ -784,3 +784,61 @@ def test_consistency_weight_trains_and_is_checked(tiny_data, tmp_path):
     assert json.loads((tmp_path / "w5" / "config.json").read_text())["consistency_weight"] == 5.0
     assert any(not torch.equal(runs[0.0][k], runs[5.0][k]) for k in runs[0.0]
                if runs[0.0][k].is_floating_point())
+
+
+def test_train_turns_two_trains_and_is_checked(tiny_data, tmp_path):
+    """turns = 2 trains and validates the mean of the view's and its mirror's AO (what the
+    runtime shows with AOSettings.turns = 2): the validation score is the two-turn model's,
+    the weights move otherwise than one turn's; bad values are refused."""
+    from deepao.training.train import validate
+    from deepao.training.data import PairSet
+    for bad in (0, 3, True, 1.5):
+        with pytest.raises(InputError, match="turns must be 1 or 2"):
+            TrainConfig(turns=bad).checked()
+    with pytest.raises(InputError, match="cannot be combined"):
+        TrainConfig(turns=2, consistency_weight=1.0).checked()
+    runs = {}
+    for t in (1, 2):
+        cfg = TrainConfig(epochs=1, batch=4, crop=None, seed=3, turns=t)
+        res = train(tiny_data, tmp_path / f"t{t}", cfg, progress=False)
+        runs[t] = torch.load(tmp_path / f"t{t}" / "checkpoint.pt", weights_only=True)["model"]
+        model = load_model(tmp_path / f"t{t}" / "best.pt")
+        v = validate(model, PairSet(tiny_data, "val", progress=False), turns=t)
+        assert res["last"]["val_ssim"] == pytest.approx(v["ssim"], abs=1e-6)
+    assert any(not torch.equal(runs[1][k], runs[2][k]) for k in runs[1]
+               if runs[1][k].is_floating_point())
+
+
+def test_infer_and_eval_two_turns(tiny_data, tmp_path, capsys):
+    """deepao infer --turns 2 gives the torch reference's two-turn AO on every backend (and
+    another AO than one turn); deepao eval --turns 2 scores that AO."""
+    from deepao.cli import main
+    from deepao.engine import exr
+    from deepao.training.evaluate import evaluate
+    from deepao.training.infer import run_torch
+    run = tmp_path / "run"
+    train(tiny_data, run, TrainConfig(epochs=1, batch=4, crop=None), progress=False)
+    assert main(["export", str(run), "--out", str(tmp_path / "m.deepao")]) == 0
+    pair = ds.load_manifest(tiny_data)["pairs"][0]
+    d, n = exr.read_gbuffer(tiny_data / pair["path"])
+    model = load_model(run / "best.pt")
+    want = run_torch(model, d, n, pair["radius"], turns=2)
+    assert np.abs(want - run_torch(model, d, n, pair["radius"])).max() > 1e-4
+    for backend in ("torch", "compute", "fragment"):
+        out = tmp_path / backend / "ao.exr"
+        m = str(run) if backend == "torch" else str(tmp_path / "m.deepao")
+        assert main(["infer", "--model", m, "--gbuffer", str(tiny_data / pair["path"]),
+                     "--radius", str(pair["radius"]), "--backend", backend, "--turns", "2",
+                     "--out", str(out)]) == 0
+        assert "2 turns" in capsys.readouterr().out
+        assert np.abs(exr.read_ao(out) - want).max() <= 1e-4, backend
+    one = evaluate(model, tiny_data, "val", None, ceiling_pairs=0, progress=False)
+    two = evaluate(model, tiny_data, "val", None, ceiling_pairs=0, progress=False, turns=2)
+    assert two["turns"] == 2 and one["turns"] == 1
+    assert two["overall"]["ssim"] != one["overall"]["ssim"]
+    with pytest.raises(InputError, match="--turns must be 1 or 2"):
+        evaluate(model, tiny_data, "val", None, ceiling_pairs=0, progress=False, turns=3)
+    assert main(["eval", "--model", str(run / "best.pt"), "--data", str(tiny_data),
+                 "--turns", "2", "--ceiling-pairs", "0", "--out", str(tmp_path / "ev")]) == 0
+    assert "the network in 2 turns" in capsys.readouterr().out
+    assert json.loads((tmp_path / "ev" / "eval.json").read_text())["turns"] == 2
