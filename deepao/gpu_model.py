@@ -149,18 +149,30 @@ def prior_costs(spec: dict, width: int, height: int) -> list[PassCost]:
         [PassCost("prior upsample", n * 40, n * 4 + lo * 8, n * 4)]
 
 
+def turn_costs(width: int, height: int) -> list[PassCost]:
+    """What two turns (``AOSettings.turns = 2``) add besides the network's passes again: the
+    first AO's copy (a framebuffer blit, R32F) and the mean pass (``glsl/nn_turns.glsl``:
+    two R32F reads, an add and a multiply)."""
+    n = width * height
+    return [PassCost("first turn's AO copy (blit)", 0.0, 4 * n, 4 * n),
+            PassCost("mean of the turns", 2.0 * n, 8 * n, 4 * n)]
+
+
 def frame_costs(frozen, width: int, height: int, name: str = "deepao (shipped)",
                 more: tuple = ()) -> dict:
     """Every method's frame: the model ``frozen`` (its prior's passes + the network) under
-    ``name``, each of ``more`` ((name, frozen) pairs: e.g. the other shipped preset) and each
-    classical method and preset."""
+    ``name``, each of ``more`` ((name, frozen) pairs: e.g. the other shipped preset), each of
+    those with two turns (the prior once, the network twice, a copy and the mean: ``name, 2
+    turns``), and each classical method and preset."""
     frames = {}
     for label, model in ((name, frozen),) + tuple(more):
         prior = model.graph.prior_spec
         net = network_costs(model, width, height)
-        if prior is not None:
-            net = prior_costs(prior, width, height) + net
-        frames[label] = net
+        first = prior_costs(prior, width, height) if prior is not None else []
+        frames[label] = first + net
+        frames[f"{label}, 2 turns"] = first + net + \
+            [dataclasses.replace(c, name=f"{c.name} (turn 2)") for c in net] + \
+            turn_costs(width, height)
     for method, presets in PRESETS.items():
         for preset in presets:
             frames[f"{method} {preset}"] = classical_costs(method, preset, width, height)

@@ -52,6 +52,11 @@ def test_gpu_cost_model(capsys):
     assert all(p.bytes_read > 0 and p.bytes_written > 0 and p.intensity > 0 for p in net)
     frames = frame_costs(f, 1920, 1080)
     assert {"gtao low", "gtao high", "hbao medium", "ssao low", "crytek high"} <= set(frames)
+    # two turns: the prior once, the network's passes twice, a copy and the mean pass
+    one, two = frames["deepao (shipped)"], frames["deepao (shipped), 2 turns"]
+    assert len(two) == len(one) + len(net) + 2
+    assert sum(p.flops for p in two) == pytest.approx(sum(p.flops for p in one) + flops +
+                                                      2.0 * 1920 * 1080)
     for passes in frames.values():
         t = {g: sum(p.ms(g) for p in passes) for g in GPUS}
         assert 0 < t["H100 PCIe"] < t["RTX 2060"]
