@@ -244,12 +244,14 @@ def _torch_runner(model_path, depth, normal, prior=None):
     return run
 
 
-# ("deepao", None): the model under test (the shipped medium one unless --model); ("deepao",
-# "high"): the shipped high preset's, where it is installed
-FRAME_METHODS = [("deepao", None), ("deepao", "high"), ("gtao", "low"), ("gtao", "medium"),
-                 ("gtao", "high"),
-                 ("hbao", "low"), ("hbao", "medium"), ("hbao", "high"), ("ssao", "medium"),
-                 ("crytek", "medium"), ("vbao", "low"), ("vbao", "medium"), ("vbao", "high")]
+# (method, preset, turns). ("deepao", None): the model under test (the shipped medium one
+# unless --model); ("deepao", "high"): the shipped high preset's, where it is installed; turns
+# 2: the same network also on the mirrored view (AOSettings.turns), the prior rendered once
+FRAME_METHODS = [("deepao", None, 1), ("deepao", None, 2), ("deepao", "high", 1),
+                 ("deepao", "high", 2), ("gtao", "low", 1), ("gtao", "medium", 1),
+                 ("gtao", "high", 1), ("hbao", "low", 1), ("hbao", "medium", 1),
+                 ("hbao", "high", 1), ("ssao", "medium", 1), ("crytek", "medium", 1),
+                 ("vbao", "low", 1), ("vbao", "medium", 1), ("vbao", "high", 1)]
 
 
 class _Frame:
@@ -257,11 +259,14 @@ class _Frame:
     the built-in room's G-buffer at the benchmark's size: real geometry, so far taps hit the
     cache as they do in a renderer (random depth would not)."""
 
-    def __init__(self, ctx, frozen, method, preset, gbuffer, camera, radius):
+    def __init__(self, ctx, frozen, method, preset, gbuffer, camera, radius, turns=1):
         from deepao.engine.ao_pass import AmbientOcclusion
         # deepao without a preset: the model under test; with one, that shipped preset's
         kw = {"model": frozen} if preset is None else {"preset": preset}
+        if turns != 1:
+            kw["turns"] = turns
         self.name = " ".join(x for x in (method, preset) if x) + \
+            (" 2 turns" if turns == 2 else "") + \
             (" (shipped: prior + network)" if method == "deepao" else "")
         self.ao = AmbientOcclusion(ctx, method, radius=radius, **kw)
         self.depth, self.normal, self.camera = gbuffer + (camera,)
@@ -284,7 +289,7 @@ def _frame_passes(ctx, frozen, w, h) -> list:
     textures = gbr.draw(cam)             # GL-layout textures, as a host hands them over
     radius = default_radius(scene, 0.1)
     from deepao.engine.inference.model_file import installed
-    return [_Frame(ctx, frozen, m, p, textures, cam, radius) for m, p in FRAME_METHODS
+    return [_Frame(ctx, frozen, m, p, textures, cam, radius, t) for m, p, t in FRAME_METHODS
             if m != "deepao" or p is None or installed(p)]
 
 
@@ -504,7 +509,7 @@ FRAME_YARDSTICKS = ("gtao medium", "gtao high")
 
 
 def frame_ratios(rows: list) -> list:
-    """Per size, the shipped frame's (and the shipped high preset's) time over each
+    """Per size, each shipped frame's (medium and high preset, one and two turns) time over each
     :data:`FRAME_YARDSTICKS` frame's, paired by repeat (the two ran seconds apart in the same
     repeat, so a machine that speeds up or slows down between repeats moves both): median,
     min and max over the repeats. Steadier than the ratio of the two medians on a noisy CPU."""
@@ -519,9 +524,10 @@ def frame_ratios(rows: list) -> list:
             if not other:
                 continue
             q = np.array(r["wall_ms_runs"]) / np.array(other[0]["wall_ms_runs"])
-            high = r["backend"].startswith("frame: deepao high")
+            # "frame: deepao high 2 turns (shipped: …)" → "shipped high 2 turns"
+            which = r["backend"][len("frame: deepao"):].split(" (")[0]
             out.append({"size": f"{r['width']}x{r['height']}", "over": name,
-                        "of": "shipped high" if high else "shipped",
+                        "of": "shipped" + which,
                         "median": float(np.median(q)), "min": float(q.min()),
                         "max": float(q.max()), "repeats": int(q.size)})
     return out

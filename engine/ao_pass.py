@@ -356,7 +356,7 @@ class AmbientOcclusion:
         out = self._neural.run(depth, normal, s.radius, flip_y=s.flip_y, focal_px=focal,
                                footprint_exponent=s.footprint_exponent, prior_tex=prior,
                                depth_offset=offset, turns=s.turns)
-        return out, passes + self._neural.n_passes
+        return out, passes + self._neural.network_passes_last_run
 
     def _prior(self, depth, normal, camera, common):
         """A prior model's classical prior at the network's resolution → (texture, passes):

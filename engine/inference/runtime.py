@@ -215,6 +215,7 @@ class NeuralAO:
         self._staging = []
         self._out = None
         self._turns = None                # two turns' textures and mean pass (first need)
+        self._last_turns = 1
 
     @property
     def passes(self) -> list:
@@ -339,6 +340,12 @@ class NeuralAO:
         only when no ``prior_tex`` is given)."""
         return sum(not p.classical for p in self.pack.passes)
 
+    @property
+    def network_passes_last_run(self) -> int:
+        """The network's passes the last :meth:`run` drew or dispatched: :attr:`n_passes`, or
+        with ``turns=2`` twice that and the mean pass (the copy between is a blit)."""
+        return self.n_passes * self._last_turns + (self._last_turns == 2)
+
     # ------------------------------------------------------------------- run
     @property
     def prior(self) -> dict | None:
@@ -418,6 +425,7 @@ class NeuralAO:
             ortho_half = 0.0
         view = (w, h, world_radius, radius, flip_y, tan_half, ortho_half, depth_offset)
         self._run_passes(inputs, view, skip_classical=prior_tex is not None, mirror=False)
+        self._last_turns = turns
         if turns == 1:
             return self._out
         # the second turn: the network on the mirror image (the prior as rendered above)

@@ -155,10 +155,17 @@ def test_bench_inference_small(tmp_path, capsys):
     # and the shipped high preset's frame, the same passes with a richer prior
     high = frames["deepao high (shipped: prior + network)"]
     assert high["passes"] == shipped["passes"] and high is not shipped
+    # two turns: the network's passes twice, a copy and a mean pass, the prior's once
+    prior_passes = next(x["passes"] for x in rows if x["backend"].startswith("prior"))
+    for name, one in (("deepao", shipped), ("deepao high", high)):
+        two = frames[f"{name} 2 turns (shipped: prior + network)"]
+        assert two["passes"] == 2 * one["passes"] - prior_passes + 1, name
     # the shipped frames over GTAO medium's and high's, paired per repeat, printed
     assert sorted((q["of"], q["size"], q["over"]) for q in r["frame_ratios"]) == \
-        sorted((o, "40x24", y) for o in ("shipped", "shipped high")
+        sorted((o, "40x24", y) for o in ("shipped", "shipped high", "shipped 2 turns",
+                                         "shipped high 2 turns")
                for y in ("gtao medium", "gtao high"))
+    assert "shipped high 2 turns frame / gtao high frame at 40x24" in text
     assert "shipped high frame / gtao high frame at 40x24, paired per repeat" in text
     q = next(q for q in r["frame_ratios"] if q["over"] == "gtao medium" and q["of"] == "shipped")
     assert q["median"] == pytest.approx(shipped["wall_ms_runs"][0] /
