@@ -4,7 +4,7 @@ setup.cfg maps the project's top-level folders into the one ``deepao`` namespace
 (``package_dir``). Here every folder below each of them becomes a package (with or without an
 ``__init__.py``: ``engine/c`` ships the C host's sources) and every file in them that is not
 Python source becomes package data (shaders, models, calibration, the C host), so adding a
-folder or a file needs no edit here.
+folder or a file needs no edit here; only ``SKIP_PATHS`` (the training runs) stays out.
 """
 
 import configparser
@@ -13,6 +13,9 @@ import os
 from setuptools import setup
 
 SKIP_DIRS = {"__pycache__"}
+# folders (from the repository root) that stay in the repository: the trials' resumable runs
+# (checkpoints with optimiser state, tens of MB); the models users run are training/models
+SKIP_PATHS = {os.path.join("training", "runs")}
 SKIP_SUFFIXES = (".py", ".pyc", ".pyo", ".o", ".so")
 
 
@@ -33,7 +36,9 @@ def _layout():
     for name, folder in mapping.items():
         for dirpath, dirnames, filenames in os.walk(folder):
             dirnames[:] = sorted(d for d in dirnames if d not in SKIP_DIRS
-                                 and not d.startswith("."))
+                                 and not d.startswith(".")
+                                 and os.path.normpath(os.path.join(dirpath, d))
+                                 not in SKIP_PATHS)
             rel = os.path.relpath(dirpath, folder)
             pkg = name if rel == "." else name + "." + rel.replace(os.sep, ".")
             packages.append(pkg)

@@ -47,6 +47,13 @@ def test_wheel_without_extras_runs_every_method(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
     whl = next(wheels.glob("deepao_gl-*.whl"))
+    # what users run is in it (the shipped models, the paper's network among the variants);
+    # the trials' resumable runs are not (training/runs stays in the repository)
+    import zipfile
+    names = zipfile.ZipFile(whl).namelist()
+    for model in ("default", "high", "variants/real_paper"):
+        assert f"deepao/training/models/{model}/model.pt" in names, model
+    assert not [x for x in names if x.startswith("deepao/training/runs/")]
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / "bin" / "python"
