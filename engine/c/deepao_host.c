@@ -1,7 +1,7 @@
 /* Reference C host for DeepAO shader packs (C99, libepoxy + EGL, headless).
  *
  *   deepao_host PACK_DIR --size W H --radius R --depth depth.f32 --normal normal.f32
- *               --out ao.f32 [--fov-y DEG] [--flip-y] [--time]
+ *               --out ao.f32 [--fov-y DEG] [--flip-y] [--turns 1|2] [--time]
  *
  * depth.f32: W*H float32 (linear view depth, 0 = background), normal.f32: W*H*3 float32
  * (view-space normals), both row 0 first as in the pack's texel order; ao.f32: W*H float32.
@@ -10,6 +10,9 @@
  * classical AO prior renders it with its own passes (fragment passes with constant
  * "uniforms" and a "radius_scale"), which need the camera: --fov-y. Every GL call is checked;
  * a bad pack or input gives a message and a non-zero exit. --time prints GL-timer ms per pass.
+ * --turns 2 runs the network a second time on the view mirrored left to right and writes the
+ * mean of the two AOs (pack.json "turns": the first AO blitted aside, the network passes again
+ * with u_mirror_x = 1, the classical prior's not, then the pack's mean pass).
  */
 #include <epoxy/egl.h>
 #include <epoxy/gl.h>
@@ -194,7 +197,7 @@ static double ortho_depth_offset(const float *depth, size_t n, double z0) {
 
 int main(int argc, char **argv) {
     const char *pack_dir = NULL, *depth_path = NULL, *normal_path = NULL, *out_path = NULL;
-    int w = 0, h = 0, flip_y = 0, timing = 0;
+    int w = 0, h = 0, flip_y = 0, timing = 0, turns = 1;
     double radius = 0, fov_y = 0;   /* fov_y 0: the network gets R as given */
     double ortho_height = 0;        /* > 0: an orthographic camera of this view height */
     for (int i = 1; i < argc; i++) {
@@ -207,15 +210,25 @@ int main(int argc, char **argv) {
         else if (!strcmp(argv[i], "--out") && i + 1 < argc) out_path = argv[++i];
         else if (!strcmp(argv[i], "--flip-y")) flip_y = 1;
         else if (!strcmp(argv[i], "--time")) timing = 1;
+        else if (!strcmp(argv[i], "--turns") && i + 1 < argc) {
+            char *end;
+            long t = strtol(argv[++i], &end, 10);
+            if (*end || (t != 1 && t != 2))
+                die("--turns %s: expected 1 or 2 (2: the network also on the mirror image, "
+                    "the mean of both)", argv[i]);
+            turns = (int)t;
+        }
         else if (!strcmp(argv[i], "--help")) {
             printf("usage: deepao_host PACK_DIR --size W H --radius R --depth depth.f32 "
                    "--normal normal.f32 --out ao.f32 [--fov-y DEG | --ortho-height H] [--flip-y] "
-                   "[--time]\n"
+                   "[--turns 1|2] [--time]\n"
                    "  --fov-y: the camera's vertical FOV; with it the network gets R scaled "
                    "for the image's focal length (pack.json footprint); a pack with a "
                    "classical prior needs it (its prior passes reconstruct positions)\n"
                    "  --ortho-height: an orthographic camera instead, its view height in "
-                   "world units (pack.json projection)\n");
+                   "world units (pack.json projection)\n"
+                   "  --turns 2: the network also on the view mirrored left to right, the mean "
+                   "of both written (pack.json turns; the network's cost twice)\n");
             return 0;
         } else if (argv[i][0] != '-' && !pack_dir) pack_dir = argv[i];
         else die("unknown or incomplete argument '%s' (see --help)", argv[i]);
@@ -333,6 +346,60 @@ int main(int argc, char **argv) {
         x->tex = make_tex(x->w, x->h, x->fmt, GL_RGBA, NULL, GL_LINEAR);
     }
 
+    /* two turns (pack.json "turns"): the first turn's AO and the mean, R32F at image size */
+    const jval *tu = turns == 2 ? json_get(doc, "turns") : NULL;
+    texture *first = NULL, *mean = NULL;
+    GLuint mean_prog = 0, blit_fbo[2] = {0, 0}, mean_fbo = 0;
+    const char *mirror_uniform = "u_mirror_x";
+    if (turns == 2) {
+        if (!tu || tu->type != J_OBJ)
+            die("%s/pack.json: no 'turns' entry: a pack from before two-turn support; rebuild "
+                "it (deepao pack) or run --turns 1", pack_dir);
+        mirror_uniform = jstr(tu, "mirror_uniform", "turns");
+        const char *names[2] = {jstr(tu, "first", "turns"), jstr(tu, "output", "turns")};
+        texture *made[2];
+        for (int k = 0; k < 2; k++) {
+            if (n_textures >= MAX_TEX) die("too many textures");
+            texture *x = &textures[n_textures++];
+            snprintf(x->name, sizeof x->name, "%s", names[k]);
+            x->fmt = GL_R32F;
+            x->w = w;
+            x->h = h;
+            x->tex = make_tex(w, h, GL_R32F, GL_RED, NULL, GL_NEAREST);
+            made[k] = x;
+        }
+        first = made[0];
+        mean = made[1];
+        const jval *mj = json_get(tu, "mean");
+        const jval *msh = mj ? json_get(mj, "shaders") : NULL;
+        if (!msh) die("%s/pack.json: turns needs 'mean' with 'shaders'", pack_dir);
+        mean_prog = glCreateProgram();
+        const char *stages[2] = {"vertex", "fragment"};
+        GLenum kinds[2] = {GL_VERTEX_SHADER, GL_FRAGMENT_SHADER};
+        for (int s = 0; s < 2; s++) {
+            snprintf(path, sizeof path, "%s/%s", pack_dir, jstr(msh, stages[s], "turns mean"));
+            char *src = read_file(path, NULL);
+            if (!src) die("turns: shader file %s is missing", path);
+            GL(glAttachShader(mean_prog, compile(kinds[s], src, path)));
+            free(src);
+        }
+        link(mean_prog, "turns mean");
+        GL(glGenFramebuffers(2, blit_fbo));
+        GL(glBindFramebuffer(GL_READ_FRAMEBUFFER, blit_fbo[0]));
+        GL(glFramebufferTexture2D(GL_READ_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D,
+                                  textures[2].tex, 0));
+        GL(glBindFramebuffer(GL_DRAW_FRAMEBUFFER, blit_fbo[1]));
+        GL(glFramebufferTexture2D(GL_DRAW_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D,
+                                  first->tex, 0));
+        GL(glGenFramebuffers(1, &mean_fbo));
+        GL(glBindFramebuffer(GL_FRAMEBUFFER, mean_fbo));
+        GL(glFramebufferTexture2D(GL_FRAMEBUFFER, GL_COLOR_ATTACHMENT0, GL_TEXTURE_2D,
+                                  mean->tex, 0));
+        if (glCheckFramebufferStatus(GL_FRAMEBUFFER) != GL_FRAMEBUFFER_COMPLETE)
+            die("turns: the mean's framebuffer is incomplete");
+        GL(glBindFramebuffer(GL_FRAMEBUFFER, 0));
+    }
+
     /* passes */
     jval *passes = json_get(doc, "passes");
     int n_pass = json_len(passes);
@@ -340,14 +407,24 @@ int main(int argc, char **argv) {
     GLuint vao;
     GL(glGenVertexArrays(1, &vao));
     GL(glBindVertexArray(vao));
-    GLuint queries[MAX_PASS];
-    if (timing) GL(glGenQueries(n_pass, queries));
+    /* one query per pass and turn, and the mean's */
+    GLuint queries[2 * MAX_PASS + 1];
+    if (timing) GL(glGenQueries(2 * n_pass + 1, queries));
     /* with --time the whole chain runs twice: the first run warms up (driver JIT) */
-    for (int rep = 0; rep < (timing ? 2 : 1); rep++)
+    for (int rep = 0; rep < (timing ? 2 : 1); rep++) {
+    for (int turn = 0; turn < turns; turn++) {
+    if (turn == 1) {    /* the first turn's AO aside: a blit, exact for R32F */
+        GL(glBindFramebuffer(GL_READ_FRAMEBUFFER, blit_fbo[0]));
+        GL(glBindFramebuffer(GL_DRAW_FRAMEBUFFER, blit_fbo[1]));
+        GL(glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, GL_COLOR_BUFFER_BIT, GL_NEAREST));
+        GL(glBindFramebuffer(GL_FRAMEBUFFER, 0));
+    }
     for (int k = 0; k < n_pass; k++) {
         int timed = timing && rep == 1;
         jval *p = json_at(passes, k);
         const char *name = jstr(p, "name", "a pass");
+        /* the second turn: the network's passes only (the prior's output is in place) */
+        if (turn == 1 && json_get(p, "uniforms")) continue;
         jval *sh = json_get(p, "shaders");
         GLuint prog = glCreateProgram();
         const char *stages[3] = {"compute", "vertex", "fragment"};
@@ -407,6 +484,7 @@ int main(int argc, char **argv) {
         if ((loc = glGetUniformLocation(prog, "u_image_size")) >= 0) GL(glUniform2i(loc, w, h));
         if ((loc = glGetUniformLocation(prog, "u_radius")) >= 0) GL(glUniform1f(loc, (float)r));
         if ((loc = glGetUniformLocation(prog, "u_flip_y")) >= 0) GL(glUniform1i(loc, flip_y));
+        if ((loc = glGetUniformLocation(prog, mirror_uniform)) >= 0) GL(glUniform1i(loc, turn));
         if ((loc = glGetUniformLocation(prog, "u_tan_half_fov")) >= 0)
             GL(glUniform1f(loc, ortho_height > 0 ? 0.0f
                                 : (float)tan(fov_y * 3.14159265358979323846 / 360.0)));
@@ -437,7 +515,7 @@ int main(int argc, char **argv) {
         }
         int ow, oh;
         size_of_level(json_get(p, "dispatch"), pw, ph, w, h, &ow, &oh);
-        if (timed) GL(glBeginQuery(GL_TIME_ELAPSED, queries[k]));
+        if (timed) GL(glBeginQuery(GL_TIME_ELAPSED, queries[turn * n_pass + k]));
         if (is_compute) {
             if (staged && n_out > 8) die("pass %s: more than 8 outputs", name);
             for (int o = 0; o < n_out; o++) {
@@ -498,27 +576,58 @@ int main(int argc, char **argv) {
         GL(glUseProgram(0));
         GL(glDeleteProgram(prog));
     }
+    }
+    if (turns == 2) {   /* the mean of the two turns into the output */
+        if (timing && rep == 1) GL(glBeginQuery(GL_TIME_ELAPSED, queries[2 * n_pass]));
+        GL(glUseProgram(mean_prog));
+        const jval *ms = json_get(json_get(tu, "mean"), "samplers");
+        int unit = 0;
+        for (const jval *s = ms ? ms->child : NULL; s; s = s->next, unit++) {
+            texture *t = find_tex(json_at(s, 1)->str);
+            GLint loc = glGetUniformLocation(mean_prog, json_at(s, 0)->str);
+            GL(glActiveTexture(GL_TEXTURE0 + unit));
+            GL(glBindTexture(GL_TEXTURE_2D, t->tex));
+            if (loc >= 0) GL(glUniform1i(loc, unit));
+        }
+        GL(glBindFramebuffer(GL_FRAMEBUFFER, mean_fbo));
+        GL(glViewport(0, 0, w, h));
+        GL(glDrawArrays(GL_TRIANGLES, 0, 3));
+        GL(glBindFramebuffer(GL_FRAMEBUFFER, 0));
+        GL(glUseProgram(0));
+        if (timing && rep == 1) GL(glEndQuery(GL_TIME_ELAPSED));
+    }
+    }
     GL(glFinish());
     if (timing) {
         jval *p;
         double total = 0;
+        for (int turn = 0; turn < turns; turn++)
         for (int k = 0; k < n_pass && (p = json_at(passes, k)); k++) {
+            if (turn == 1 && json_get(p, "uniforms")) continue;
             GLuint64 ns = 0;
-            GL(glGetQueryObjectui64v(queries[k], GL_QUERY_RESULT, &ns));
+            GL(glGetQueryObjectui64v(queries[turn * n_pass + k], GL_QUERY_RESULT, &ns));
             total += ns / 1e6;
-            printf("pass %2d %-24s %8.3f ms (GL timer)\n", k, jstr(p, "name", "a pass"), ns / 1e6);
+            printf("pass %2d %-24s %8.3f ms (GL timer%s)\n", k, jstr(p, "name", "a pass"),
+                   ns / 1e6, turn ? ", second turn" : "");
+        }
+        if (turns == 2) {
+            GLuint64 ns = 0;
+            GL(glGetQueryObjectui64v(queries[2 * n_pass], GL_QUERY_RESULT, &ns));
+            total += ns / 1e6;
+            printf("        %-24s %8.3f ms (GL timer)\n", "mean of the turns", ns / 1e6);
         }
         printf("total %.3f ms (GL timer after a warm-up run; llvmpipe reports 0 for compute)\n",
                total);
     }
     float *ao = malloc((size_t)w * h * 4);
-    GL(glBindTexture(GL_TEXTURE_2D, textures[2].tex));
+    GL(glBindTexture(GL_TEXTURE_2D, turns == 2 ? mean->tex : textures[2].tex));
     GL(glPixelStorei(GL_PACK_ALIGNMENT, 1));
     GL(glGetTexImage(GL_TEXTURE_2D, 0, GL_RED, GL_FLOAT, ao));
     FILE *f = fopen(out_path, "wb");
     if (!f || fwrite(ao, 4, (size_t)w * h, f) != (size_t)w * h) die("cannot write %s", out_path);
     fclose(f);
-    printf("wrote %s (%dx%d, %d %s passes, renderer %s)\n", out_path, w, h, n_pass, target,
+    printf("wrote %s (%dx%d, %d %s passes%s, renderer %s)\n", out_path, w, h, n_pass, target,
+           turns == 2 ? ", the network's twice (2 turns) and the mean" : "",
            (const char *)glGetString(GL_RENDERER));
     json_free(doc);
     free(text); free(blob); free(depth); free(normal); free(ao);

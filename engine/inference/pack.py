@@ -46,6 +46,11 @@ depth), so each denoise tap is one fetch; a prior whose denoise weighs normals (
 ``denoise_normals``) writes RGBA32F there: (AO, depth, the octahedral view-space normal). A
 host that allocates each texture in its listed format needs nothing new. So a host runs one
 list from depth and normals alone (``host_uniforms`` in pack.json).
+
+Two turns (``AOSettings.turns = 2``; optional): ``turns`` in pack.json lists the steps (the
+network passes again with ``u_mirror_x = 1``, then a mean pass, ``turns_mean.vert`` /
+``turns_mean.frag`` in the folder) and the two R32F image-size textures they add
+(:func:`turns_entry`). A host that runs one turn ignores it.
 """
 
 from __future__ import annotations
@@ -233,7 +238,8 @@ HOST_UNIFORMS = {
                 "passes: the footprint rule",
     "u_flip_y": "1 when row 0 of the inputs is the bottom, else 0",
     "u_mirror_x": "network passes: 0 (GL's default). Two turns (AOSettings.turns = 2): run the "
-                  "network passes again with 1, not the classical ones, and average the two AOs",
+                  "network passes again with 1, not the classical ones, and average the two "
+                  "AOs (pack.json \"turns\")",
     "u_tan_half_fov": "tan(fov_y / 2) of the camera (classical passes); 0 when orthographic",
     "u_ortho_half_height": "orthographic camera: half its view height in world units; 0 for a "
                            "perspective camera (classical passes)",
@@ -317,6 +323,31 @@ def _checksum(pack: Pack) -> str:
     return h.hexdigest()
 
 
+# two turns (AOSettings.turns = 2) in a host: pack.json "turns" (turns_entry)
+TURNS_STEPS = ("run every pass (the first turn; its AO in \"ao\")",
+               "copy \"ao\" into \"first\" (a framebuffer blit: exact for R32F)",
+               "run the passes without \"uniforms\" (the network's, not the classical prior's: "
+               "its output is still in place) again with u_mirror_x = 1: the view mirrored left "
+               "to right, its AO written back into \"ao\" in the host's layout",
+               "draw \"mean\" (a fragment pass, a full-screen triangle, image size) into "
+               "\"output\": the two turns' mean, the frame's AO")
+
+
+def turns_entry() -> dict:
+    """pack.json ``turns``: how a host runs two turns, with the mean pass's shaders
+    (``glsl/nn_turns.glsl``, GL 3.1 feature set; ``sources``: their text, written beside the
+    passes) and the two R32F image-size textures it adds (``first``, ``output``)."""
+    from deepao.engine import shader_source
+    files = {"vertex": "turns_mean.vert", "fragment": "turns_mean.frag"}
+    return {"mirror_uniform": "u_mirror_x", "first": "ao_first", "output": "ao_mean",
+            "textures": {t: {"format": "r32f", "size": "image"} for t in ("ao_first", "ao_mean")},
+            "mean": {"shaders": files, "samplers": [["u_first", "ao_first"], ["u_second", "ao"]]},
+            "steps": list(TURNS_STEPS),
+            "sources": {stage: shader_source.load_source("nn_turns.glsl", kind).text
+                        for stage, kind in (("vertex", "VERTEX_SHADER"),
+                                            ("fragment", "FRAGMENT_SHADER"))}}
+
+
 def save_pack(pack: Pack, folder) -> Path:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -330,6 +361,9 @@ def save_pack(pack: Pack, folder) -> Path:
             files[stage] = name
         passes.append(_pass_entry(p, files))
     (folder / "weights.bin").write_bytes(pack.blob)
+    turns = turns_entry()
+    for stage, text in turns.pop("sources").items():
+        atomic_write_text(folder / turns["mean"]["shaders"][stage], text)
     doc = {"format": "deepao-pack", "version": PACK_VERSION, "target": pack.target,
            "fp16": pack.fp16, "store": pack.store, "multiple": pack.multiple,
            "norm": pack.norm,
@@ -348,7 +382,7 @@ def save_pack(pack: Pack, folder) -> Path:
                                  "(2 tan(fov_y / 2)) of the image the pack runs on; R as is "
                                  "when train_focal_px is null"},
            "projection": PROJECTION_DOC,
-           "passes": passes, "checksum": _checksum(pack)}
+           "passes": passes, "turns": turns, "checksum": _checksum(pack)}
     atomic_write_text(folder / "pack.json", json.dumps(doc, indent=1))
     return folder / "pack.json"
 

@@ -241,3 +241,37 @@ def test_c_host_runs_an_orthographic_frame(egl_ctx, host, tmp_path):
     assert np.abs(c - py).max() <= 1e-5
     persp = _run_host(host, pack, tmp_path, 40, 24, "--fov-y", "50")
     assert np.abs(c - persp).max() > 1e-3          # the projection is in effect
+
+
+@pytest.mark.parametrize("target", ["compute", "fragment"])
+def test_c_host_runs_two_turns(egl_ctx, host, frozen, tmp_path, target):
+    """--turns 2 (pack.json turns): the prior once, the network again on the mirror image, the
+    pack's mean pass; the frame equals the Python AO pass's with turns=2 (<= 1e-5), and differs
+    from one turn. --turns 3 and a pack without the entry are one-line errors."""
+    import json
+    cam, gb = _room_view(egl_ctx, tmp_path, 131, 77)
+    pack = tmp_path / "pack"
+    save_pack(build_pack(frozen, target), pack)
+    fov = ["--fov-y", str(cam.fov_y)]
+    r = subprocess.run([str(host), str(pack), "--size", "131", "77", "--radius", "0.5",
+                        "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
+                        "--out", str(tmp_path / "ao.f32"), "--turns", "2", "--time", *fov],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "second turn" in r.stdout and "mean of the turns" in r.stdout
+    assert "the network's twice (2 turns)" in r.stdout
+    two = np.fromfile(tmp_path / "ao.f32", "<f4").reshape(77, 131)
+    one = _run_host(host, pack, tmp_path, 131, 77, *fov)
+    want = _python_frame(egl_ctx, frozen, gb, cam, 0.5, target, turns=2)
+    assert np.abs(two - want).max() <= 1e-5
+    assert np.abs(two - one).max() > 1e-3
+    r = subprocess.run([str(host), str(pack), "--turns", "3"], capture_output=True, text=True)
+    assert r.returncode != 0 and "--turns 3: expected 1 or 2" in r.stderr
+    doc = json.loads((pack / "pack.json").read_text())
+    del doc["turns"]
+    (pack / "pack.json").write_text(json.dumps(doc))
+    r = subprocess.run([str(host), str(pack), "--size", "131", "77", "--radius", "0.5",
+                        "--depth", str(tmp_path / "d.f32"), "--normal", str(tmp_path / "n.f32"),
+                        "--out", str(tmp_path / "x.f32"), "--turns", "2", *fov],
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "no 'turns' entry" in r.stderr and "rebuild" in r.stderr
