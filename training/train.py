@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from deepao.engine.ao_settings import check_turns
 from deepao.engine.atomic import atomic_target, atomic_write_text
 from deepao.engine.errors import InputError
 
@@ -100,8 +101,7 @@ class TrainConfig:
             if isinstance(g, bool) or not (isinstance(g, (int, float)) and math.isfinite(g)
                                            and g >= 0):
                 raise InputError(f"{where}: {key} must be a finite number >= 0, got {g!r}")
-        if isinstance(self.turns, bool) or self.turns not in (1, 2):
-            raise InputError(f"{where}: turns must be 1 or 2, got {self.turns!r}")
+        check_turns(self.turns, f"{where}: turns")
         if self.turns == 2 and self.consistency_weight:
             raise InputError(f"{where}: turns 2 and consistency_weight > 0 cannot be combined "
                              "(choose one)")
