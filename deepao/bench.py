@@ -263,12 +263,10 @@ class _Frame:
         from deepao.engine.ao_pass import AmbientOcclusion
         # deepao without a preset: the model under test; with one, that shipped preset's
         kw = {"model": frozen} if preset is None else {"preset": preset}
-        if turns != 1:
-            kw["turns"] = turns
         self.name = " ".join(x for x in (method, preset) if x) + \
             (" 2 turns" if turns == 2 else "") + \
             (" (shipped: prior + network)" if method == "deepao" else "")
-        self.ao = AmbientOcclusion(ctx, method, radius=radius, **kw)
+        self.ao = AmbientOcclusion(ctx, method, radius=radius, turns=turns, **kw)
         self.depth, self.normal, self.camera = gbuffer + (camera,)
 
     def run(self):

@@ -203,7 +203,7 @@ TURNS = (1, 2)
 def check_turns(turns, where: str = "turns") -> None:
     """InputError unless ``turns`` is one of :data:`TURNS` (how many ways the network sees a
     view: as it is, and 2: also mirrored left to right, the mean of both)."""
-    if isinstance(turns, bool) or turns not in TURNS or int(turns) != turns:
+    if isinstance(turns, bool) or turns not in TURNS:
         raise InputError(f"{where} must be 1 or 2 (2: the network also on the mirror image, "
                          f"the mean of both), got {turns!r}")
 

@@ -151,6 +151,18 @@ static texture *find_tex(const char *name) {
     return NULL;
 }
 
+/* bind a pass's "samplers" ([uniform, texture] in unit order) to units 0, 1, ... of prog */
+static void bind_samplers(GLuint prog, const jval *samplers) {
+    int unit = 0;
+    for (const jval *s = samplers ? samplers->child : NULL; s; s = s->next, unit++) {
+        texture *t = find_tex(json_at(s, 1)->str);
+        GLint loc = glGetUniformLocation(prog, json_at(s, 0)->str);
+        GL(glActiveTexture(GL_TEXTURE0 + unit));
+        GL(glBindTexture(GL_TEXTURE_2D, t->tex));
+        if (loc >= 0) GL(glUniform1i(loc, unit));
+    }
+}
+
 static void size_of_level(const jval *lv, int pw, int ph, int w, int h, int *ow, int *oh) {
     if (lv->type == J_STR && !strcmp(lv->str, "image")) { *ow = w; *oh = h; return; }
     /* a half-resolution prior's passes: half the image, rounded up */
@@ -450,16 +462,7 @@ int main(int argc, char **argv) {
             }
         link(prog, name);
         GL(glUseProgram(prog));
-        /* samplers */
-        jval *sm = json_get(p, "samplers");
-        int unit = 0;
-        for (jval *s = sm ? sm->child : NULL; s; s = s->next, unit++) {
-            texture *t = find_tex(json_at(s, 1)->str);
-            GLint loc = glGetUniformLocation(prog, json_at(s, 0)->str);
-            GL(glActiveTexture(GL_TEXTURE0 + unit));
-            GL(glBindTexture(GL_TEXTURE_2D, t->tex));
-            if (loc >= 0) GL(glUniform1i(loc, unit));
-        }
+        bind_samplers(prog, json_get(p, "samplers"));
         /* images read with imageLoad (pack version 5): [uniform, texture, binding], bound
          * read-only in the texture's own format */
         jval *im = json_get(p, "images");
@@ -580,15 +583,7 @@ int main(int argc, char **argv) {
     if (turns == 2) {   /* the mean of the two turns into the output */
         if (timing && rep == 1) GL(glBeginQuery(GL_TIME_ELAPSED, queries[2 * n_pass]));
         GL(glUseProgram(mean_prog));
-        const jval *ms = json_get(json_get(tu, "mean"), "samplers");
-        int unit = 0;
-        for (const jval *s = ms ? ms->child : NULL; s; s = s->next, unit++) {
-            texture *t = find_tex(json_at(s, 1)->str);
-            GLint loc = glGetUniformLocation(mean_prog, json_at(s, 0)->str);
-            GL(glActiveTexture(GL_TEXTURE0 + unit));
-            GL(glBindTexture(GL_TEXTURE_2D, t->tex));
-            if (loc >= 0) GL(glUniform1i(loc, unit));
-        }
+        bind_samplers(mean_prog, json_get(json_get(tu, "mean"), "samplers"));
         GL(glBindFramebuffer(GL_FRAMEBUFFER, mean_fbo));
         GL(glViewport(0, 0, w, h));
         GL(glDrawArrays(GL_TRIANGLES, 0, 3));
